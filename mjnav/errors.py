@@ -1,0 +1,23 @@
+"""User-facing errors. The CLI prints these as one clear line and exits non-zero, without a traceback."""
+
+from __future__ import annotations
+
+
+class MjnavError(Exception):
+    """Base class of every error that is the user's input, not a bug."""
+
+
+class WorldError(MjnavError):
+    """A world file or world description is invalid; names the file, the field and the problem."""
+
+    def __init__(self, source: str, field: str, message: str) -> None:
+        self.source, self.field, self.message = source, field, message
+        super().__init__(f"{source}: {field}: {message}")
+
+
+class ConfigError(MjnavError):
+    """An invalid configuration value; names the key and the value."""
+
+    def __init__(self, key: str, message: str) -> None:
+        self.key, self.message = key, message
+        super().__init__(f"config {key}: {message}")

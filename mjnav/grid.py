@@ -1,0 +1,311 @@
+"""Occupancy grids of a world, reachability and A* shortest paths.
+
+Used to check that worlds are solvable (every node reachable by a robot of a given radius), to sample
+start/goal nodes on free space (procedural and imported worlds), and to compute the A* path length that
+the evaluation compares the driven distance with (path-length ratio, SPL).
+
+Conventions: a grid is a boolean array ``grid[row, col]`` with ``True`` = occupied; row ``0`` is the
+bottom of the world (smallest ``y``) and column ``0`` its left (smallest ``x``). A cell is addressed as
+``(row, col)``. ``origin`` is the world position of the grid's lower-left corner and ``resolution`` the
+side of a cell in metres, so cell ``(r, c)`` has its centre at
+``(origin[0] + (c + 0.5) * resolution, origin[1] + (r + 0.5) * resolution)``.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from mjnav.world import World
+
+SQRT2 = math.sqrt(2.0)
+
+Cell = tuple[int, int]
+
+
+def occupancy_grid(
+    world: World, resolution: float = 0.05, inflate: float = 0.0
+) -> tuple[np.ndarray, tuple[float, float], float]:
+    """Rasterise a world's obstacles into an occupancy grid covering its arena.
+
+    A cell is occupied when its centre lies inside an obstacle, closer than ``inflate`` metres to an
+    obstacle surface, or outside the arena. Inflating by a robot's radius turns the robot into a point:
+    a point path through free cell centres is a collision-free path of the robot's centre (up to half a
+    cell; inflate by ``radius + resolution / 2`` for a guarantee, clearance being 1-Lipschitz).
+
+    Args:
+      world: the world to rasterise.
+      resolution: cell side in metres.
+      inflate: obstacle inflation in metres (e.g. the robot radius).
+
+    Returns:
+      ``(grid, origin, resolution)``: ``grid`` is ``bool[ny, nx]`` (True = occupied), ``origin`` the
+      lower-left corner ``(0.0, 0.0)`` of the arena.
+    """
+    if resolution <= 0:
+        raise ValueError(f"resolution must be positive, got {resolution}")
+    nx = max(1, math.ceil(world.width / resolution - 1e-9))
+    ny = max(1, math.ceil(world.height / resolution - 1e-9))
+    xs = (np.arange(nx) + 0.5) * resolution
+    ys = (np.arange(ny) + 0.5) * resolution
+    X, Y = np.meshgrid(xs, ys)
+    clear = world.clearance(np.stack([X.ravel(), Y.ravel()], axis=1)).reshape(ny, nx)
+    # ``clear <= 0`` keeps cells whose centre is inside an obstacle occupied even when inflate == 0.
+    grid = (clear < inflate) | (clear <= 0.0)
+    # When the arena is not a whole number of cells the last row/column pokes out of it.
+    grid |= (X > world.width) | (Y > world.height)
+    return grid, (0.0, 0.0), float(resolution)
+
+
+def world_to_cell(
+    points: np.ndarray | Sequence[float], origin: tuple[float, float], resolution: float
+) -> np.ndarray:
+    """Cells ``(row, col)`` containing world points ``(x, y)``; shape ``[..., 2]`` of int64."""
+    p = np.asarray(points, np.float64)
+    col = np.floor((p[..., 0] - origin[0]) / resolution).astype(np.int64)
+    row = np.floor((p[..., 1] - origin[1]) / resolution).astype(np.int64)
+    return np.stack([row, col], axis=-1)
+
+
+def cell_to_world(
+    cells: np.ndarray | Sequence[int], origin: tuple[float, float], resolution: float
+) -> np.ndarray:
+    """World positions ``(x, y)`` of the centres of cells ``(row, col)``; shape ``[..., 2]``."""
+    c = np.asarray(cells, np.float64)
+    x = origin[0] + (c[..., 1] + 0.5) * resolution
+    y = origin[1] + (c[..., 0] + 0.5) * resolution
+    return np.stack([x, y], axis=-1)
+
+
+def in_bounds(grid: np.ndarray, cell: Sequence[int]) -> bool:
+    """Whether ``cell`` indexes ``grid``."""
+    return 0 <= int(cell[0]) < grid.shape[0] and 0 <= int(cell[1]) < grid.shape[1]
+
+
+def _fill_runs(reached: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """Spread ``reached`` along each row over the maximal runs of free cells it touches."""
+    ny, nx = free.shape
+    flat_free = free.ravel()
+    # A new run starts at every free cell whose left neighbour is blocked or in the previous row.
+    starts = flat_free.copy()
+    starts[1:] &= ~(flat_free[:-1] & (np.arange(1, ny * nx) % nx != 0))
+    run_id = np.cumsum(starts) - 1
+    hit = np.bincount(run_id[flat_free], weights=reached.ravel()[flat_free], minlength=run_id[-1] + 1)
+    out = np.zeros(ny * nx, bool)
+    out[flat_free] = hit[run_id[flat_free]] > 0
+    return out.reshape(ny, nx)
+
+
+def reachable(grid: np.ndarray, start_cell: Sequence[int]) -> np.ndarray:
+    """Cells reachable from ``start_cell`` by 8-connected moves without corner cutting.
+
+    Without corner cutting a diagonal step is only allowed when both orthogonal cells beside it are
+    free, so it can always be replaced by two orthogonal steps: the reachable set equals the
+    4-connected component. That component is grown by alternately filling whole free runs along rows
+    and along columns (vectorised), which needs as many rounds as the component has turns, not cells.
+
+    Returns:
+      ``bool`` mask shaped like ``grid``; all False when the start is occupied or off the grid.
+    """
+    grid = np.asarray(grid, bool)
+    free = ~grid
+    reached = np.zeros_like(free)
+    if not in_bounds(grid, start_cell) or grid[int(start_cell[0]), int(start_cell[1])]:
+        return reached
+    reached[int(start_cell[0]), int(start_cell[1])] = True
+    count = 1
+    while True:
+        reached = _fill_runs(reached, free)
+        reached = _fill_runs(reached.T.copy(), free.T.copy()).T
+        new = int(reached.sum())
+        if new == count:
+            return reached
+        count = new
+
+
+def astar(grid: np.ndarray, start_cell: Sequence[int], goal_cell: Sequence[int]) -> list[Cell] | None:
+    """Shortest 8-connected path between two free cells (A*, octile heuristic, no corner cutting).
+
+    Orthogonal steps cost 1 and diagonal steps sqrt(2) (in cells); a diagonal step needs both
+    orthogonal cells beside it free, so a path never squeezes between two obstacles touching at a
+    corner. The octile distance is consistent for these costs, so the first expansion of the goal is
+    optimal.
+
+    Returns:
+      The cells ``(row, col)`` from start to goal (both included), or None when the goal cannot be
+      reached or either end is occupied or off the grid.
+    """
+    grid = np.asarray(grid, bool)
+    if not (in_bounds(grid, start_cell) and in_bounds(grid, goal_cell)):
+        return None
+    sr, sc = int(start_cell[0]), int(start_cell[1])
+    gr, gc = int(goal_cell[0]), int(goal_cell[1])
+    if grid[sr, sc] or grid[gr, gc]:
+        return None
+    if (sr, sc) == (gr, gc):
+        return [(sr, sc)]
+    ny, nx = grid.shape
+    # Pad with a blocked border so neighbour lookups need no bounds checks; work on flat indices and
+    # Python lists, which are much faster than numpy scalars inside the loop.
+    W = nx + 2
+    free = np.pad(~grid, 1, constant_values=False).ravel().tolist()
+    n = len(free)
+    start, goal = (sr + 1) * W + sc + 1, (gr + 1) * W + gc + 1
+    gr1, gc1 = gr + 1, gc + 1
+    orth = (-W, W, -1, 1)
+    # (step, side cell a, side cell b): both side cells must be free for the diagonal move.
+    diag = ((-W - 1, -W, -1), (-W + 1, -W, 1), (W - 1, W, -1), (W + 1, W, 1))
+    g = [math.inf] * n
+    parent = [-1] * n
+    closed = bytearray(n)
+    k = SQRT2 - 2.0
+
+    def h(v: int) -> float:
+        dr, dc = abs(v // W - gr1), abs(v % W - gc1)
+        return dr + dc + k * (dr if dr < dc else dc)
+
+    g[start] = 0.0
+    # Ties in f are broken towards larger g (deeper nodes), which expands far fewer cells on open grids.
+    heap: list[tuple[float, float, int]] = [(h(start), 0.0, start)]
+    push, pop = heapq.heappush, heapq.heappop
+    while heap:
+        _, neg_g, u = pop(heap)
+        if closed[u]:
+            continue
+        if u == goal:
+            path = []
+            while u != -1:
+                path.append((u // W - 1, u % W - 1))
+                u = parent[u]
+            return path[::-1]
+        closed[u] = 1
+        gu = -neg_g
+        for d in orth:
+            v = u + d
+            if free[v] and not closed[v]:
+                nv = gu + 1.0
+                if nv < g[v]:
+                    g[v] = nv
+                    parent[v] = u
+                    push(heap, (nv + h(v), -nv, v))
+        for d, a, b in diag:
+            v = u + d
+            if free[v] and free[u + a] and free[u + b] and not closed[v]:
+                nv = gu + SQRT2
+                if nv < g[v]:
+                    g[v] = nv
+                    parent[v] = u
+                    push(heap, (nv + h(v), -nv, v))
+    return None
+
+
+def path_length(world_points: np.ndarray | Sequence[Sequence[float]]) -> float:
+    """Length in metres of the polyline through ``world_points`` (``[n, 2]``); 0 for fewer than 2."""
+    p = np.asarray(world_points, np.float64).reshape(-1, 2)
+    if len(p) < 2:
+        return 0.0
+    return float(np.hypot(*np.diff(p, axis=0).T).sum())
+
+
+def plan_path(
+    grid: np.ndarray,
+    origin: tuple[float, float],
+    resolution: float,
+    start_xy: Sequence[float],
+    goal_xy: Sequence[float],
+) -> np.ndarray | None:
+    """A* between two world points on ``grid``; returns world points ``[n, 2]`` or None.
+
+    The polyline starts at ``start_xy``, passes through the centres of the inner path cells and ends
+    at ``goal_xy``, so its :func:`path_length` is the grid shortest-path length in metres.
+    """
+    sc = world_to_cell(start_xy, origin, resolution)
+    gc = world_to_cell(goal_xy, origin, resolution)
+    cells = astar(grid, sc, gc)
+    if cells is None:
+        return None
+    pts = cell_to_world(np.asarray(cells), origin, resolution)
+    pts[0] = np.asarray(start_xy, np.float64)
+    if len(pts) > 1:
+        pts[-1] = np.asarray(goal_xy, np.float64)
+    else:
+        pts = np.stack([pts[0], np.asarray(goal_xy, np.float64)])
+    return pts
+
+
+def inflate_grid(grid: np.ndarray, radius_cells: float) -> np.ndarray:
+    """Grow occupied cells by a disk of ``radius_cells`` (cells whose centres are that close)."""
+    grid = np.asarray(grid, bool)
+    k = int(math.floor(radius_cells))
+    if k <= 0:
+        return grid.copy()
+    ny, nx = grid.shape
+    padded = np.pad(grid, k, constant_values=False)
+    out = grid.copy()
+    for dr in range(-k, k + 1):
+        for dc in range(-k, k + 1):
+            if (dr or dc) and dr * dr + dc * dc <= radius_cells * radius_cells:
+                out |= padded[k + dr : k + dr + ny, k + dc : k + dc + nx]
+    return out
+
+
+def sample_nodes(
+    world: World,
+    count: int,
+    *,
+    rng: np.random.Generator,
+    min_clearance: float,
+    min_spacing: float,
+    free_grid: np.ndarray,
+    origin: tuple[float, float] = (0.0, 0.0),
+    resolution: float = 0.05,
+    candidates: int = 3000,
+) -> list[tuple[float, float]]:
+    """Sample up to ``count`` mutually reachable nodes on free space.
+
+    Candidates are drawn uniformly over the arena and kept when their exact clearance is at least
+    ``min_clearance`` and their cell is free in ``free_grid`` (an occupancy grid inflated by the robot
+    radius, True = occupied). They are grouped by reachable component and only the component holding
+    the most candidates (about the largest free area) is used, so every returned node reaches every
+    other. Nodes are then taken greedily in draw order, at least ``min_spacing`` apart.
+
+    Returns:
+      Node positions (possibly fewer than ``count`` when the free space is too small); deterministic
+      for a given ``rng`` state.
+    """
+    pts = np.stack(
+        [rng.uniform(0.0, world.width, candidates), rng.uniform(0.0, world.height, candidates)], 1
+    )
+    pts = pts[world.clearance(pts) >= min_clearance]
+    cells = world_to_cell(pts, origin, resolution)
+    inside = (
+        (cells[:, 0] >= 0)
+        & (cells[:, 0] < free_grid.shape[0])
+        & (cells[:, 1] >= 0)
+        & (cells[:, 1] < free_grid.shape[1])
+    )
+    pts, cells = pts[inside], cells[inside]
+    ok = ~free_grid[cells[:, 0], cells[:, 1]]
+    pts, cells = pts[ok], cells[ok]
+    if len(pts) == 0:
+        return []
+    component = np.full(len(pts), -1)
+    best, best_size = -1, 0
+    for i in range(len(pts)):
+        if component[i] >= 0:
+            continue
+        mask = reachable(free_grid, cells[i])
+        members = (component < 0) & mask[cells[:, 0], cells[:, 1]]
+        component[members] = i
+        if members.sum() > best_size:
+            best, best_size = i, int(members.sum())
+    chosen: list[tuple[float, float]] = []
+    for p in pts[component == best]:
+        if len(chosen) == count:
+            break
+        if all(math.hypot(p[0] - q[0], p[1] - q[1]) >= min_spacing for q in chosen):
+            chosen.append((float(p[0]), float(p[1])))
+    return chosen

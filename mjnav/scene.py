@@ -1,0 +1,265 @@
+"""World description -> MJCF via ``mujoco.MjSpec``: the second stage of the data flow.
+
+The scene holds a floor, the world's obstacles as static geoms, N robots attached from
+``models/kobuki.xml`` with the prefix ``robot{i}/``, one visual-only goal marker per robot (a mocap body
+with sites, which rays never hit), and a top-down camera sized to the arena. The joints of the robot
+depend on the dynamics model; names are resolved to integer ids once in :class:`SceneIndex` so jitted
+code only indexes arrays.
+"""
+
+from __future__ import annotations
+
+import colorsys
+import dataclasses
+import math
+
+import mujoco
+import numpy as np
+
+from mjnav.errors import ConfigError
+from mjnav.robot import KOBUKI_RADIUS, LIDAR_HEIGHT, ROBOT_XML, LidarSpec
+from mjnav.world import World
+
+DYNAMICS = ("planar",)
+
+# Velocity-actuator gains of the planar model. With the implicitfast integrator a velocity actuator is
+# integrated implicitly, so large gains stay stable; these reach ~95% of the command in one 0.05 s substep.
+PLANAR_KV_LINEAR = 1000.0
+PLANAR_KV_YAW = 20.0
+
+
+def robot_color(i: int, n: int) -> tuple[float, float, float, float]:
+    """A distinct colour for robot ``i`` of ``n`` (evenly spaced hues)."""
+    r, g, b = colorsys.hsv_to_rgb((i / max(n, 1)) % 1.0, 0.75, 0.95)
+    return (r, g, b, 1.0)
+
+
+def _yaw_quat(yaw: float) -> list[float]:
+    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+def beam_site_quat(angle: float) -> np.ndarray:
+    """Orientation of a rangefinder site whose +z axis points along the beam at ``angle`` (robot frame)."""
+    qy = np.array([math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0])  # z -> x
+    qz = np.array(_yaw_quat(angle))
+    out = np.zeros(4)
+    mujoco.mju_mulQuat(out, qz, qy)
+    return out
+
+
+def build_spec(
+    world: World,
+    num_agents: int,
+    *,
+    dynamics: str = "planar",
+    lidar: LidarSpec | None = None,
+    lidar_sensors: bool = False,
+    timestep: float = 0.05,
+) -> mujoco.MjSpec:
+    """Build the MjSpec of ``world`` with ``num_agents`` robots.
+
+    Args:
+      world: the world description.
+      num_agents: robots to attach.
+      dynamics: the dynamics model that decides the robots' joints and actuators (``planar``).
+      lidar: beam layout for the rangefinder sites.
+      lidar_sensors: add one site and one rangefinder sensor per beam and robot. Needed for MuJoCo's own
+        rangefinder (export, MJX sensor backend); the fast caster does not need them, and leaving them out
+        keeps the MJX model small (each site costs kinematics work every physics step).
+      timestep: physics timestep in seconds.
+    """
+    if dynamics not in DYNAMICS:
+        raise ConfigError("dynamics", f"unknown dynamics {dynamics!r} (one of {', '.join(DYNAMICS)})")
+    lidar = lidar or LidarSpec()
+    spec = mujoco.MjSpec()
+    spec.modelname = f"mjnav_{world.name}_{num_agents}"
+    spec.option.timestep = timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    if dynamics == "planar":
+        # Planar robots are driven by velocity actuators on slide/hinge joints; collisions are decided
+        # exactly in 2D by mjnav.collision, so MuJoCo's contact pipeline is switched off entirely.
+        spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+        spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_GRAVITY
+    spec.visual.global_.offwidth = 1280
+    spec.visual.global_.offheight = 1280
+    spec.stat.extent = max(world.width, world.height)
+    spec.stat.center = [world.width / 2, world.height / 2, 0.0]
+
+    # Every geom gets a material: MJX's ray caster gathers mat_rgba and fails on a model without one.
+    floor_tex = spec.add_texture(
+        name="floor_grid",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        rgb1=[0.92, 0.92, 0.92],
+        rgb2=[0.85, 0.85, 0.85],
+        width=64,
+        height=64,
+    )
+    del floor_tex
+    floor_mat = spec.add_material(name="floor", texrepeat=[world.width, world.height])
+    floor_mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "floor_grid"
+    spec.add_material(name="wall", rgba=[0.1, 0.1, 0.12, 1.0])
+    spec.add_material(name="pillar", rgba=[0.25, 0.25, 0.3, 1.0])
+    spec.worldbody.add_light(pos=[world.width / 2, world.height / 2, 10.0], dir=[0, 0, -1])
+    spec.worldbody.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[world.width / 2 + 1, world.height / 2 + 1, 0.05],
+        pos=[world.width / 2, world.height / 2, 0.0],
+        material="floor",
+        contype=0,
+        conaffinity=0,
+    )
+    h = world.wall_height
+    for i, b in enumerate(world.boxes):
+        spec.worldbody.add_geom(
+            name=f"box{i}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[b.size[0] / 2, b.size[1] / 2, h / 2],
+            pos=[b.center[0], b.center[1], h / 2],
+            quat=_yaw_quat(b.angle),
+            material="wall",
+            contype=0,
+            conaffinity=0,
+        )
+    for i, c in enumerate(world.circles):
+        # A vertical capsule, not a cylinder: MJX's ray caster skips cylinders. Its cylindrical part spans
+        # [0, h], so at lidar height its cross-section is exactly the circle.
+        spec.worldbody.add_geom(
+            name=f"circle{i}",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            size=[c.radius, h / 2, 0],
+            pos=[c.center[0], c.center[1], h / 2],
+            material="pillar",
+            contype=0,
+            conaffinity=0,
+        )
+
+    # Top-down camera: MuJoCo cameras look along their -z axis, so the identity orientation looks down.
+    fovy = 45.0
+    half_extent = max(world.width, world.height) / 2 * 1.05
+    cam_h = half_extent / math.tan(math.radians(fovy) / 2) + h
+    spec.worldbody.add_camera(
+        name="top", pos=[world.width / 2, world.height / 2, cam_h], quat=[1, 0, 0, 0], fovy=fovy
+    )
+
+    angles = lidar.beam_angles()
+    for i in range(num_agents):
+        robot = mujoco.MjSpec.from_file(str(ROBOT_XML))
+        color = robot_color(i, num_agents)
+        robot.geom("deck").rgba = color
+        # The base sits at the world origin so the planar joints' qpos are world coordinates.
+        frame = spec.worldbody.add_frame(pos=[0.0, 0.0, 0.0])
+        spec.attach(robot, prefix=f"robot{i}/", frame=frame)
+        base = spec.body(f"robot{i}/base")
+        if dynamics == "planar":
+            for name, jtype, axis in (
+                ("x", mujoco.mjtJoint.mjJNT_SLIDE, [1, 0, 0]),
+                ("y", mujoco.mjtJoint.mjJNT_SLIDE, [0, 1, 0]),
+                ("yaw", mujoco.mjtJoint.mjJNT_HINGE, [0, 0, 1]),
+            ):
+                base.add_joint(name=f"robot{i}/{name}", type=jtype, axis=axis)
+                act = spec.add_actuator(name=f"robot{i}/{name}", target=f"robot{i}/{name}")
+                act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+                act.set_to_velocity(kv=PLANAR_KV_YAW if name == "yaw" else PLANAR_KV_LINEAR)
+        if lidar_sensors:
+            for k, ang in enumerate(angles):
+                base.add_site(
+                    name=f"robot{i}/beam{k}",
+                    pos=[0, 0, LIDAR_HEIGHT],
+                    quat=beam_site_quat(float(ang)),
+                    size=[0.005, 0.005, 0.005],
+                    group=5,
+                )
+                spec.add_sensor(
+                    name=f"robot{i}/beam{k}",
+                    type=mujoco.mjtSensor.mjSENS_RANGEFINDER,
+                    objtype=mujoco.mjtObj.mjOBJ_SITE,
+                    objname=f"robot{i}/beam{k}",
+                    cutoff=lidar.range_max,
+                    # Rangefinder data spec bitmask: distance only (one value per beam).
+                    intprm=[1 << int(mujoco.mjtRayDataField.mjRAYDATA_DIST), 0, 0],
+                )
+        goal = spec.worldbody.add_body(name=f"goal{i}", mocap=True, pos=[-2.0 - 1.0 * i, -3.0, 0.0])
+        goal.add_site(
+            name=f"goal{i}",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[0.12, 0.005, 0],
+            pos=[0, 0, 0.005],
+            rgba=[color[0], color[1], color[2], 0.6],
+        )
+    return spec
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneIndex:
+    """Integer addresses into ``qpos``/``qvel``/``ctrl``/``mocap_pos`` resolved once from names."""
+
+    qpos_x: np.ndarray
+    qpos_y: np.ndarray
+    qpos_yaw: np.ndarray
+    dof_x: np.ndarray
+    dof_y: np.ndarray
+    dof_yaw: np.ndarray
+    qpos_wheel_l: np.ndarray
+    qpos_wheel_r: np.ndarray
+    act_x: np.ndarray
+    act_y: np.ndarray
+    act_yaw: np.ndarray
+    mocap_goal: np.ndarray
+    sensor_adr: np.ndarray  # [A, B] sensordata address of each beam, or shape [A, 0] without sensors
+
+    @staticmethod
+    def from_model(model: mujoco.MjModel, num_agents: int, num_beams: int) -> SceneIndex:
+        """Resolve the addresses of every robot's joints, actuators, goal marker and beams."""
+
+        def jnt(name: str) -> mujoco._structs._MjModelJointViews:
+            return model.joint(name)
+
+        def ids(fmt: str, fn) -> np.ndarray:
+            return np.array([fn(fmt.format(i=i)) for i in range(num_agents)], np.int32)
+
+        qpos = lambda fmt: ids(fmt, lambda n: int(jnt(n).qposadr[0]))  # noqa: E731
+        dof = lambda fmt: ids(fmt, lambda n: int(jnt(n).dofadr[0]))  # noqa: E731
+        act = lambda fmt: ids(fmt, lambda n: int(model.actuator(n).id))  # noqa: E731
+        mocap = ids("goal{i}", lambda n: int(model.body_mocapid[model.body(n).id]))
+        if model.nsensor:
+            sens = np.array(
+                [
+                    [int(model.sensor(f"robot{i}/beam{k}").adr[0]) for k in range(num_beams)]
+                    for i in range(num_agents)
+                ],
+                np.int32,
+            )
+        else:
+            sens = np.zeros((num_agents, 0), np.int32)
+        return SceneIndex(
+            qpos_x=qpos("robot{i}/x"),
+            qpos_y=qpos("robot{i}/y"),
+            qpos_yaw=qpos("robot{i}/yaw"),
+            dof_x=dof("robot{i}/x"),
+            dof_y=dof("robot{i}/y"),
+            dof_yaw=dof("robot{i}/yaw"),
+            qpos_wheel_l=qpos("robot{i}/left_wheel"),
+            qpos_wheel_r=qpos("robot{i}/right_wheel"),
+            act_x=act("robot{i}/x"),
+            act_y=act("robot{i}/y"),
+            act_yaw=act("robot{i}/yaw"),
+            mocap_goal=mocap,
+            sensor_adr=sens,
+        )
+
+
+def set_poses(
+    model: mujoco.MjModel, data: mujoco.MjData, index: SceneIndex, poses: np.ndarray
+) -> None:
+    """Write robot poses ``[A, 3]`` (x, y, yaw) into a MuJoCo C ``data`` and run forward kinematics."""
+    data.qpos[index.qpos_x] = poses[:, 0]
+    data.qpos[index.qpos_y] = poses[:, 1]
+    data.qpos[index.qpos_yaw] = poses[:, 2]
+    mujoco.mj_forward(model, data)
+
+
+def robot_radius() -> float:
+    """Radius of the robot's disc (the hull capsule's radius)."""
+    return KOBUKI_RADIUS
