@@ -37,6 +37,13 @@ from mujoco import mjx
 from mjnav.collision import robot_collisions, world_collisions
 from mjnav.errors import ConfigError
 from mjnav.lidar import cast
+from mjnav.reward import (
+    distance_reward,
+    min_laser_reward,
+    orientation_reward,
+    shortest_distance_reward,
+    wiggle_reward,
+)
 from mjnav.robot import KOBUKI_WHEEL_RADIUS, KOBUKI_WHEEL_SEPARATION, LIDAR_HEIGHT, LidarSpec
 from mjnav.scene import SceneIndex, build_spec
 from mjnav.world import World, get_world
@@ -82,7 +89,9 @@ def default_config() -> config_dict.ConfigDict:
     c.action_space = "continuous"
     c.goal_tolerance = 0.3  # goal reached when the robot centre is this close to the goal (m)
     c.collision_margin = 0.0  # extra distance counted as contact (m); touching is a collision
-    c.restart_clearance = 0.15  # free start node: farther than 2 * radius + this from every robot (m)
+    c.restart_clearance = (
+        0.15  # free start node: farther than 2 * radius + this from every robot (m)
+    )
     c.min_goal_distance = 1.0  # a new goal lies at least this far from its start node (m)
     c.lidar = config_dict.ConfigDict(
         dict(
@@ -154,7 +163,9 @@ def _check_config(cfg: config_dict.ConfigDict) -> None:
     if cfg.frames < 1:
         raise ConfigError("frames", f"must be positive, got {cfg.frames}")
     if cfg.lidar.backend not in LIDAR_BACKENDS:
-        raise ConfigError("lidar.backend", f"unknown {cfg.lidar.backend!r} (one of {LIDAR_BACKENDS})")
+        raise ConfigError(
+            "lidar.backend", f"unknown {cfg.lidar.backend!r} (one of {LIDAR_BACKENDS})"
+        )
     if cfg.action_space not in ACTION_SPACES:
         raise ConfigError("action_space", f"unknown {cfg.action_space!r} (one of {ACTION_SPACES})")
     for key in ("radius", "v_max", "w_max", "accel_lin", "accel_ang"):
@@ -225,8 +236,12 @@ class NavEnv(Env):
             groups = self.world.groups
             starts = np.concatenate([np.asarray(g.starts, np.float32) for g in groups])
             goals = np.concatenate([np.asarray(g.goals, np.float32) for g in groups])
-            s_grp = np.concatenate([np.full(len(g.starts), k, np.int32) for k, g in enumerate(groups)])
-            g_grp = np.concatenate([np.full(len(g.goals), k, np.int32) for k, g in enumerate(groups)])
+            s_grp = np.concatenate(
+                [np.full(len(g.starts), k, np.int32) for k, g in enumerate(groups)]
+            )
+            g_grp = np.concatenate(
+                [np.full(len(g.goals), k, np.int32) for k, g in enumerate(groups)]
+            )
             a_grp = (np.arange(A) % len(groups)).astype(np.int32)
         self._starts, self._goals = jnp.asarray(starts), jnp.asarray(goals)
         self._start_group, self._goal_group = jnp.asarray(s_grp), jnp.asarray(g_grp)
@@ -304,16 +319,16 @@ class NavEnv(Env):
         lid = self.lidar
         ranges = jnp.where(raw < 0, lid.range_max, raw)
         if lid.noise > 0:
-            ranges = ranges + jax.random.uniform(rng, ranges.shape, minval=-lid.noise, maxval=lid.noise)
+            ranges = ranges + jax.random.uniform(
+                rng, ranges.shape, minval=-lid.noise, maxval=lid.noise
+            )
         ranges = jnp.clip(ranges, lid.range_min, lid.range_max)
         gvec = goals - poses[:, :2]
         dist = jnp.linalg.norm(gvec, axis=-1)
         c, s = jnp.cos(poses[:, 2]), jnp.sin(poses[:, 2])
         gx, gy = c * gvec[:, 0] + s * gvec[:, 1], -s * gvec[:, 0] + c * gvec[:, 1]
         safe = jnp.maximum(dist, 1e-6)
-        frame = jnp.concatenate(
-            [ranges, jnp.stack([gx / safe, gy / safe, dist], -1), vel], axis=-1
-        )
+        frame = jnp.concatenate([ranges, jnp.stack([gx / safe, gy / safe, dist], -1), vel], axis=-1)
         return frame, ranges
 
     def _obs(self, hist: jax.Array) -> jax.Array:
@@ -334,7 +349,9 @@ class NavEnv(Env):
         min_sep2 = (2 * r + self.config.restart_clearance) ** 2
         pos = jnp.where(mask[:, None], self._park, pos)
         keys = jax.random.split(rng, 3 * A).reshape(A, 3, -1)
-        yaws = jax.vmap(lambda k: jax.random.uniform(k, (), minval=-jnp.pi, maxval=jnp.pi))(keys[:, 2])
+        yaws = jax.vmap(lambda k: jax.random.uniform(k, (), minval=-jnp.pi, maxval=jnp.pi))(
+            keys[:, 2]
+        )
         parked = jnp.zeros(A, bool)
         idx = jnp.arange(A)
         for i in range(A):
@@ -378,9 +395,7 @@ class NavEnv(Env):
         rng, k_place, k_noise = jax.random.split(rng, 3)
         data = mjx.make_data(self.mjx_model)
         mask = jnp.ones(A, bool)
-        pos, yaw, goals, parked = self._place(
-            k_place, self._park, jnp.full((A, 2), jnp.inf), mask
-        )
+        pos, yaw, goals, parked = self._place(k_place, self._park, jnp.full((A, 2), jnp.inf), mask)
         data = self._write_poses(data, pos, yaw, mask, goals)
         poses = self.poses(data)
         raw = self.scan(data, poses)
@@ -423,7 +438,6 @@ class NavEnv(Env):
     def step(self, state: State, action: jax.Array) -> State:
         """Advance all agents by one control step (``ctrl_dt``) and restart finished agents."""
         cfg, rw, ix = self.config, self.config.reward, self.index
-        A = self.num_agents
         info = state.info
         rng, k_place, k_noise = jax.random.split(info["rng"], 3)
         parked = info["parked"]
@@ -449,7 +463,9 @@ class NavEnv(Env):
             ctrl = ctrl.at[ix.act_yaw].set(cmd[:, 1])
             return mjx.step(self.mjx_model, data.replace(ctrl=ctrl)), cmd
 
-        data, cmd = jax.lax.fori_loop(0, self.n_substeps, substep, (state.pipeline_state, info["cmd"]))
+        data, cmd = jax.lax.fori_loop(
+            0, self.n_substeps, substep, (state.pipeline_state, info["cmd"])
+        )
         poses = self.poses(data)
         vel = self.velocities(data, poses[:, 2])
         # The planar model's wheels are visual: spin them with the measured motion.
@@ -463,10 +479,16 @@ class NavEnv(Env):
         # Events, decided exactly in 2D.
         active = ~parked
         centers = poses[:, :2]
-        hit_robot = robot_collisions(centers, cfg.robot.radius, cfg.collision_margin, active) & active
-        hit_world = world_collisions(
-            centers, self._boxes, self._circles, cfg.robot.radius, cfg.collision_margin
-        ) & active & ~hit_robot
+        hit_robot = (
+            robot_collisions(centers, cfg.robot.radius, cfg.collision_margin, active) & active
+        )
+        hit_world = (
+            world_collisions(
+                centers, self._boxes, self._circles, cfg.robot.radius, cfg.collision_margin
+            )
+            & active
+            & ~hit_robot
+        )
         goals = info["goal"]
         dist = jnp.linalg.norm(goals - centers, axis=-1)
         reached = (dist < cfg.goal_tolerance) & active & ~hit_robot & ~hit_world
@@ -480,25 +502,12 @@ class NavEnv(Env):
         ).astype(jnp.int32)
 
         # Dense reward terms (section 2.1).
-        delta = info["prev_dist"] - dist
-        r_dist = jnp.where(delta < 0, delta * rw.d_neg, delta * rw.d_pos)
-        heading = jnp.stack([jnp.cos(poses[:, 2]), jnp.sin(poses[:, 2])], -1)
-        gvec = goals - centers
-        cross = jnp.abs(heading[:, 0] * gvec[:, 1] - heading[:, 1] * gvec[:, 0])
-        alpha = jnp.abs(jnp.arctan2(cross, (heading * gvec).sum(-1)))
-        a_norm = 1.0 - 2.0 * alpha / jnp.pi
-        r_ori = jnp.where(a_norm < 0, a_norm * rw.a_neg, a_norm * rw.a_pos)
-        best = info["best_dist"]
-        r_sd = jnp.where(dist < best, (best - dist) * rw.l_pos, 0.0)
-        best = jnp.minimum(best, dist)
-        # Limitation of redirection: F in {left=+1, right=-1, straight=0} from the change of the
-        # commanded omega (the paper's "right" case is d_omega < -w_dir; its text drops the minus).
-        d_w = target[:, 1] - info["prev_w"]
-        f = jnp.where(d_w > rw.w_dir, 1, jnp.where(d_w < -rw.w_dir, -1, 0)).astype(jnp.int32)
-        change = (f * info["prev_f"] == -1).astype(jnp.float32)
-        wig = jnp.concatenate([info["wig"][:, 1:], change[:, None]], axis=-1)
-        n_changes = wig.sum(-1)
-        r_wig = jnp.where(n_changes > rw.wig_n, -rw.w_neg / rw.wig_t * n_changes, 0.0)
+        r_dist = distance_reward(info["prev_dist"], dist, rw.d_pos, rw.d_neg)
+        r_ori = orientation_reward(poses[:, 2], centers, goals, rw.a_pos, rw.a_neg)
+        r_sd, best = shortest_distance_reward(info["best_dist"], dist, rw.l_pos)
+        r_wig, f, wig = wiggle_reward(
+            info["prev_w"], target[:, 1], info["prev_f"], info["wig"], rw.w_dir, rw.wig_n, rw.w_neg
+        )
 
         # Restart finished (and parked) agents, then take the scan the next observation holds.
         restart = terminal | timeout | parked
@@ -511,13 +520,15 @@ class NavEnv(Env):
         frame, ranges = self._frame(k_noise, raw, poses2, vel2, new_goals)
 
         # Minimum laser distance, from the scan the agent observes (before its own restart).
-        l_min = ranges.min(-1)
-        thresh = cfg.robot.radius + rw.l_laser
-        r_mld = jnp.where(l_min < thresh, (thresh - l_min) * (-rw.l_neg), 0.0)
+        r_mld = min_laser_reward(ranges.min(-1), cfg.robot.radius, rw.l_laser, rw.l_neg)
         dense = r_dist + r_ori + r_sd + r_mld + r_wig
-        collision_r = jnp.where(hit_world, -rw.c_world, 0.0) + jnp.where(hit_robot, -rw.c_robot, 0.0)
+        collision_r = jnp.where(hit_world, -rw.c_world, 0.0) + jnp.where(
+            hit_robot, -rw.c_robot, 0.0
+        )
         reward = jnp.where(
-            reached, rw.goal, jnp.where(hit_world | hit_robot, collision_r, jnp.where(timeout, 0.0, dense))
+            reached,
+            rw.goal,
+            jnp.where(hit_world | hit_robot, collision_r, jnp.where(timeout, 0.0, dense)),
         )
         reward = jnp.where(parked, 0.0, reward)
         running = active & ~terminal & ~timeout
@@ -582,7 +593,11 @@ class NavEnv(Env):
             model = spec.compile()
             qpos = model.qpos0.copy()
             ix = SceneIndex.from_model(model, self.num_agents, self.lidar.num_beams)
-            qpos[ix.qpos_x], qpos[ix.qpos_y], qpos[ix.qpos_yaw] = poses[:, 0], poses[:, 1], poses[:, 2]
+            qpos[ix.qpos_x], qpos[ix.qpos_y], qpos[ix.qpos_yaw] = (
+                poses[:, 0],
+                poses[:, 1],
+                poses[:, 2],
+            )
             spec.add_key(name="start", qpos=qpos.tolist())
         return spec
 

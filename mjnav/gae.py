@@ -81,7 +81,9 @@ def compute_gae(
     values_t_plus_1 = jnp.concatenate([values[1:], bootstrap_value[None]], axis=0)
     deltas = (rewards + continuing * values_t_plus_1 - values) * truncation_mask
 
-    def step(acc: jax.Array, xs: tuple[jax.Array, jax.Array, jax.Array]) -> tuple:
+    def step(
+        acc: jax.Array, xs: tuple[jax.Array, jax.Array, jax.Array]
+    ) -> tuple[jax.Array, jax.Array]:
         delta, cont, mask = xs
         # mask=0 at a truncated step resets the accumulator: no advantage crosses the boundary.
         acc = delta + cont * mask * lambda_ * acc

@@ -93,7 +93,9 @@ def _fill_runs(reached: np.ndarray, free: np.ndarray) -> np.ndarray:
     starts = flat_free.copy()
     starts[1:] &= ~(flat_free[:-1] & (np.arange(1, ny * nx) % nx != 0))
     run_id = np.cumsum(starts) - 1
-    hit = np.bincount(run_id[flat_free], weights=reached.ravel()[flat_free], minlength=run_id[-1] + 1)
+    hit = np.bincount(
+        run_id[flat_free], weights=reached.ravel()[flat_free], minlength=run_id[-1] + 1
+    )
     out = np.zeros(ny * nx, bool)
     out[flat_free] = hit[run_id[flat_free]] > 0
     return out.reshape(ny, nx)
@@ -126,7 +128,9 @@ def reachable(grid: np.ndarray, start_cell: Sequence[int]) -> np.ndarray:
         count = new
 
 
-def astar(grid: np.ndarray, start_cell: Sequence[int], goal_cell: Sequence[int]) -> list[Cell] | None:
+def astar(
+    grid: np.ndarray, start_cell: Sequence[int], goal_cell: Sequence[int]
+) -> list[Cell] | None:
     """Shortest 8-connected path between two free cells (A*, octile heuristic, no corner cutting).
 
     Orthogonal steps cost 1 and diagonal steps sqrt(2) (in cells); a diagonal step needs both

@@ -41,7 +41,9 @@ class LidarSpec:
 
     def __post_init__(self) -> None:
         if not isinstance(self.num_beams, int) or self.num_beams < 1:
-            raise ConfigError("lidar.num_beams", f"must be a positive integer, got {self.num_beams!r}")
+            raise ConfigError(
+                "lidar.num_beams", f"must be a positive integer, got {self.num_beams!r}"
+            )
         if not 0 < self.fov_deg <= 360:
             raise ConfigError("lidar.fov_deg", f"must be in (0, 360], got {self.fov_deg!r}")
         if not 0 <= self.range_min < self.range_max:

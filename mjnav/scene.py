@@ -69,7 +69,9 @@ def build_spec(
       timestep: physics timestep in seconds.
     """
     if dynamics not in DYNAMICS:
-        raise ConfigError("dynamics", f"unknown dynamics {dynamics!r} (one of {', '.join(DYNAMICS)})")
+        raise ConfigError(
+            "dynamics", f"unknown dynamics {dynamics!r} (one of {', '.join(DYNAMICS)})"
+        )
     lidar = lidar or LidarSpec()
     spec = mujoco.MjSpec()
     spec.modelname = f"mjnav_{world.name}_{num_agents}"
@@ -207,7 +209,9 @@ class SceneIndex:
     act_y: np.ndarray
     act_yaw: np.ndarray
     mocap_goal: np.ndarray
-    sensor_adr: np.ndarray  # [A, B] sensordata address of each beam, or shape [A, 0] without sensors
+    sensor_adr: (
+        np.ndarray
+    )  # [A, B] sensordata address of each beam, or shape [A, 0] without sensors
 
     @staticmethod
     def from_model(model: mujoco.MjModel, num_agents: int, num_beams: int) -> SceneIndex:

@@ -89,7 +89,9 @@ class World:
         """All nodes an agent may start from, shape ``[n, 2]``."""
         if self.pairing == "random":
             return np.asarray(self.nodes, np.float64).reshape(-1, 2)
-        return np.concatenate([np.asarray(g.starts, np.float64).reshape(-1, 2) for g in self.groups])
+        return np.concatenate(
+            [np.asarray(g.starts, np.float64).reshape(-1, 2) for g in self.groups]
+        )
 
     def all_nodes(self) -> np.ndarray:
         """Every start or goal node, shape ``[n, 2]``."""
@@ -101,7 +103,9 @@ class World:
 
     def box_array(self) -> np.ndarray:
         """Boxes as ``[nb, 5]``: centre x, centre y, half size x, half size y, yaw (rad)."""
-        rows = [(b.center[0], b.center[1], b.size[0] / 2, b.size[1] / 2, b.angle) for b in self.boxes]
+        rows = [
+            (b.center[0], b.center[1], b.size[0] / 2, b.size[1] / 2, b.angle) for b in self.boxes
+        ]
         return np.asarray(rows, np.float64).reshape(-1, 5)
 
     def circle_array(self) -> np.ndarray:
@@ -140,7 +144,9 @@ class World:
         clear = self.clearance(nodes)
         for (x, y), c in zip(nodes, clear, strict=True):
             if not (0 < x < self.width and 0 < y < self.height):
-                raise WorldError(self.source, "nodes", f"node ({x:g}, {y:g}) lies outside the arena")
+                raise WorldError(
+                    self.source, "nodes", f"node ({x:g}, {y:g}) lies outside the arena"
+                )
             if c < robot_radius:
                 raise WorldError(
                     self.source,
@@ -194,7 +200,10 @@ class World:
                 }
                 for b in self.boxes
             ]
-            + [{"type": "circle", "center": list(c.center), "radius": c.radius} for c in self.circles],
+            + [
+                {"type": "circle", "center": list(c.center), "radius": c.radius}
+                for c in self.circles
+            ],
             "pairing": self.pairing,
         }
         if self.pairing == "random":
@@ -215,7 +224,9 @@ class World:
 # Parsing
 
 
-def _num(src: str, field: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
+def _num(
+    src: str, field: str, value: Any, *, positive: bool = False, nonneg: bool = False
+) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise WorldError(src, field, f"expected a finite number, got {value!r}")
     if positive and value <= 0:
@@ -233,7 +244,9 @@ def _point(src: str, field: str, value: Any) -> tuple[float, float]:
 
 def _points(src: str, field: str, value: Any, min_len: int = 1) -> tuple[tuple[float, float], ...]:
     if not isinstance(value, list | tuple) or len(value) < min_len:
-        raise WorldError(src, field, f"expected a list of at least {min_len} points [x, y], got {value!r}")
+        raise WorldError(
+            src, field, f"expected a list of at least {min_len} points [x, y], got {value!r}"
+        )
     return tuple(_point(src, f"{field}[{i}]", p) for i, p in enumerate(value))
 
 
@@ -270,8 +283,17 @@ def world_from_dict(d: Any, source: str = "<memory>") -> World:
     src = source
     if not isinstance(d, dict):
         raise WorldError(src, "<root>", f"expected a mapping, got {type(d).__name__}")
-    known = {"name", "description", "arena", "obstacles", "pairing", "nodes", "groups", "agents",
-             "wall_height"}
+    known = {
+        "name",
+        "description",
+        "arena",
+        "obstacles",
+        "pairing",
+        "nodes",
+        "groups",
+        "agents",
+        "wall_height",
+    }
     unknown = sorted(set(d) - known)
     if unknown:
         raise WorldError(src, unknown[0], f"unknown field (known: {', '.join(sorted(known))})")
@@ -322,7 +344,9 @@ def world_from_dict(d: Any, source: str = "<memory>") -> World:
 
     pairing = d.get("pairing", "groups" if "groups" in d else "random")
     if pairing not in PAIRINGS:
-        raise WorldError(src, "pairing", f"unknown pairing {pairing!r} (one of {', '.join(PAIRINGS)})")
+        raise WorldError(
+            src, "pairing", f"unknown pairing {pairing!r} (one of {', '.join(PAIRINGS)})"
+        )
     nodes: tuple[tuple[float, float], ...] = ()
     groups: list[Group] = []
     if pairing == "random":
@@ -334,7 +358,9 @@ def world_from_dict(d: Any, source: str = "<memory>") -> World:
         for g, gr in enumerate(raw):
             if not isinstance(gr, dict):
                 raise WorldError(src, f"groups[{g}]", f"expected a mapping, got {gr!r}")
-            starts = _points(src, f"groups[{g}].starts", _require(src, gr, "starts", f"groups[{g}]."))
+            starts = _points(
+                src, f"groups[{g}].starts", _require(src, gr, "starts", f"groups[{g}].")
+            )
             goals = _points(src, f"groups[{g}].goals", _require(src, gr, "goals", f"groups[{g}]."))
             groups.append(Group(starts, goals))
 

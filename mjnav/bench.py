@@ -1,0 +1,386 @@
+"""Throughput benchmark of the environment under random actions, optionally against a peer.
+
+Method (the same for mjnav and its peer): build the environment, ``vmap`` its reset over
+``num_worlds`` keys, then time one jitted ``lax.scan`` of ``steps`` batched steps whose actions
+are drawn inside the scan. Every step's observations and rewards are folded into a checksum that
+the scan returns and that is blocked on, so XLA cannot drop any of the work. Compilation is timed
+apart (``jit(f).lower(...).compile()``), then the first call, then ``repeats`` steady-state calls,
+each continuing from the state the previous one returned; their median is the reported time.
+
+Rates: ``agent_steps_per_s = num_worlds * num_agents * steps / time``, ``world_steps_per_s =
+num_worlds * steps / time`` and ``ms_per_step``, milliseconds per batched step (all worlds).
+
+Peers:
+  ``"jaxnav"``: JaxMARL's JaxNav (``jaxmarl==0.2.0``, the ``peer`` extra), at the same agent count,
+  beam count and field of view, the same number of worlds and the same scan method. Its ``step`` is
+  JaxMARL's public one, which includes its auto-reset, as in training. JaxNav keeps its own world
+  (a random 11 x 11 m occupancy grid), its 0.5 m square robots, and its sample-based lidar (a
+  beam is point-tested every ``lidar_range_resolution`` = 0.05 m up to its ``lidar_max_range``,
+  6 m by default, so its cost grows with range; ``peer_lidar_range`` sets another range).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.metadata
+import io
+import json
+import platform
+import statistics
+import time
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjnav.errors import ConfigError, MjnavError
+
+PEERS = ("jaxnav",)
+
+# JaxNav's sample spacing along a beam (m), its default.
+_JAXNAV_RANGE_RESOLUTION = 0.05
+
+StepFn = Callable[[Any, jax.Array], tuple[Any, jax.Array]]
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return importlib.metadata.version(dist)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def _tree_checksum(*trees: Any) -> jax.Array:
+    """Sum of every floating/integer leaf of ``trees`` as one float32 scalar."""
+    total = jnp.zeros((), jnp.float32)
+    for leaf in jax.tree.leaves(trees):
+        total = total + jnp.sum(jnp.asarray(leaf, jnp.float32))
+    return total
+
+
+def _measure(
+    reset: Callable[[jax.Array], Any],
+    step: StepFn,
+    *,
+    num_worlds: int,
+    num_agents: int,
+    steps: int,
+    repeats: int,
+    seed: int,
+) -> dict[str, Any]:
+    """Time a random-action rollout of a batched environment.
+
+    Args:
+      reset: ``keys [W] -> batched state`` (already vmapped).
+      step: ``(batched state, key) -> (batched state, checksum scalar)``; draws its own actions
+        from ``key`` and folds the step's outputs into the checksum.
+      num_worlds, num_agents, steps: the batch shape, for the rates.
+      repeats: steady-state runs; the median is reported.
+      seed: PRNG seed.
+
+    Returns:
+      Timings (seconds) and rates; ``checksum`` is the last run's (finite unless the env blew up).
+    """
+    key_reset, key_roll = jax.random.split(jax.random.PRNGKey(seed))
+    reset_keys = jax.random.split(key_reset, num_worlds)
+
+    t0 = time.perf_counter()
+    state = jax.block_until_ready(jax.jit(reset)(reset_keys))
+    reset_s = time.perf_counter() - t0
+
+    def rollout(state: Any, key: jax.Array) -> tuple[Any, jax.Array]:
+        def body(carry: tuple[Any, jax.Array], k: jax.Array) -> tuple[tuple[Any, jax.Array], None]:
+            s, acc = carry
+            s, c = step(s, k)
+            return (s, acc + c), None
+
+        keys = jax.random.split(key, steps)
+        (state, acc), _ = jax.lax.scan(body, (state, jnp.zeros((), jnp.float32)), keys)
+        return state, acc
+
+    t0 = time.perf_counter()
+    compiled = jax.jit(rollout).lower(state, key_roll).compile()
+    compile_s = time.perf_counter() - t0
+
+    run_keys = jax.random.split(key_roll, repeats + 1)
+    t0 = time.perf_counter()
+    state, acc = jax.block_until_ready(compiled(state, run_keys[0]))
+    first_call_s = time.perf_counter() - t0
+
+    times: list[float] = []
+    for k in run_keys[1:]:
+        t0 = time.perf_counter()
+        state, acc = jax.block_until_ready(compiled(state, k))
+        times.append(time.perf_counter() - t0)
+    t = statistics.median(times)
+    checksum = float(acc)
+    return {
+        "reset_s": reset_s,
+        "compile_s": compile_s,
+        "first_call_s": first_call_s,
+        "times_s": times,
+        "time_s": t,
+        "ms_per_step": 1e3 * t / steps,
+        "world_steps_per_s": num_worlds * steps / t,
+        "agent_steps_per_s": num_worlds * num_agents * steps / t,
+        "checksum": checksum,
+        "checksum_finite": bool(np.isfinite(checksum)),
+    }
+
+
+def _mjnav_fns(env: Any) -> tuple[Callable[[jax.Array], Any], StepFn]:
+    """Batched reset and random-action step of a :class:`mjnav.env.NavEnv`."""
+    A = env.num_agents
+    discrete = env.config.action_space == "discrete"
+    batched_step = jax.vmap(env.step)
+
+    def step(state: Any, key: jax.Array) -> tuple[Any, jax.Array]:
+        W = state.reward.shape[0]
+        if discrete:
+            action = jax.random.randint(key, (W, A), 0, env.action_size)
+        else:
+            action = jax.random.uniform(key, (W, A, 2), minval=-1.0, maxval=1.0)
+        state = batched_step(state, action)
+        return state, _tree_checksum(state.obs, state.reward, state.done)
+
+    return jax.vmap(env.reset), step
+
+
+def _physics_only_env(env: Any) -> Any:
+    """The same environment with the lidar cast replaced by a constant "no return" scan.
+
+    Everything else (MJX physics substeps, 2D collisions, rewards, restarts, observation
+    assembly) is kept, so ``mjnav - physics_only`` is the cost of the lidar.
+    """
+    from mjnav.env import NavEnv
+
+    B = env.lidar.num_beams
+
+    class _NoLidarEnv(NavEnv):
+        def scan(self, data: Any, poses: jax.Array) -> jax.Array:
+            return jnp.full((poses.shape[0], B), -1.0, jnp.float32)
+
+    overrides = {"lidar.backend": "caster"}
+    return _NoLidarEnv(env.world, env.num_agents, config=env.config, config_overrides=overrides)
+
+
+def _import_jaxnav() -> tuple[Any, str | None]:
+    """JaxNav's class and JaxMARL's version, or a clear error naming the extra to install."""
+    try:
+        # JaxMARL prints about optional submodules on import; keep the benchmark's output clean.
+        with contextlib.redirect_stdout(io.StringIO()):
+            from jaxmarl.environments.jaxnav import JaxNav
+    except ImportError as e:
+        raise MjnavError(
+            f"peer 'jaxnav' needs JaxMARL, which is not importable ({e}); "
+            "install it with: pip install 'mjnav[peer]'"
+        ) from None
+    return JaxNav, _version("jaxmarl")
+
+
+def _jaxnav_env(env: Any, lidar_range: float | None) -> tuple[Any, dict[str, Any]]:
+    """A JaxNav matched to ``env`` in agents, beams, field of view and robot limits."""
+    JaxNav, _ = _import_jaxnav()
+    cfg = env.config
+    kwargs: dict[str, Any] = dict(
+        num_agents=env.num_agents,
+        act_type="Continuous",
+        lidar_num_beams=int(cfg.lidar.num_beams),
+        # Beams span +-pi * factor: 270 degrees is 0.75 (clamped to JaxNav's full circle).
+        lidar_angle_factor=min(float(cfg.lidar.fov_deg) / 360.0, 1.0),
+        lidar_range_resolution=_JAXNAV_RANGE_RESOLUTION,
+        max_v=float(cfg.robot.v_max),
+        max_w=float(cfg.robot.w_max),
+        max_v_acc=float(cfg.robot.accel_lin),
+        max_w_acc=float(cfg.robot.accel_ang),
+        dt=float(cfg.ctrl_dt),
+        max_steps=int(cfg.max_steps),
+    )
+    if lidar_range is not None:
+        kwargs["lidar_max_range"] = float(lidar_range)
+    with contextlib.redirect_stdout(io.StringIO()):
+        peer = JaxNav(**kwargs)
+    resolved = dict(
+        kwargs,
+        lidar_max_range=float(peer.lidar_max_range),
+        lidar_samples_per_beam=int(peer.lidar_ranges.shape[0]),
+        rad=float(peer.rad),
+        map_id="Grid-Rand-Poly",
+        map_size=list(peer.map_obj.map_size),
+        obs_size=int(peer.lidar_num_beams + 5),
+    )
+    return peer, resolved
+
+
+def _jaxnav_fns(peer: Any) -> tuple[Callable[[jax.Array], Any], StepFn]:
+    """Batched reset and random-action step of a JaxNav (v in [0, v_max], omega in +-w_max)."""
+    agents = list(peer.agents)
+    A = len(agents)
+    lo = jnp.array([peer.min_v, -peer.max_w], jnp.float32)
+    hi = jnp.array([peer.max_v, peer.max_w], jnp.float32)
+    batched_step = jax.vmap(peer.step)
+    batched_reset = jax.vmap(peer.reset)
+
+    def reset(keys: jax.Array) -> Any:
+        _, state = batched_reset(keys)
+        return state
+
+    def step(state: Any, key: jax.Array) -> tuple[Any, jax.Array]:
+        W = state.pos.shape[0]
+        k_act, k_step = jax.random.split(key)
+        act = jax.random.uniform(k_act, (W, A, 2), minval=lo, maxval=hi)
+        actions = {a: act[:, i] for i, a in enumerate(agents)}
+        obs, state, rew, dones, _ = batched_step(jax.random.split(k_step, W), state, actions)
+        return state, _tree_checksum(obs, rew, dones)
+
+    return reset, step
+
+
+def run_bench(
+    world: str,
+    num_agents: int | None,
+    num_worlds: int,
+    steps: int,
+    *,
+    num_beams: int = 1081,
+    lidar_backend: str = "caster",
+    peer: str | None = None,
+    repeats: int = 3,
+    seed: int = 0,
+    physics_only: bool = False,
+    peer_lidar_range: float | None = None,
+    config_overrides: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Measure the environment's throughput with random actions.
+
+    Args:
+      world: a registered world name, a world file, or a procgen name.
+      num_agents: robots per world (``None``: the world's default).
+      num_worlds: world instances stepped together (the vmap batch).
+      steps: batched steps per timed scan.
+      num_beams: lidar beams per robot.
+      lidar_backend: ``"caster"`` or ``"mjx"``.
+      peer: ``None`` or ``"jaxnav"`` (JaxMARL's JaxNav, measured the same way in the same call).
+      repeats: steady-state runs; the median is reported.
+      seed: PRNG seed of resets and actions.
+      physics_only: also measure the same loop with the lidar cast replaced by a constant.
+      peer_lidar_range: JaxNav's ``lidar_max_range`` (m); ``None`` keeps its default (6 m).
+      config_overrides: further dotted-key environment overrides.
+
+    Returns:
+      A JSON-serialisable dict: the setup, the versions and device, the timings and rates of
+      mjnav at the top level, and ``physics_only`` / ``peer`` sub-dicts of the same timing keys
+      (the peer's also has ``ratio`` = mjnav's agent-steps/s over the peer's).
+
+    Raises:
+      ConfigError: invalid sizes or an unknown peer.
+      MjnavError: the peer's package is not installed.
+    """
+    from mjnav.env import make_env
+
+    for name, value in (("num_worlds", num_worlds), ("steps", steps), ("repeats", repeats)):
+        if int(value) < 1:
+            raise ConfigError(name, f"must be positive, got {value}")
+    if peer is not None and peer not in PEERS:
+        raise ConfigError("peer", f"unknown {peer!r} (one of {PEERS})")
+    if peer is not None:
+        _import_jaxnav()  # fail before the long mjnav measurement
+
+    overrides = dict(config_overrides or {})
+    overrides.update({"lidar.num_beams": int(num_beams), "lidar.backend": lidar_backend})
+    env = make_env(world, num_agents, config_overrides=overrides)
+    A = env.num_agents
+    sizes = dict(num_worlds=int(num_worlds), num_agents=A, steps=int(steps))
+
+    dev = jax.devices()[0]
+    result: dict[str, Any] = {
+        "world": str(world),
+        "world_name": env.world.name,
+        **sizes,
+        "num_beams": int(num_beams),
+        "lidar_backend": lidar_backend,
+        "repeats": int(repeats),
+        "seed": int(seed),
+        "observation_size": int(env.observation_size),
+        "action_size": int(env.action_size),
+        "device_kind": dev.device_kind,
+        "platform": dev.platform,
+        "device_count": jax.device_count(),
+        "jax_version": jax.__version__,
+        "jaxlib_version": _version("jaxlib"),
+        "mujoco_version": _version("mujoco"),
+        "mujoco_mjx_version": _version("mujoco-mjx"),
+        "python_version": platform.python_version(),
+        "config": env.config.to_dict(),
+    }
+    reset, step = _mjnav_fns(env)
+    result.update(_measure(reset, step, repeats=int(repeats), seed=int(seed), **sizes))
+
+    if physics_only:
+        reset, step = _mjnav_fns(_physics_only_env(env))
+        timing = _measure(reset, step, repeats=int(repeats), seed=int(seed), **sizes)
+        result["physics_only"] = timing
+
+    if peer == "jaxnav":
+        _, jaxmarl_version = _import_jaxnav()
+        with warnings.catch_warnings():
+            # JaxNav's own harmless warnings: its default goal distance exceeds its map, and a
+            # bool scatter of int values in its lidar.
+            warnings.filterwarnings("ignore", message="max_dist_to_goal")
+            warnings.filterwarnings("ignore", message="scatter inputs have incompatible types")
+            peer_env, peer_cfg = _jaxnav_env(env, peer_lidar_range)
+            reset, step = _jaxnav_fns(peer_env)
+            timing = _measure(reset, step, repeats=int(repeats), seed=int(seed), **sizes)
+        result["peer"] = {
+            "name": "jaxnav",
+            "package": "jaxmarl",
+            "version": jaxmarl_version,
+            "config": peer_cfg,
+            **timing,
+            "ratio": result["agent_steps_per_s"] / timing["agent_steps_per_s"],
+        }
+    return result
+
+
+def _timing_lines(label: str, r: dict[str, Any]) -> list[str]:
+    return [
+        f"{label}: {r['agent_steps_per_s']:,.0f} agent-steps/s, "
+        f"{r['world_steps_per_s']:,.0f} world-steps/s, {r['ms_per_step']:.3f} ms/batched step",
+        f"  compile {r['compile_s']:.2f} s, first call {r['first_call_s']:.3f} s, "
+        f"reset {r['reset_s']:.2f} s, median of {len(r['times_s'])}: {r['time_s']:.4f} s",
+    ]
+
+
+def format_report(result: dict[str, Any]) -> str:
+    """Human-readable lines for a :func:`run_bench` result, ending with it as one JSON line."""
+    r = result
+    lines = [
+        f"device: {r['device_kind']} ({r['platform']}, {r['device_count']} device(s)); "
+        f"jax {r['jax_version']}, mujoco {r['mujoco_version']}, python {r['python_version']}",
+        f"world {r['world_name']!r}: {r['num_worlds']} worlds x {r['num_agents']} agents, "
+        f"{r['num_beams']} beams ({r['lidar_backend']}), "
+        f"{r['steps']} steps x {r['repeats']} repeats",
+    ]
+    lines += _timing_lines("mjnav", r)
+    if "physics_only" in r:
+        p = r["physics_only"]
+        lines += _timing_lines("mjnav without lidar", p)
+        lines.append(f"  lidar share of step time: {1.0 - p['time_s'] / r['time_s']:.0%}")
+    if "peer" in r:
+        p = r["peer"]
+        c = p["config"]
+        lines.append(
+            f"peer {p['name']} ({p['package']} {p['version']}): {c['lidar_num_beams']} beams, "
+            f"range {c['lidar_max_range']} m in {c['lidar_samples_per_beam']} samples, "
+            f"map {c['map_id']} {c['map_size']}"
+        )
+        lines += _timing_lines(p["name"], p)
+        lines.append(f"mjnav / {p['name']} agent-steps/s: {p['ratio']:.2f}x")
+    lines.append(json.dumps(result))
+    return "\n".join(lines)
+
+
+__all__ = ["PEERS", "format_report", "run_bench"]

@@ -1,0 +1,172 @@
+"""The ``mjnav`` command line. Every user error prints one line naming the problem and exits 2."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+from mjnav.errors import MjnavError
+
+
+def _quiet_imports() -> None:
+    # MJX logs an optional-backend import failure (warp) at import time; it is noise for CLI users.
+    logging.getLogger().setLevel(logging.ERROR)
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
+
+
+def cmd_worlds(args: argparse.Namespace) -> None:
+    """List the shipped worlds."""
+    from mjnav.world import get_world, list_worlds
+
+    print(
+        f"{'world':<14} {'agents':<16} {'size (m)':<12} {'boxes':>5} {'circles':>7} {'nodes':>5}  pairing"
+    )
+    for name in list_worlds():
+        w = get_world(name)
+        counts = ",".join(str(c) for c in w.agent_counts)
+        print(
+            f"{name:<14} {counts:<16} {w.width:g} x {w.height:<6g} {len(w.boxes):>5} "
+            f"{len(w.circles):>7} {len(w.all_nodes()):>5}  {w.pairing}"
+        )
+
+
+def cmd_export(args: argparse.Namespace) -> None:
+    """Write a standalone MJCF of a world with N robots and their rangefinders."""
+    import jax
+    import numpy as np
+
+    from mjnav.env import make_env
+
+    env = make_env(args.world, args.agents, lidar__num_beams=args.beams)
+    state = jax.jit(env.reset)(jax.random.PRNGKey(args.seed))
+    poses = np.asarray(env.poses(state.pipeline_state))
+    spec = env.export_spec(poses)
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(spec.to_xml())
+    print(
+        f"wrote {out} ({env.num_agents} robots x {env.lidar.num_beams} rangefinders, keyframe 'start')"
+    )
+
+
+def cmd_demo(args: argparse.Namespace) -> None:
+    """Run a short batched rollout with the scripted policy and print the outcome table."""
+    import jax
+
+    from mjnav.env import make_env
+    from mjnav.policies import gap_follower
+    from mjnav.rollout import outcome_table, rollout
+
+    env = make_env(args.world, args.agents)
+    print(
+        f"world {args.world}: {env.num_agents} agents x {args.worlds} worlds, {args.steps} steps "
+        f"({args.steps * env.config.ctrl_dt:g} s simulated), scripted gap-follower policy, "
+        f"{env.lidar.num_beams} lidar beams, backend {jax.default_backend()}"
+    )
+    t0 = time.time()
+    out = rollout(env, gap_follower(env), jax.random.PRNGKey(args.seed), args.worlds, args.steps)
+    dt = time.time() - t0
+    print(outcome_table([(args.world, env.num_agents, out)]))
+    steps = args.worlds * args.steps * env.num_agents
+    print(
+        f"{out.episodes} agent-episodes finished; {steps} agent-steps in {dt:.1f} s (compile included)"
+    )
+
+
+def cmd_bench(args: argparse.Namespace) -> None:
+    """Measure environment throughput with random actions."""
+    from mjnav.bench import format_report, run_bench
+
+    result = run_bench(
+        args.world,
+        args.agents,
+        args.worlds,
+        args.steps,
+        num_beams=args.beams,
+        lidar_backend=args.lidar_backend,
+        peer=args.peer,
+        repeats=args.repeats,
+    )
+    print(format_report(result))
+
+
+def _positive(value: str) -> int:
+    try:
+        n = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}")
+    return n
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every ``mjnav`` command."""
+    p = argparse.ArgumentParser(
+        prog="mjnav", description="Multi-robot lidar navigation on MuJoCo/MJX with deep RL."
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    s = sub.add_parser("worlds", help="list the shipped worlds", description=cmd_worlds.__doc__)
+    s.set_defaults(func=cmd_worlds)
+
+    s = sub.add_parser(
+        "export", help="write a standalone MJCF of a world", description=cmd_export.__doc__
+    )
+    s.add_argument("world", help="world name or world file")
+    s.add_argument("--agents", type=_positive, default=None, help="robots (default: the world's)")
+    s.add_argument("--beams", type=_positive, default=1081, help="lidar beams per robot")
+    s.add_argument(
+        "--seed", type=int, default=0, help="seed of the start layout (keyframe 'start')"
+    )
+    s.add_argument("-o", "--output", required=True, help="output .xml path")
+    s.set_defaults(func=cmd_export)
+
+    s = sub.add_parser(
+        "demo", help="scripted-policy rollout and outcome table", description=cmd_demo.__doc__
+    )
+    s.add_argument("--world", default="swap", help="world name or file (default: swap)")
+    s.add_argument("--agents", type=_positive, default=None)
+    s.add_argument("--worlds", type=_positive, default=8, help="parallel world instances")
+    s.add_argument("--steps", type=_positive, default=400, help="control steps (0.25 s each)")
+    s.add_argument("--seed", type=int, default=0)
+    s.set_defaults(func=cmd_demo)
+
+    s = sub.add_parser(
+        "bench", help="environment throughput benchmark", description=cmd_bench.__doc__
+    )
+    s.add_argument("--world", default="swap")
+    s.add_argument("--agents", type=_positive, default=None)
+    s.add_argument("--worlds", type=_positive, default=4096, help="parallel world instances")
+    s.add_argument("--steps", type=_positive, default=100, help="steps per timed run")
+    s.add_argument("--beams", type=_positive, default=1081)
+    s.add_argument("--lidar-backend", choices=("caster", "mjx"), default="caster")
+    s.add_argument(
+        "--peer", choices=("jaxnav",), default=None, help="also measure a peer simulator"
+    )
+    s.add_argument("--repeats", type=_positive, default=3)
+    s.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``mjnav`` console script."""
+    args = build_parser().parse_args(argv)
+    _quiet_imports()
+    try:
+        args.func(args)
+    except MjnavError as e:
+        print(f"mjnav {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"mjnav {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,297 @@
+"""Import of ROS ``map_server`` occupancy maps (a YAML file plus a PGM/PNG image) as worlds.
+
+The map is thresholded as ``map_server`` does, every non-free cell becomes part of an obstacle, and
+the occupied cells are merged into a small set of axis-aligned rectangles (boxes) so the ray caster
+and the physics handle the map like any hand-written world.
+
+Frames: the world's arena is the image extent, ``[0, columns * resolution] x [0, rows *
+resolution]``, with ``x`` along image columns and ``y`` up (image rows are flipped, row 0 of the
+image being the top). ROS puts the image's lower-left corner at the map-frame pose ``origin = [x0,
+y0, yaw]``, so a world point ``p`` is the map-frame point ``R(yaw) p + (x0, y0)``; the description of
+the world records that transform.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from PIL import Image, UnidentifiedImageError
+
+from mjnav.errors import WorldError
+from mjnav.grid import inflate_grid, sample_nodes
+from mjnav.world import Box, World, boundary_boxes
+
+MODES = ("trinary", "scale", "raw")
+
+
+def occupied_rectangles(occupied: np.ndarray) -> list[tuple[int, int, int, int]]:
+    """Cover the True cells of a boolean grid exactly with disjoint axis-aligned rectangles.
+
+    Greedy merge in two passes: each row is cut into maximal runs of occupied cells, then a run
+    that repeats with exactly the same column span in the next row extends the rectangle started
+    above it (vertical stacking); a run that does not continue closes its rectangle. Every occupied
+    cell lies in exactly one rectangle. The result is not the minimum cover (that is NP-hard in
+    general) but walls, furniture and the unknown outside of a building map compress to few
+    rectangles, in O(cells) time.
+
+    Args:
+      occupied: ``bool[rows, cols]``.
+
+    Returns:
+      Rectangles ``(row0, col0, row1, col1)`` covering rows ``row0 .. row1 - 1`` and columns
+      ``col0 .. col1 - 1``, sorted.
+    """
+    occ = np.asarray(occupied, bool)
+    rows, cols = occ.shape
+    rects: list[tuple[int, int, int, int]] = []
+    open_rects: dict[tuple[int, int], int] = {}  # (col0, col1) of a run -> row its rectangle began
+    padded = np.zeros(cols + 2, np.int8)
+    for r in range(rows + 1):
+        if r < rows:
+            padded[1:-1] = occ[r]
+            edges = np.flatnonzero(np.diff(padded))
+            runs = set(zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True))
+        else:
+            runs = set()
+        for key in [k for k in open_rects if k not in runs]:
+            rects.append((open_rects.pop(key), key[0], r, key[1]))
+        for key in runs:
+            open_rects.setdefault(key, r)
+    return sorted(rects)
+
+
+def _field(src: str, meta: dict, key: str) -> Any:
+    if key not in meta:
+        raise WorldError(src, key, "required field is missing")
+    return meta[key]
+
+
+def _number(src: str, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise WorldError(src, key, f"expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _parse_meta(path: Path) -> dict[str, Any]:
+    """Read and check the map YAML; returns the normalised fields."""
+    src = str(path)
+    if not path.is_file():
+        raise WorldError(src, "<file>", "no such file")
+    try:
+        meta = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise WorldError(src, "<syntax>", f"not valid YAML: {e}") from None
+    if not isinstance(meta, dict):
+        raise WorldError(src, "<root>", f"expected a mapping, got {type(meta).__name__}")
+    image = _field(src, meta, "image")
+    if not isinstance(image, str) or not image:
+        raise WorldError(src, "image", f"expected an image file name, got {image!r}")
+    resolution = _number(src, "resolution", _field(src, meta, "resolution"))
+    if resolution <= 0:
+        raise WorldError(src, "resolution", f"must be positive, got {resolution:g}")
+    origin = _field(src, meta, "origin")
+    if not isinstance(origin, list | tuple) or len(origin) != 3:
+        raise WorldError(src, "origin", f"expected [x, y, yaw], got {origin!r}")
+    origin = [_number(src, f"origin[{i}]", v) for i, v in enumerate(origin)]
+    negate = meta.get("negate", 0)
+    if negate not in (0, 1, True, False):
+        raise WorldError(src, "negate", f"expected 0 or 1, got {negate!r}")
+    occ_th = _number(src, "occupied_thresh", meta.get("occupied_thresh", 0.65))
+    free_th = _number(src, "free_thresh", meta.get("free_thresh", 0.196))
+    if not 0.0 <= occ_th <= 1.0:
+        raise WorldError(src, "occupied_thresh", f"must lie in [0, 1], got {occ_th:g}")
+    if not 0.0 <= free_th <= occ_th:
+        raise WorldError(
+            src, "free_thresh", f"must lie in [0, occupied_thresh={occ_th:g}], got {free_th:g}"
+        )
+    mode = meta.get("mode", "trinary")
+    if mode not in MODES:
+        raise WorldError(src, "mode", f"unknown mode {mode!r} (one of {', '.join(MODES)})")
+    image_path = Path(image) if Path(image).is_absolute() else path.parent / image
+    return {
+        "image": image_path,
+        "resolution": resolution,
+        "origin": origin,
+        "negate": bool(negate),
+        "occupied_thresh": occ_th,
+        "free_thresh": free_th,
+        "mode": mode,
+    }
+
+
+def _read_image(src: str, image_path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Pixel values in [0, 255] (channel mean, as ``map_server``) and alpha (None if opaque)."""
+    if not image_path.is_file():
+        raise WorldError(src, "image", f"image file {image_path} not found")
+    try:
+        with Image.open(image_path) as img:
+            img.load()
+            if img.mode == "P":
+                img = img.convert("RGBA")
+            if img.mode.startswith("I;16"):
+                # 16-bit PGM: rescale to the 8-bit range the thresholds are defined on.
+                values = np.asarray(img, np.float64) / 257.0
+                return values, None
+            if img.mode in ("1", "I", "F"):
+                img = img.convert("L")
+            arr = np.asarray(img, np.float64)
+    except (UnidentifiedImageError, OSError, ValueError) as e:
+        raise WorldError(src, "image", f"cannot read image {image_path}: {e}") from None
+    if arr.ndim == 2:
+        return arr, None
+    bands = img.getbands()
+    alpha = arr[..., bands.index("A")] if "A" in bands else None
+    color = [i for i, b in enumerate(bands) if b != "A"]
+    return arr[..., color].mean(axis=-1), alpha
+
+
+def read_ros_occupancy(yaml_path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
+    """The free-space mask of a ROS map and its parsed metadata.
+
+    Thresholding follows ``map_server``: with ``p = (255 - v) / 255`` (``v / 255`` when ``negate``),
+    a cell is occupied if ``p > occupied_thresh``, free if ``p < free_thresh`` and unknown otherwise
+    (also unknown in ``scale`` mode: a pixel that is not fully opaque). In ``raw`` mode the pixel
+    value is the occupancy in percent (0..100, anything else unknown) and ``p = v / 100``. Unknown
+    cells are treated as obstacles, as are occupied ones.
+
+    Returns:
+      ``(free, meta)``: ``free`` is ``bool[rows, cols]`` in world orientation (row 0 = bottom of the
+      map, i.e. the image flipped vertically).
+    """
+    path = Path(yaml_path)
+    meta = _parse_meta(path)
+    values, alpha = _read_image(str(path), meta["image"])
+    if meta["mode"] == "raw":
+        v = np.round(values)
+        known = (v >= 0) & (v <= 100)
+        free = known & (v / 100.0 < meta["free_thresh"])
+    else:
+        p = values / 255.0 if meta["negate"] else (255.0 - values) / 255.0
+        free = p < meta["free_thresh"]
+        if meta["mode"] == "scale" and alpha is not None:
+            free &= alpha >= 255
+    return free[::-1].copy(), meta
+
+
+def load_ros_map(
+    yaml_path: str | Path,
+    *,
+    name: str | None = None,
+    nodes: list[tuple[float, float]] | None = None,
+    agents: int | list[int] | None = None,
+    num_nodes: int = 16,
+    seed: int = 0,
+    robot_radius: float = 0.176,
+) -> World:
+    """Import a ROS ``map_server`` map as a world with random pairing.
+
+    Args:
+      yaml_path: the map YAML (``image``, ``resolution``, ``origin`` required; ``negate``,
+        ``occupied_thresh``, ``free_thresh``, ``mode`` default to 0, 0.65, 0.196, trinary).
+      name: world name; default the YAML file's stem.
+      nodes: start/goal nodes in the ROS map frame (as read off RViz); sampled when None.
+      agents: agent count(s) the world is meant for; default ``min(8, nodes - 1)``.
+      num_nodes: number of nodes to sample when ``nodes`` is None.
+      seed: seed of the node sampling (same seed, same nodes).
+      robot_radius: the nodes must be usable by robots of this radius; sampled nodes keep a
+        clearance of ``robot_radius + 0.2`` m and are mutually reachable.
+
+    Raises:
+      WorldError: missing/unreadable YAML or image, missing or bad field, nodes that do not fit.
+    """
+    path = Path(yaml_path)
+    src = str(path)
+    free, meta = read_ros_occupancy(path)
+    res = meta["resolution"]
+    rows, cols = free.shape
+    width, height = cols * res, rows * res
+    boxes = [
+        Box(
+            center=((c0 + c1) * res / 2, (r0 + r1) * res / 2),
+            size=((c1 - c0) * res, (r1 - r0) * res),
+        )
+        for r0, c0, r1, c1 in occupied_rectangles(~free)
+    ]
+    x0, y0, yaw = meta["origin"]
+    desc = (
+        f"Imported from ROS map {path.name} (image {meta['image'].name}, {cols} x {rows} px at "
+        f"{res:g} m, mode {meta['mode']}). Map frame of a world point p: R(yaw) p + (x0, y0) with "
+        f"x0={x0:g}, y0={y0:g}, yaw={yaw:g} rad."
+    )
+    world = World(
+        name=name or path.stem,
+        width=width,
+        height=height,
+        boxes=tuple(boundary_boxes(width, height, max(res, 0.1)) + boxes),
+        circles=(),
+        pairing="random",
+        nodes=(),
+        groups=(),
+        agent_counts=(1,),
+        description=desc,
+        source=src,
+    )
+    if nodes is not None:
+        c, s = math.cos(yaw), math.sin(yaw)
+        pts = []
+        for i, p in enumerate(nodes):
+            if not isinstance(p, list | tuple) or len(p) != 2:
+                raise WorldError(src, f"nodes[{i}]", f"expected a point [x, y], got {p!r}")
+            dx, dy = float(p[0]) - x0, float(p[1]) - y0
+            # Inverse of p_map = R(yaw) p + origin.
+            pts.append((c * dx + s * dy, -s * dx + c * dy))
+        if len(pts) < 2:
+            raise WorldError(src, "nodes", f"need at least 2 nodes, got {len(pts)}")
+    else:
+        if num_nodes < 2:
+            raise WorldError(src, "num_nodes", f"need at least 2 nodes, got {num_nodes}")
+        margin = 0.05
+        # Inflating the map's own cells (not world.clearance over every rectangle) keeps this fast
+        # on large maps; radius + margin + half a cell makes free cell paths collision-free.
+        blocked = inflate_grid(~free, (robot_radius + margin) / res + 0.5)
+        rng = np.random.default_rng(seed)
+        pts = sample_nodes(
+            world,
+            num_nodes,
+            rng=rng,
+            min_clearance=robot_radius + 0.2,
+            min_spacing=max(0.8, 2 * robot_radius + 0.3),
+            free_grid=blocked,
+            resolution=res,
+            candidates=max(3000, 40 * num_nodes),
+        )
+        if len(pts) < num_nodes:
+            raise WorldError(
+                src,
+                "nodes",
+                f"only {len(pts)} of {num_nodes} nodes with {robot_radius + 0.2:g} m clearance fit "
+                "the largest connected free area",
+            )
+        pts = [(round(x, 3), round(y, 3)) for x, y in pts]
+    if agents is None:
+        counts: tuple[int, ...] = (max(1, min(8, len(pts) - 1)),)
+    else:
+        counts = tuple(agents) if isinstance(agents, list | tuple) else (agents,)
+        for i, a in enumerate(counts):
+            if isinstance(a, bool) or not isinstance(a, int) or a < 1:
+                raise WorldError(src, f"agents[{i}]", f"expected a positive integer, got {a!r}")
+    world = World(
+        name=world.name,
+        width=width,
+        height=height,
+        boxes=world.boxes,
+        circles=(),
+        pairing="random",
+        nodes=tuple(pts),
+        groups=(),
+        agent_counts=counts,
+        description=desc,
+        source=src,
+    )
+    for k in counts:
+        world.validate_for(k, robot_radius)
+    return world

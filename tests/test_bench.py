@@ -1,0 +1,132 @@
+"""Tests of mjnav.bench: result keys, finite positive rates, the report, the peer and its errors."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from mjnav.bench import format_report, run_bench
+from mjnav.errors import ConfigError, MjnavError
+from mjnav.world import world_from_dict
+
+SIZES = dict(num_worlds=2, steps=3)
+TIMING_KEYS = {
+    "reset_s",
+    "compile_s",
+    "first_call_s",
+    "times_s",
+    "time_s",
+    "ms_per_step",
+    "world_steps_per_s",
+    "agent_steps_per_s",
+    "checksum",
+    "checksum_finite",
+}
+SETUP_KEYS = {
+    "world",
+    "world_name",
+    "num_worlds",
+    "num_agents",
+    "steps",
+    "num_beams",
+    "lidar_backend",
+    "repeats",
+    "seed",
+    "device_kind",
+    "platform",
+    "jax_version",
+    "jaxlib_version",
+    "mujoco_version",
+    "config",
+}
+
+
+@pytest.fixture(scope="module")
+def world_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 4 x 3 m room with one box and four nodes, saved as YAML."""
+    world = world_from_dict(
+        {
+            "name": "benchbox",
+            "arena": {"width": 4.0, "height": 3.0},
+            "obstacles": [{"type": "box", "center": [2.0, 1.5], "size": [0.4, 0.4]}],
+            "nodes": [[0.7, 0.7], [3.3, 0.7], [3.3, 2.3], [0.7, 2.3]],
+            "agents": [2],
+        }
+    )
+    path = tmp_path_factory.mktemp("worlds") / "benchbox.yaml"
+    world.save(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def result(world_file: Path) -> dict[str, Any]:
+    return run_bench(str(world_file), None, num_beams=16, repeats=1, **SIZES)
+
+
+def _check_timing(r: dict[str, Any], repeats: int = 1) -> None:
+    assert TIMING_KEYS <= r.keys()
+    assert len(r["times_s"]) == repeats
+    for key in ("compile_s", "first_call_s", "time_s", "ms_per_step"):
+        assert r[key] > 0 and math.isfinite(r[key]), key
+    for key in ("world_steps_per_s", "agent_steps_per_s"):
+        assert r[key] > 0 and math.isfinite(r[key]), key
+    assert r["checksum_finite"]
+
+
+def test_result_keys_and_rates(result: dict[str, Any]) -> None:
+    assert SETUP_KEYS <= result.keys()
+    assert result["num_agents"] == 2 and result["num_worlds"] == 2 and result["steps"] == 3
+    assert result["world_name"] == "benchbox"
+    assert result["config"]["lidar"]["num_beams"] == 16
+    assert result["device_kind"]
+    _check_timing(result)
+    # The rates are consistent with each other.
+    assert result["agent_steps_per_s"] == pytest.approx(2 * result["world_steps_per_s"])
+    assert result["world_steps_per_s"] == pytest.approx(2 * 3 / result["time_s"])
+    assert result["ms_per_step"] == pytest.approx(1e3 * result["time_s"] / 3)
+    assert "peer" not in result and "physics_only" not in result
+
+
+def test_format_report_ends_with_json(result: dict[str, Any]) -> None:
+    text = format_report(result)
+    lines = text.splitlines()
+    assert len(lines) > 2
+    assert "agent-steps/s" in text
+    assert json.loads(lines[-1]) == json.loads(json.dumps(result))
+
+
+def test_bad_arguments(world_file: Path) -> None:
+    with pytest.raises(ConfigError, match="peer"):
+        run_bench(str(world_file), None, 1, 1, num_beams=16, peer="nope")
+    with pytest.raises(ConfigError, match="steps"):
+        run_bench(str(world_file), None, 1, 0, num_beams=16)
+
+
+def test_missing_peer_package_is_a_clear_error(
+    world_file: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A None entry in sys.modules makes the import fail, as if JaxMARL were not installed.
+    for name in ("jaxmarl", "jaxmarl.environments", "jaxmarl.environments.jaxnav"):
+        monkeypatch.setitem(sys.modules, name, None)
+    with pytest.raises(MjnavError, match=r"pip install 'mjnav\[peer\]'"):
+        run_bench(str(world_file), None, 1, 1, num_beams=16, peer="jaxnav")
+
+
+@pytest.mark.slow  # measures both simulators (~40 s on a 2-core CPU)
+def test_peer_jaxnav(world_file: Path) -> None:
+    pytest.importorskip("jaxmarl")
+    r = run_bench(str(world_file), None, num_beams=16, repeats=1, peer="jaxnav", **SIZES)
+    peer = r["peer"]
+    assert peer["name"] == "jaxnav"
+    _check_timing(peer)
+    assert peer["config"]["num_agents"] == 2
+    assert peer["config"]["lidar_num_beams"] == 16
+    assert peer["config"]["lidar_angle_factor"] == pytest.approx(0.75)
+    assert peer["ratio"] == pytest.approx(r["agent_steps_per_s"] / peer["agent_steps_per_s"])
+    text = format_report(r)
+    assert "jaxnav" in text and json.loads(text.splitlines()[-1])["peer"]["name"] == "jaxnav"

@@ -1,0 +1,156 @@
+"""ROS map_server map import: thresholds, rectangle cover, node sampling and errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from mjnav.errors import WorldError
+from mjnav.grid import occupancy_grid, reachable, world_to_cell
+from mjnav.maps import load_ros_map, occupied_rectangles, read_ros_occupancy
+from mjnav.world import ROOT
+
+EXAMPLE = ROOT / "assets" / "maps" / "example.yaml"
+
+
+def _raster(rects: list[tuple[int, int, int, int]], shape: tuple[int, int]) -> np.ndarray:
+    """Count how many rectangles cover each cell."""
+    count = np.zeros(shape, int)
+    for r0, c0, r1, c1 in rects:
+        assert r0 < r1 and c0 < c1
+        count[r0:r1, c0:c1] += 1
+    return count
+
+
+def test_rectangles_exactly_cover_random_masks() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        shape = (int(rng.integers(1, 25)), int(rng.integers(1, 25)))
+        occ = rng.random(shape) < rng.uniform(0, 1)
+        count = _raster(occupied_rectangles(occ), shape)
+        np.testing.assert_array_equal(count, occ.astype(int))  # covered once, nothing else
+
+
+def test_rectangles_merge_blocks() -> None:
+    occ = np.zeros((6, 8), bool)
+    occ[1:5, 2:6] = True  # one block -> one rectangle
+    occ[0, :] = True  # a full row
+    assert occupied_rectangles(occ) == [(0, 0, 1, 8), (1, 2, 5, 6)]
+    assert occupied_rectangles(np.zeros((3, 3), bool)) == []
+
+
+def _write_map(tmp_path: Path, pixels: np.ndarray, **meta: object) -> Path:
+    Image.fromarray(pixels.astype(np.uint8), "L").save(tmp_path / "m.pgm")
+    fields = {"image": "m.pgm", "resolution": 0.1, "origin": [1.0, 2.0, 0.0], **meta}
+    lines = [f"{k}: {v}" for k, v in fields.items()]
+    path = tmp_path / "m.yaml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_thresholds_unknown_and_negate(tmp_path: Path) -> None:
+    # Row 0 of the image is the top of the map: free, occupied, unknown (p = 0.196 and 0.216).
+    px = np.array([[254, 0, 205, 200], [254, 254, 254, 254]])
+    free, meta = read_ros_occupancy(_write_map(tmp_path, px))
+    assert meta["mode"] == "trinary" and meta["resolution"] == 0.1
+    # World orientation: the image's bottom row becomes row 0.
+    np.testing.assert_array_equal(free, [[1, 1, 1, 1], [1, 0, 0, 0]])
+    free, _ = read_ros_occupancy(_write_map(tmp_path, px, negate=1))
+    np.testing.assert_array_equal(free, [[0, 0, 0, 0], [0, 1, 0, 0]])
+    free, _ = read_ros_occupancy(_write_map(tmp_path, px, free_thresh=0.25, occupied_thresh=0.5))
+    np.testing.assert_array_equal(free[1], [1, 0, 1, 1])  # both greys are now below free_thresh
+    free, _ = read_ros_occupancy(_write_map(tmp_path, px, mode="scale"))
+    np.testing.assert_array_equal(free[1], [1, 0, 0, 0])
+
+
+def test_synthetic_map_world(tmp_path: Path) -> None:
+    px = np.full((30, 40), 254)
+    px[:, 20] = 0  # a wall down the middle with a gap
+    px[12:18, 20] = 254
+    px[0, :] = 205  # unknown strip on top: an obstacle
+    w = load_ros_map(_write_map(tmp_path, px), num_nodes=6, seed=3)
+    assert (w.width, w.height) == pytest.approx((4.0, 3.0))
+    assert w.pairing == "random" and len(w.nodes) == 6
+    assert w.agent_counts == (5,)
+    # The boxes (boundary walls aside) rasterise back to exactly the non-free pixels.
+    grid, _, _ = occupancy_grid(w, 0.1)
+    free, _ = read_ros_occupancy(tmp_path / "m.yaml")
+    np.testing.assert_array_equal(grid, ~free)
+    assert len(w.boxes) == 4 + 3  # unknown row + two wall pieces
+    assert "x0=1" in w.description and "y0=2" in w.description
+
+
+def test_example_map_imports() -> None:
+    w = load_ros_map(EXAMPLE)
+    assert w.name == "example" and (w.width, w.height) == pytest.approx((10.0, 8.0))
+    assert len(w.nodes) == 16 and len(w.boxes) < 60
+    w.validate_for(w.default_agents, 0.176)
+    assert w.clearance(np.asarray(w.nodes)).min() >= 0.176 + 0.2
+    grid, origin, res = occupancy_grid(w, 0.05, inflate=0.176)
+    cells = world_to_cell(np.asarray(w.nodes), origin, res)
+    mask = reachable(grid, cells[0])
+    assert mask[cells[:, 0], cells[:, 1]].all()
+    assert load_ros_map(EXAMPLE) == w  # deterministic from the seed
+    assert load_ros_map(EXAMPLE, seed=1).nodes != w.nodes
+
+
+def test_given_nodes_are_in_the_map_frame() -> None:
+    # The example's origin is (-2, -1.5): map point (0, 0) is world point (2, 1.5).
+    w = load_ros_map(EXAMPLE, nodes=[(0.0, 0.0), (1.0, 3.0), (5.0, 1.5)], agents=[1, 2])
+    np.testing.assert_allclose(w.nodes, [(2.0, 1.5), (3.0, 4.5), (7.0, 3.0)])
+    assert w.agent_counts == (1, 2)
+    with pytest.raises(WorldError) as info:
+        load_ros_map(EXAMPLE, nodes=[(0.0, 0.0), (0.8, 3.7)])  # inside the table
+    assert info.value.field == "nodes"
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"resolution": None}, "resolution"),
+        ({"image": None}, "image"),
+        ({"origin": None}, "origin"),
+        ({"resolution": -0.05}, "resolution"),
+        ({"origin": [0.0, 0.0]}, "origin"),
+        ({"mode": "fancy"}, "mode"),
+        ({"negate": 2}, "negate"),
+        ({"occupied_thresh": 1.5}, "occupied_thresh"),
+        ({"free_thresh": 0.9}, "free_thresh"),
+        ({"image": "missing.pgm"}, "image"),
+    ],
+)
+def test_bad_fields(tmp_path: Path, change: dict, field: str) -> None:
+    Image.fromarray(np.full((10, 10), 254, np.uint8), "L").save(tmp_path / "m.pgm")
+    fields = {"image": "m.pgm", "resolution": 0.1, "origin": [0.0, 0.0, 0.0]}
+    fields.update(change)
+    path = tmp_path / "m.yaml"
+    path.write_text("".join(f"{k}: {v}\n" for k, v in fields.items() if v is not None))
+    with pytest.raises(WorldError) as info:
+        load_ros_map(path)
+    assert info.value.field == field and info.value.source == str(path)
+
+
+def test_missing_and_unreadable_files(tmp_path: Path) -> None:
+    with pytest.raises(WorldError) as info:
+        load_ros_map(tmp_path / "none.yaml")
+    assert info.value.field == "<file>"
+    (tmp_path / "m.pgm").write_bytes(b"this is not an image")
+    path = tmp_path / "m.yaml"
+    path.write_text("image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n")
+    with pytest.raises(WorldError) as info:
+        load_ros_map(path)
+    assert info.value.field == "image" and "cannot read" in info.value.message
+    path.write_text("- just\n- a list\n")
+    with pytest.raises(WorldError) as info:
+        load_ros_map(path)
+    assert info.value.field == "<root>"
+
+
+def test_too_many_nodes_for_the_free_space(tmp_path: Path) -> None:
+    px = np.full((12, 12), 254)  # 1.2 x 1.2 m
+    with pytest.raises(WorldError) as info:
+        load_ros_map(_write_map(tmp_path, px), num_nodes=10)
+    assert info.value.field == "nodes"
