@@ -11,12 +11,14 @@ Rates: ``agent_steps_per_s = num_worlds * num_agents * steps / time``, ``world_s
 num_worlds * steps / time`` and ``ms_per_step``, milliseconds per batched step (all worlds).
 
 Peers:
-  ``"jaxnav"``: JaxMARL's JaxNav (``jaxmarl==0.2.0``, the ``peer`` extra), at the same agent count,
-  beam count and field of view, the same number of worlds and the same scan method. Its ``step`` is
-  JaxMARL's public one, which includes its auto-reset, as in training. JaxNav keeps its own world
-  (a random 11 x 11 m occupancy grid), its 0.5 m square robots, and its sample-based lidar (a
-  beam is point-tested every ``lidar_range_resolution`` = 0.05 m up to its ``lidar_max_range``,
-  6 m by default, so its cost grows with range; ``peer_lidar_range`` sets another range).
+  ``"jaxnav"``: JaxMARL's JaxNav (``jaxmarl==0.2.0``, the ``peer`` extra), at the same agent
+  count, beam count, field of view and robot limits, the same number of worlds and the same scan
+  method. Its step is JaxMARL's public ``step``, which computes a whole reset every step for its
+  auto-reset, as its training loops do (about 3x the cost of ``step_env`` alone, which
+  ``peer_autoreset=False`` times instead). JaxNav keeps its own world (a random 11 x 11 m
+  occupancy grid), its 0.5 m square robots, and its sample-based lidar (a beam is point-tested
+  every ``lidar_range_resolution`` = 0.05 m up to its ``lidar_max_range``, 6 m by default, so its
+  cost grows with range; ``peer_lidar_range`` sets another range).
 """
 
 from __future__ import annotations
@@ -215,13 +217,17 @@ def _jaxnav_env(env: Any, lidar_range: float | None) -> tuple[Any, dict[str, Any
     return peer, resolved
 
 
-def _jaxnav_fns(peer: Any) -> tuple[Callable[[jax.Array], Any], StepFn]:
-    """Batched reset and random-action step of a JaxNav (v in [0, v_max], omega in +-w_max)."""
+def _jaxnav_fns(peer: Any, autoreset: bool = True) -> tuple[Callable[[jax.Array], Any], StepFn]:
+    """Batched reset and random-action step of a JaxNav (v in [0, v_max], omega in +-w_max).
+
+    ``autoreset`` uses JaxMARL's public ``step`` (``step_env`` plus a fresh ``reset``, observation
+    included, every step, selected where the episode ended); otherwise ``step_env`` alone.
+    """
     agents = list(peer.agents)
     A = len(agents)
     lo = jnp.array([peer.min_v, -peer.max_w], jnp.float32)
     hi = jnp.array([peer.max_v, peer.max_w], jnp.float32)
-    batched_step = jax.vmap(peer.step)
+    batched_step = jax.vmap(peer.step if autoreset else peer.step_env)
     batched_reset = jax.vmap(peer.reset)
 
     def reset(keys: jax.Array) -> Any:
@@ -252,6 +258,7 @@ def run_bench(
     seed: int = 0,
     physics_only: bool = False,
     peer_lidar_range: float | None = None,
+    peer_autoreset: bool = True,
     config_overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Measure the environment's throughput with random actions.
@@ -268,6 +275,8 @@ def run_bench(
       seed: PRNG seed of resets and actions.
       physics_only: also measure the same loop with the lidar cast replaced by a constant.
       peer_lidar_range: JaxNav's ``lidar_max_range`` (m); ``None`` keeps its default (6 m).
+      peer_autoreset: time JaxMARL's public ``step``, which also computes a whole reset every
+        step (as its training loops do); ``False`` times ``step_env`` alone (no episode ends).
       config_overrides: further dotted-key environment overrides.
 
     Returns:
@@ -332,13 +341,14 @@ def run_bench(
             warnings.filterwarnings("ignore", message="max_dist_to_goal")
             warnings.filterwarnings("ignore", message="scatter inputs have incompatible types")
             peer_env, peer_cfg = _jaxnav_env(env, peer_lidar_range)
-            reset, step = _jaxnav_fns(peer_env)
+            reset, step = _jaxnav_fns(peer_env, autoreset=peer_autoreset)
             timing = _measure(reset, step, repeats=int(repeats), seed=int(seed), **sizes)
         result["peer"] = {
             "name": "jaxnav",
             "package": "jaxmarl",
             "version": jaxmarl_version,
             "config": peer_cfg,
+            "autoreset": bool(peer_autoreset),
             **timing,
             "ratio": result["agent_steps_per_s"] / timing["agent_steps_per_s"],
         }
@@ -375,7 +385,8 @@ def format_report(result: dict[str, Any]) -> str:
         lines.append(
             f"peer {p['name']} ({p['package']} {p['version']}): {c['lidar_num_beams']} beams, "
             f"range {c['lidar_max_range']} m in {c['lidar_samples_per_beam']} samples, "
-            f"map {c['map_id']} {c['map_size']}"
+            f"map {c['map_id']} {c['map_size']}, "
+            f"{'step with auto-reset' if p['autoreset'] else 'step_env (no auto-reset)'}"
         )
         lines += _timing_lines(p["name"], p)
         lines.append(f"mjnav / {p['name']} agent-steps/s: {p['ratio']:.2f}x")

@@ -416,7 +416,7 @@ def update(state: TrainState, batch: Transition) -> tuple[TrainState, Metrics]:
     target_params = jax.tree_util.tree_map(
         lambda online, target: jnp.where(copy, online, target), params, state.target_params
     )
-    metrics["grad_norm"] = optax.global_norm(grads)
+    metrics["grad_norm"] = optax.tree.norm(grads)
     state = state.replace(
         params=params, target_params=target_params, opt_state=opt_state, grad_steps=grad_steps
     )

@@ -72,6 +72,7 @@ OUTCOME_NONE, OUTCOME_GOAL, OUTCOME_WORLD, OUTCOME_ROBOT, OUTCOME_TIMEOUT = 0, 1
 OUTCOME_NAMES = {1: "goal", 2: "collision_world", 3: "collision_robot", 4: "timeout"}
 
 LIDAR_BACKENDS = ("caster", "mjx")
+REWARD_TERMS = ("dist", "ori", "sd", "mld", "wig", "goal", "collision")
 ACTION_SPACES = ("continuous", "discrete")
 
 # Parking spot for an agent that finds no free start node; far beyond any lidar's reach.
@@ -418,9 +419,10 @@ class NavEnv(Env):
             "parked": parked,
             "truncation": zeros,
             "outcome": jnp.zeros(A, jnp.int32),
+            "terms": {k: zeros for k in REWARD_TERMS},
         }
         metrics = self._metrics(
-            {k: zeros for k in ("dist", "ori", "sd", "mld", "wig", "goal", "collision")},
+            info["terms"],
             zeros,
             jnp.zeros(A, jnp.int32),
             parked,
@@ -562,6 +564,7 @@ class NavEnv(Env):
             "parked": new_parked,
             "truncation": timeout.astype(jnp.float32),
             "outcome": outcome,
+            "terms": terms,
         }
         done = (terminal | timeout).astype(jnp.float32)
         metrics = self._metrics(terms, reward, outcome, new_parked)
@@ -573,6 +576,37 @@ class NavEnv(Env):
             metrics=metrics,
             info=new_info,
         )
+
+    def place(self, state: State, poses: jax.Array, goals: jax.Array) -> State:
+        """Put every agent at ``poses [A, 3]`` with ``goals [A, 2]`` and start fresh agent-episodes.
+
+        For scripted scenarios and tests; the result is a valid state to ``step`` from.
+        """
+        A = self.num_agents
+        mask = jnp.ones(A, bool)
+        poses = jnp.asarray(poses, jnp.float32)
+        goals = jnp.asarray(goals, jnp.float32)
+        data = self._write_poses(state.pipeline_state, poses[:, :2], poses[:, 2], mask, goals)
+        rng, k_noise = jax.random.split(state.info["rng"])
+        raw = self.scan(data, poses)
+        frame, _ = self._frame(k_noise, raw, poses, jnp.zeros((A, 2)), goals)
+        hist = jnp.repeat(frame[:, None], self.config.frames, axis=1)
+        dist = jnp.linalg.norm(goals - poses[:, :2], axis=-1)
+        info = dict(state.info)
+        info.update(
+            rng=rng,
+            goal=goals,
+            prev_dist=dist,
+            best_dist=dist,
+            steps=jnp.zeros(A, jnp.int32),
+            hist=hist,
+            cmd=jnp.zeros((A, 2)),
+            prev_w=jnp.zeros(A),
+            prev_f=jnp.zeros(A, jnp.int32),
+            wig=jnp.zeros_like(state.info["wig"]),
+            parked=jnp.zeros(A, bool),
+        )
+        return state.replace(pipeline_state=data, obs=self._obs(hist), info=info)
 
     # ------------------------------------------------------------------------------------------
 

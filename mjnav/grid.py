@@ -206,6 +206,47 @@ def astar(
     return None
 
 
+def distance_field(grid: np.ndarray, goal_cell: Sequence[int]) -> np.ndarray:
+    """Shortest 8-connected path cost (in cells) from every cell to ``goal_cell`` (Dijkstra).
+
+    Same moves and costs as :func:`astar` (which they are symmetric under), so
+    ``distance_field(grid, g)[s] * resolution`` equals the A* path length from ``s`` to ``g``. Worth
+    it when many starts share a goal (the fixed nodes of a world): one field answers all of them.
+
+    Returns:
+      ``float64`` array shaped like ``grid``; ``inf`` for occupied or unreachable cells (all ``inf``
+      when the goal is occupied or off the grid).
+    """
+    grid = np.asarray(grid, bool)
+    ny, nx = grid.shape
+    out = np.full((ny, nx), np.inf)
+    if not in_bounds(grid, goal_cell) or grid[int(goal_cell[0]), int(goal_cell[1])]:
+        return out
+    W = nx + 2
+    free = np.pad(~grid, 1, constant_values=False).ravel().tolist()
+    dist = [math.inf] * len(free)
+    goal = (int(goal_cell[0]) + 1) * W + int(goal_cell[1]) + 1
+    dist[goal] = 0.0
+    steps = [(-W, 1.0, 0, 0), (W, 1.0, 0, 0), (-1, 1.0, 0, 0), (1, 1.0, 0, 0)]
+    steps += [(-W - 1, SQRT2, -W, -1), (-W + 1, SQRT2, -W, 1)]
+    steps += [(W - 1, SQRT2, W, -1), (W + 1, SQRT2, W, 1)]
+    heap: list[tuple[float, int]] = [(0.0, goal)]
+    push, pop = heapq.heappush, heapq.heappop
+    while heap:
+        du, u = pop(heap)
+        if du > dist[u]:
+            continue
+        for d, cost, a, b in steps:
+            v = u + d
+            # Orthogonal steps have a == b == 0 (the cell itself, free), so one test fits both kinds.
+            if free[v] and free[u + a] and free[u + b] and du + cost < dist[v]:
+                dist[v] = du + cost
+                push(heap, (du + cost, v))
+    full = np.asarray(dist).reshape(ny + 2, W)
+    out[:] = full[1:-1, 1:-1]
+    return out
+
+
 def path_length(world_points: np.ndarray | Sequence[Sequence[float]]) -> float:
     """Length in metres of the polyline through ``world_points`` (``[n, 2]``); 0 for fewer than 2."""
     p = np.asarray(world_points, np.float64).reshape(-1, 2)
@@ -263,7 +304,7 @@ def sample_nodes(
     rng: np.random.Generator,
     min_clearance: float,
     min_spacing: float,
-    free_grid: np.ndarray,
+    blocked: np.ndarray,
     origin: tuple[float, float] = (0.0, 0.0),
     resolution: float = 0.05,
     candidates: int = 3000,
@@ -271,7 +312,7 @@ def sample_nodes(
     """Sample up to ``count`` mutually reachable nodes on free space.
 
     Candidates are drawn uniformly over the arena and kept when their exact clearance is at least
-    ``min_clearance`` and their cell is free in ``free_grid`` (an occupancy grid inflated by the robot
+    ``min_clearance`` and their cell is free in ``blocked`` (an occupancy grid inflated by the robot
     radius, True = occupied). They are grouped by reachable component and only the component holding
     the most candidates (about the largest free area) is used, so every returned node reaches every
     other. Nodes are then taken greedily in draw order, at least ``min_spacing`` apart.
@@ -287,12 +328,12 @@ def sample_nodes(
     cells = world_to_cell(pts, origin, resolution)
     inside = (
         (cells[:, 0] >= 0)
-        & (cells[:, 0] < free_grid.shape[0])
+        & (cells[:, 0] < blocked.shape[0])
         & (cells[:, 1] >= 0)
-        & (cells[:, 1] < free_grid.shape[1])
+        & (cells[:, 1] < blocked.shape[1])
     )
     pts, cells = pts[inside], cells[inside]
-    ok = ~free_grid[cells[:, 0], cells[:, 1]]
+    ok = ~blocked[cells[:, 0], cells[:, 1]]
     pts, cells = pts[ok], cells[ok]
     if len(pts) == 0:
         return []
@@ -301,7 +342,7 @@ def sample_nodes(
     for i in range(len(pts)):
         if component[i] >= 0:
             continue
-        mask = reachable(free_grid, cells[i])
+        mask = reachable(blocked, cells[i])
         members = (component < 0) & mask[cells[:, 0], cells[:, 1]]
         component[members] = i
         if members.sum() > best_size:

@@ -249,10 +249,12 @@ def load_ros_map(
     else:
         if num_nodes < 2:
             raise WorldError(src, "num_nodes", f"need at least 2 nodes, got {num_nodes}")
-        margin = 0.05
         # Inflating the map's own cells (not world.clearance over every rectangle) keeps this fast
-        # on large maps; radius + margin + half a cell makes free cell paths collision-free.
-        blocked = inflate_grid(~free, (robot_radius + margin) / res + 0.5)
+        # on large maps. A free cell centre then keeps radius + margin from every occupied cell
+        # (whose corner is up to sqrt(2)/2 cells from its centre), and a margin of half a cell makes
+        # the straight steps between free cell centres collision-free too.
+        margin = max(0.05, res / 2)
+        blocked = inflate_grid(~free, (robot_radius + margin) / res + math.sqrt(0.5))
         rng = np.random.default_rng(seed)
         pts = sample_nodes(
             world,
@@ -260,7 +262,7 @@ def load_ros_map(
             rng=rng,
             min_clearance=robot_radius + 0.2,
             min_spacing=max(0.8, 2 * robot_radius + 0.3),
-            free_grid=blocked,
+            blocked=blocked,
             resolution=res,
             candidates=max(3000, 40 * num_nodes),
         )

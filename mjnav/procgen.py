@@ -195,12 +195,9 @@ class _Layout:
             alcove = rng.random() < 0.5 and along_hi - along_lo >= 4.5
             spacing = round(float(rng.uniform(1.2, 2.0)), 2) if alcove else 0.0
             pos = round(float(rng.uniform(along_lo + 1.0, along_hi - 1.0 - spacing)), 2)
+            # The wall line the stub grows from, per side (bottom, top, left, right).
+            base = (leaf.y0, leaf.y1, leaf.x0, leaf.x1)[side]
             for q in (pos, pos + spacing) if alcove else (pos,):
-                base = (
-                    (leaf.y0 if side == 0 else leaf.y1)
-                    if vertical
-                    else (leaf.x0 if side == 2 else leaf.x1)
-                )
                 tip = base + length if side in (0, 2) else base - length
                 bx, by = (q, base) if vertical else (base, q)
                 tx, ty = (q, tip) if vertical else (tip, q)
@@ -210,7 +207,9 @@ class _Layout:
 
     # -- clutter -----------------------------------------------------------------------------------
 
-    def clutter(self, amount: float, max_boxes: int, max_circles: int) -> tuple[list, list]:
+    def clutter(
+        self, amount: float, max_boxes: int, max_circles: int
+    ) -> tuple[list[Box], list[Circle]]:
         """Boxes and circles of varied size inside rooms, away from doors."""
         rng = self.rng
         rooms = [leaf for leaf in self.leaves if not leaf.corridor]
@@ -359,7 +358,7 @@ def generate(
             rng=rng,
             min_clearance=robot_radius + 0.3,
             min_spacing=max(0.8, 2 * robot_radius + 0.3),
-            free_grid=grid,
+            blocked=grid,
             origin=origin,
             resolution=res,
         )

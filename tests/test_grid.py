@@ -11,6 +11,7 @@ import pytest
 from mjnav.grid import (
     astar,
     cell_to_world,
+    distance_field,
     inflate_grid,
     occupancy_grid,
     path_length,
@@ -27,11 +28,13 @@ def _grid(rows: list[str]) -> np.ndarray:
 
 
 def _cost(path: list[tuple[int, int]]) -> float:
-    return sum(math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip(path[:-1], path[1:]))
+    return sum(
+        math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip(path[:-1], path[1:], strict=True)
+    )
 
 
 def _check_moves(grid: np.ndarray, path: list[tuple[int, int]]) -> None:
-    for (r, c), (r2, c2) in zip(path[:-1], path[1:]):
+    for (r, c), (r2, c2) in zip(path[:-1], path[1:], strict=True):
         dr, dc = r2 - r, c2 - c
         assert max(abs(dr), abs(dc)) == 1 and not grid[r2, c2]
         if dr and dc:  # no corner cutting
@@ -71,12 +74,14 @@ def test_astar_no_corner_cutting() -> None:
 
 
 def test_astar_detour_known_length() -> None:
-    g = _grid([
-        ".....",
-        ".###.",
-        "...#.",
-        "...#.",
-    ])
+    g = _grid(
+        [
+            ".....",
+            ".###.",
+            "...#.",
+            "...#.",
+        ]
+    )
     path = astar(g, (0, 0), (0, 4))
     assert path is not None
     _check_moves(g, path)
@@ -139,6 +144,9 @@ def test_reachable_and_astar_match_brute_force() -> None:
         np.testing.assert_array_equal(reachable(g, s), _bfs(g, s))
         path = astar(g, s, e)
         ref = None if g[s] or g[e] else _dijkstra(g, s, e)
+        field = distance_field(g, e)
+        assert field[s] == pytest.approx(ref if ref is not None else np.inf)
+        np.testing.assert_array_equal(np.isfinite(field), reachable(g, e))
         if ref is None:
             assert path is None
         else:
@@ -148,12 +156,14 @@ def test_reachable_and_astar_match_brute_force() -> None:
 
 
 def test_reachable_components() -> None:
-    g = _grid([
-        "..#..",
-        "..#..",
-        "#.#.#",
-        "..#..",
-    ])
+    g = _grid(
+        [
+            "..#..",
+            "..#..",
+            "#.#.#",
+            "..#..",
+        ]
+    )
     m = reachable(g, (0, 0))
     assert m[:, :2].sum() == 7 and not m[:, 3:].any()
     assert not reachable(g, (0, 2)).any()

@@ -107,6 +107,14 @@ def test_given_nodes_are_in_the_map_frame() -> None:
     assert info.value.field == "nodes"
 
 
+def test_rotated_origin(tmp_path: Path) -> None:
+    px = np.full((30, 40), 254)
+    path = _write_map(tmp_path, px, origin="[1.0, 2.0, 1.5707963267948966]")
+    # World point p maps to R(90 deg) p + (1, 2): (0.5, 0.5) -> (0.5, 2.5), (3.5, 2.5) -> (-1.5, 5.5).
+    w = load_ros_map(path, nodes=[(0.5, 2.5), (-1.5, 5.5)], agents=1)
+    np.testing.assert_allclose(w.nodes, [(0.5, 0.5), (3.5, 2.5)], atol=1e-9)
+
+
 @pytest.mark.parametrize(
     ("change", "field"),
     [

@@ -179,14 +179,19 @@ def test_normalisation_is_applied() -> None:
 
 
 def test_continuous_initial_std() -> None:
-    for std_type in ("param", "head"):
-        nets = _nets(std_type=std_type, init_noise_std=0.5)
-        pp = jax.jit(nets.policy_network.init)(jax.random.PRNGKey(0))
-        params = jax.jit(nets.policy_network.apply)(None, pp, _obs((4,)))
-        dist = nets.parametric_action_distribution.create_dist(params)
-        # The head's std part starts near its offset; the param version is exact.
-        tol = 1e-6 if std_type == "param" else 0.05
-        np.testing.assert_allclose(dist.scale, 0.5, atol=tol)
+    """The pre-tanh std starts at init_noise_std (exactly for "param", about for "head")."""
+    nets, pp, _ = _nets_and_params("continuous")  # std_type "param", init_noise_std 1.0
+    dist = nets.parametric_action_distribution.create_dist(
+        nets.policy_network.apply(None, pp, _obs((4,)))
+    )
+    np.testing.assert_allclose(dist.scale, 1.0, atol=1e-6)
+    # The head's std output is its offset plus a small (gain 0.01) random term.
+    nets = _nets(std_type="head", init_noise_std=0.5)
+    pp = jax.jit(nets.policy_network.init)(jax.random.PRNGKey(0))
+    params = jax.jit(nets.policy_network.apply)(None, pp, _obs((4,)))
+    dist = nets.parametric_action_distribution.create_dist(params)
+    assert dist.scale.shape == (4, 2)
+    np.testing.assert_allclose(dist.scale, 0.5, atol=0.05)
 
 
 def test_categorical_distribution() -> None:

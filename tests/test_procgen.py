@@ -61,7 +61,16 @@ def test_name_parsing() -> None:
 
 
 @pytest.mark.parametrize(
-    "name", ["procgen", "procgen-", "procgen-x", "procgen--1", "procgen-1-", "procgen-1-2-3", "procgen-1-0"]
+    "name",
+    [
+        "procgen",
+        "procgen-",
+        "procgen-x",
+        "procgen--1",
+        "procgen-1-",
+        "procgen-1-2-3",
+        "procgen-1-0",
+    ],
 )
 def test_malformed_names(name: str) -> None:
     with pytest.raises(WorldError) as info:

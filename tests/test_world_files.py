@@ -159,4 +159,3 @@ def test_missing_file_and_unknown_name(tmp_path: Path) -> None:
     assert info.value.field == "<file>"
     with pytest.raises(WorldError):
         get_world("no_such_world")
-

@@ -1,0 +1,40 @@
+"""Shared fixtures: small worlds that compile fast on CPU."""
+
+from __future__ import annotations
+
+import os
+
+# Tests run on the CPU, and must see the same float32 numerics as a GPU run would.
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import pytest  # noqa: E402
+
+from mjnav.world import World, world_from_dict  # noqa: E402
+
+SMALL_BEAMS = 32
+
+
+def small_world_dict() -> dict:
+    """A 6 x 4 m room with one rotated box and one pillar, six random-pairing nodes, 3 agents."""
+    return {
+        "name": "small",
+        "arena": {"width": 6, "height": 4},
+        "obstacles": [
+            {"type": "box", "center": [3, 2], "size": [0.5, 1.0], "angle": 30},
+            {"type": "circle", "center": [1.5, 3], "radius": 0.3},
+        ],
+        "nodes": [[0.7, 0.7], [5.3, 0.7], [5.3, 3.3], [0.7, 2.0], [3.0, 3.5], [4.5, 2.0]],
+        "agents": [3],
+    }
+
+
+@pytest.fixture(scope="session")
+def small_world() -> World:
+    return world_from_dict(small_world_dict(), source="small.yaml")
+
+
+@pytest.fixture(scope="session")
+def small_env(small_world):
+    from mjnav.env import make_env
+
+    return make_env(small_world, 3, lidar__num_beams=SMALL_BEAMS)
