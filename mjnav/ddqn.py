@@ -23,6 +23,8 @@ Episode ends in the replay buffer:
   ``max_a Q(s_T, a)``. If the env stores the real pre-reset observation in
   ``state.info[config.final_obs_key]``, that observation is used instead and the timeout
   transition is kept with ``discount = 1`` (it bootstraps from it).
+* ``config.ignore_key`` (e.g. ``NavEnv``'s ``"parked"``) gives ``weight = 0`` to elements that
+  did not really act.
 
 All state lives in :class:`TrainState` (a pytree; the config is a static field), so
 :func:`update`, :func:`buffer_add`, :func:`buffer_sample` and :func:`act` jit and scan.
@@ -84,6 +86,9 @@ class DDQNConfig:
             normalised vector to the Q-network (stored observations stay raw).
         final_obs_key: optional ``state.info`` key where the env stores the pre-reset
             observation of finished elements; None means timeouts are masked (see module doc).
+        ignore_key: optional ``state.info`` key of a per-element flag, read from the state the
+            action was taken in, marking elements whose transitions must not be learned from
+            (``NavEnv``'s ``"parked"`` agents, which found no free start node and stand still).
         kernel_init: initialiser family of the Q-network (see ``mjnav.networks``).
     """
 
@@ -107,6 +112,7 @@ class DDQNConfig:
     steps_per_log: int = 1_000
     normalize_observations: bool = False
     final_obs_key: str | None = None
+    ignore_key: str | None = None
     kernel_init: str = "orthogonal"
 
     def __post_init__(self) -> None:
@@ -199,7 +205,7 @@ class TrainState:
         normalizer_params: brax running observation statistics (unused unless
             ``config.normalize_observations``).
         buffer: the replay buffer.
-        env_steps: transitions collected so far (int32).
+        env_steps: transitions collected so far (int32: fine up to 2.1e9 transitions).
         grad_steps: gradient steps taken so far (int32).
         config: the hyperparameters (static, not traced).
     """
@@ -436,7 +442,7 @@ def _learn(state: TrainState, rng: jax.Array) -> tuple[TrainState, Metrics]:
 
 @flax.struct.dataclass
 class _Carry:
-    """Loop state of :func:`train` besides the env: running returns and chunk statistics."""
+    """Loop state of :func:`train`: train state, env state, running episode returns, key."""
 
     state: TrainState
     env_state: Any
@@ -475,6 +481,8 @@ def _make_chunk(env: Any, config: DDQNConfig) -> Callable[[_Carry], tuple[_Carry
             final_obs = next_env_state.info[config.final_obs_key].reshape(obs.shape)
             next_obs = jnp.where(done[:, None] > 0, final_obs, next_obs)
             weight = jnp.ones_like(done)
+        if config.ignore_key is not None and config.ignore_key in env_state.info:
+            weight = weight * (1.0 - flat(env_state.info[config.ignore_key]))
         transitions = Transition(
             obs=obs,
             action=action,

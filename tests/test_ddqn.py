@@ -185,6 +185,7 @@ class _FakeBatchedEnv:
         zeros = jnp.zeros(self.num_agents)
         obs = self._obs(rng)
         info = {"rng": rng, "steps": jnp.zeros(self.num_agents, jnp.int32), "truncation": zeros}
+        info["parked"] = jnp.arange(self.num_agents) == 0  # agent 0 never really plays
         if self.final_obs:
             info["final_obs"] = obs
         return State(None, obs, zeros, zeros, {}, info)
@@ -201,6 +202,7 @@ class _FakeBatchedEnv:
             "rng": key,
             "steps": jnp.where(done, 0, steps),
             "truncation": timeout.astype(jnp.float32),
+            "parked": state.info["parked"],
         }
         obs = self._obs(sub)
         if self.final_obs:
@@ -239,15 +241,65 @@ def test_train_runs_on_fake_env() -> None:
     assert actions.shape == (3,) and extras == {}
 
 
-def test_train_uses_final_obs_when_the_env_provides_it() -> None:
-    config = dataclasses.replace(CONFIG, final_obs_key="final_obs", num_timesteps=8 * 20)
+def test_train_uses_final_obs_and_ignore_key() -> None:
+    config = dataclasses.replace(
+        CONFIG, final_obs_key="final_obs", ignore_key="parked", num_timesteps=8 * 20
+    )
     state, _ = ddqn.train(_FakeBatchedEnv(8, final_obs=True), config, jax.random.PRNGKey(1))
     n = int(state.buffer.size)
     data = jax.tree_util.tree_map(lambda x: np.asarray(x[:n]), state.buffer.data)
-    assert np.all(data.weight == 1)  # timeouts are kept and bootstrap from final_obs
+    # Slots are written agent by agent (8 per step): agent 0 is "parked" and ignored; every
+    # other transition, timeouts included, is kept and bootstraps from final_obs.
+    np.testing.assert_array_equal(data.weight[0::8], 0.0)
+    np.testing.assert_array_equal(np.delete(data.weight, np.s_[0::8]), 1.0)
     ended = data.next_obs.min(-1) >= 100.0
     assert ended.sum() > 0
     # Exactly the finished transitions (terminals and timeouts) got the pre-reset obs.
     timeouts = (data.discount == 1) & ended
     assert timeouts.sum() > 0
     assert np.all(data.next_obs[~ended] < 1.0)
+
+
+class _BanditEnv:
+    """Contextual bandit: action 2 pays 1 when the first goal_dir entry exceeds 0.5, else 5."""
+
+    def __init__(self, num_agents: int = 64) -> None:
+        self.num_agents = num_agents
+
+    @staticmethod
+    def best_action(obs: jax.Array) -> jax.Array:
+        return jnp.where(obs[..., FRAMES * BEAMS] > 0.5, 2, 5)
+
+    def _obs(self, key: jax.Array) -> jax.Array:
+        return jax.random.uniform(key, (self.num_agents, OBS))
+
+    def reset(self, rng: jax.Array) -> State:
+        zeros = jnp.zeros(self.num_agents)
+        return State(None, self._obs(rng), zeros, zeros, {}, {"rng": rng, "truncation": zeros})
+
+    def step(self, state: State, action: jax.Array) -> State:
+        key, sub = jax.random.split(state.info["rng"])
+        reward = (action == self.best_action(state.obs)).astype(jnp.float32)
+        zeros = jnp.zeros(self.num_agents)
+        info = {"rng": key, "truncation": zeros}
+        return state.replace(obs=self._obs(sub), reward=reward, done=zeros, info=info)
+
+
+def test_train_learns_a_contextual_bandit() -> None:
+    config = dataclasses.replace(
+        CONFIG,
+        learning_rate=5e-4,
+        gamma=0.0,
+        buffer_size=10_000,
+        min_replay_size=500,
+        epsilon_decay_steps=6_000,
+        num_timesteps=64 * 200,
+        steps_per_log=100,
+    )
+    state, metrics = ddqn.train(_BanditEnv(64), config, jax.random.PRNGKey(0))
+    policy = ddqn.make_policy(config)((state.normalizer_params, state.params), deterministic=True)
+    obs = jax.random.uniform(jax.random.PRNGKey(5), (1000, OBS))
+    actions, _ = policy(obs, jax.random.PRNGKey(0))
+    accuracy = float(jnp.mean(actions == _BanditEnv.best_action(obs)))
+    assert accuracy > 0.85, accuracy  # chance is 0.1
+    assert metrics["reward_per_step"] > 0.6

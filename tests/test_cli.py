@@ -1,0 +1,68 @@
+"""The command line: help on every command, clear errors without tracebacks, the demo."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from mjnav.cli import build_parser, main
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "mjnav.cli", *args], capture_output=True, text=True, timeout=600
+    )
+
+
+def test_help_on_every_command(capsys):
+    parser = build_parser()
+    commands = parser._subparsers._group_actions[0].choices  # noqa: SLF001
+    for name in commands:
+        with pytest.raises(SystemExit) as e:
+            main([name, "--help"])
+        assert e.value.code == 0
+        assert "usage" in capsys.readouterr().out
+
+
+def test_worlds_lists_paper_worlds(capsys):
+    assert main(["worlds"]) == 0
+    out = capsys.readouterr().out
+    for name in ("tube", "swap", "multi"):
+        assert name in out
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["export", "atlantis", "-o", "x.xml"], "unknown world"),
+        (["export", "tube", "--agents", "9", "-o", "x.xml"], "nodes"),
+        (["export", "tube", "--beams", "0", "-o", "x.xml"], "positive integer"),
+    ],
+)
+def test_bad_input_exits_nonzero_without_traceback(args, needle, tmp_path):
+    p = subprocess.run(
+        [sys.executable, "-m", "mjnav.cli", *args], capture_output=True, text=True, cwd=tmp_path
+    )
+    assert p.returncode == 2, p.stderr
+    assert needle in p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_malformed_world_file_names_file_and_field(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("arena: {width: 5}\nnodes: [[1, 1], [2, 2]]\n")
+    p = run_cli("export", str(bad), "-o", str(tmp_path / "x.xml"))
+    assert p.returncode == 2
+    assert "bad.yaml" in p.stderr and "arena.height" in p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_export_writes_loadable_mjcf(tmp_path):
+    import mujoco
+
+    out = tmp_path / "tube.xml"
+    assert main(["export", "tube", "--beams", "9", "-o", str(out)]) == 0
+    model = mujoco.MjModel.from_xml_path(str(out))
+    assert model.nsensor == 2 * 9
