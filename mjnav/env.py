@@ -83,7 +83,10 @@ def default_config() -> config_dict.ConfigDict:
     """Default environment configuration (override with dotted keys, e.g. ``lidar.num_beams``)."""
     c = config_dict.ConfigDict()
     c.ctrl_dt = 0.25  # control step (s); four stacked frames are one second, as in the paper
-    c.sim_dt = 0.05  # physics timestep (s); ctrl_dt / sim_dt substeps per control step
+    # Physics timestep (s); ctrl_dt / sim_dt substeps per control step. Two substeps keep the unicycle's
+    # chord error under 1 cm per substep at full speed and turn rate; five cost 1.5x the step time
+    # (docs/benchmarks.md).
+    c.sim_dt = 0.125
     c.max_steps = 500  # steps before a timeout (the paper also evaluates 1000)
     c.frames = 4  # stacked observations
     c.dynamics = "planar"
@@ -94,6 +97,14 @@ def default_config() -> config_dict.ConfigDict:
         0.15  # free start node: farther than 2 * radius + this from every robot (m)
     )
     c.min_goal_distance = 1.0  # a new goal lies at least this far from its start node (m)
+    c.physics = config_dict.ConfigDict(
+        dict(
+            # The planar model's wheels only spin for display; welding them in the MJX model saves two
+            # degrees of freedom per robot (renders and exports keep the joints).
+            wheel_joints=False,
+            jacobian="sparse",  # MuJoCo opt.jacobian; sparse was faster in MJX for these chains
+        )
+    )
     c.lidar = config_dict.ConfigDict(
         dict(
             num_beams=1081,
@@ -102,7 +113,7 @@ def default_config() -> config_dict.ConfigDict:
             range_max=20.0,
             noise=0.04,  # uniform additive noise amplitude (m); 0 turns it off
             backend="caster",  # "caster" (fused 2D caster) or "mjx" (MJX rangefinder sensors)
-            unroll=4,  # primitives fused per loop iteration of the caster
+            unroll=8,  # primitives fused per loop iteration of the caster
         )
     )
     c.robot = config_dict.ConfigDict(
@@ -216,6 +227,8 @@ class NavEnv(Env):
             lidar=self.lidar,
             lidar_sensors=cfg.lidar.backend == "mjx",
             timestep=cfg.sim_dt,
+            wheel_joints=cfg.physics.wheel_joints,
+            jacobian=cfg.physics.jacobian,
         )
         self.mj_model = self.spec.compile()
         self.mjx_model = mjx.put_model(self.mj_model)
@@ -332,12 +345,28 @@ class NavEnv(Env):
         frame = jnp.concatenate([ranges, jnp.stack([gx / safe, gy / safe, dist], -1), vel], axis=-1)
         return frame, ranges
 
-    def _obs(self, hist: jax.Array) -> jax.Array:
-        """Flatten ``[A, frames, B + 5]`` history into the documented observation layout."""
-        B = self.lidar.num_beams
-        A = hist.shape[0]
-        parts = [hist[..., :B], hist[..., B : B + 2], hist[..., B + 2 : B + 3], hist[..., B + 3 :]]
-        return jnp.concatenate([p.reshape(A, -1) for p in parts], axis=-1)
+    def _obs_fresh(self, frame: jax.Array) -> jax.Array:
+        """The observation of a fresh agent-episode: its first frame repeated ``frames`` times."""
+        F = self.config.frames
+        return self._push(jnp.zeros((frame.shape[0], self.observation_size)), frame, F)
+
+    def _push(self, obs: jax.Array, frame: jax.Array, n_new: int = 1) -> jax.Array:
+        """Shift ``frame [A, B + 5]`` into the observation history ``obs [A, D]`` (layout above).
+
+        The observation itself is the history (no separate buffer), which saves one copy of the
+        largest array of the step. ``n_new`` frames are replaced (``frames`` for a fresh episode).
+        """
+        B, F = self.lidar.num_beams, self.config.frames
+        A = obs.shape[0]
+        sizes = (B, 2, 1, 2)
+        out, start, col = [], 0, 0
+        for size in sizes:
+            part = obs[:, start : start + F * size].reshape(A, F, size)
+            new = jnp.repeat(frame[:, None, col : col + size], n_new, axis=1)
+            out.append(jnp.concatenate([part[:, n_new:], new], axis=1).reshape(A, F * size))
+            start += F * size
+            col += size
+        return jnp.concatenate(out, axis=-1)
 
     def _place(self, rng, pos, goals, mask):
         """Restart the agents in ``mask``: free start node, new goal, random heading.
@@ -401,7 +430,7 @@ class NavEnv(Env):
         poses = self.poses(data)
         raw = self.scan(data, poses)
         frame, _ = self._frame(k_noise, raw, poses, jnp.zeros((A, 2)), goals)
-        hist = jnp.repeat(frame[:, None], self.config.frames, axis=1)
+        obs = self._obs_fresh(frame)
         dist = jnp.linalg.norm(goals - poses[:, :2], axis=-1)
         zeros = jnp.zeros(A)
         info = {
@@ -410,7 +439,6 @@ class NavEnv(Env):
             "prev_dist": dist,
             "best_dist": dist,
             "steps": jnp.zeros(A, jnp.int32),
-            "hist": hist,
             "cmd": jnp.zeros((A, 2)),
             "prev_w": zeros,
             "prev_f": jnp.zeros(A, jnp.int32),
@@ -427,7 +455,7 @@ class NavEnv(Env):
             jnp.zeros(A, jnp.int32),
             parked,
         )
-        return State(data, self._obs(hist), zeros, zeros, metrics, info)
+        return State(data, obs, zeros, zeros, metrics, info)
 
     def _metrics(self, terms, reward, outcome, parked):
         m = {f"reward/{k}": v.mean() for k, v in terms.items()}
@@ -475,8 +503,9 @@ class NavEnv(Env):
         wheel = info["wheel"] + cfg.ctrl_dt / KOBUKI_WHEEL_RADIUS * jnp.stack(
             [vel[:, 0] - half * vel[:, 1], vel[:, 0] + half * vel[:, 1]], -1
         )
-        q = data.qpos.at[ix.qpos_wheel_l].set(wheel[:, 0]).at[ix.qpos_wheel_r].set(wheel[:, 1])
-        data = data.replace(qpos=q)
+        if len(ix.qpos_wheel_l):
+            q = data.qpos.at[ix.qpos_wheel_l].set(wheel[:, 0]).at[ix.qpos_wheel_r].set(wheel[:, 1])
+            data = data.replace(qpos=q)
 
         # Events, decided exactly in 2D.
         active = ~parked
@@ -544,10 +573,7 @@ class NavEnv(Env):
             "collision": collision_r,
         }
 
-        hist = jnp.concatenate([info["hist"][:, 1:], frame[:, None]], axis=1)
-        hist = jnp.where(
-            restart[:, None, None], jnp.repeat(frame[:, None], cfg.frames, axis=1), hist
-        )
+        obs = jnp.where(restart[:, None], self._obs_fresh(frame), self._push(state.obs, frame))
         new_dist = jnp.linalg.norm(new_goals - poses2[:, :2], axis=-1)
         new_info = {
             "rng": rng,
@@ -555,7 +581,6 @@ class NavEnv(Env):
             "prev_dist": jnp.where(restart, new_dist, dist),
             "best_dist": jnp.where(restart, new_dist, best),
             "steps": jnp.where(restart, 0, steps),
-            "hist": hist,
             "cmd": cmd,
             "prev_w": jnp.where(restart, 0.0, target[:, 1]),
             "prev_f": jnp.where(restart, 0, f),
@@ -570,7 +595,7 @@ class NavEnv(Env):
         metrics = self._metrics(terms, reward, outcome, new_parked)
         return state.replace(
             pipeline_state=data,
-            obs=self._obs(hist),
+            obs=obs,
             reward=reward.astype(jnp.float32),
             done=done,
             metrics=metrics,
@@ -590,7 +615,6 @@ class NavEnv(Env):
         rng, k_noise = jax.random.split(state.info["rng"])
         raw = self.scan(data, poses)
         frame, _ = self._frame(k_noise, raw, poses, jnp.zeros((A, 2)), goals)
-        hist = jnp.repeat(frame[:, None], self.config.frames, axis=1)
         dist = jnp.linalg.norm(goals - poses[:, :2], axis=-1)
         info = dict(state.info)
         info.update(
@@ -599,14 +623,13 @@ class NavEnv(Env):
             prev_dist=dist,
             best_dist=dist,
             steps=jnp.zeros(A, jnp.int32),
-            hist=hist,
             cmd=jnp.zeros((A, 2)),
             prev_w=jnp.zeros(A),
             prev_f=jnp.zeros(A, jnp.int32),
             wig=jnp.zeros_like(state.info["wig"]),
             parked=jnp.zeros(A, bool),
         )
-        return state.replace(pipeline_state=data, obs=self._obs(hist), info=info)
+        return state.replace(pipeline_state=data, obs=self._obs_fresh(frame), info=info)
 
     # ------------------------------------------------------------------------------------------
 

@@ -55,6 +55,8 @@ def build_spec(
     lidar: LidarSpec | None = None,
     lidar_sensors: bool = False,
     timestep: float = 0.05,
+    wheel_joints: bool = True,
+    jacobian: str = "auto",
 ) -> mujoco.MjSpec:
     """Build the MjSpec of ``world`` with ``num_agents`` robots.
 
@@ -67,6 +69,11 @@ def build_spec(
         rangefinder (export, MJX sensor backend); the fast caster does not need them, and leaving them out
         keeps the MJX model small (each site costs kinematics work every physics step).
       timestep: physics timestep in seconds.
+      wheel_joints: keep the wheels' hinge joints. The planar model only spins them for display, and
+        each joint is two more degrees of freedom per robot in every physics step, so the training
+        model may weld them (the exported and rendered models keep them).
+      jacobian: MuJoCo's ``opt.jacobian`` ("auto", "dense" or "sparse"); decides MJX's mass-matrix
+        factorisation.
     """
     if dynamics not in DYNAMICS:
         raise ConfigError(
@@ -77,6 +84,11 @@ def build_spec(
     spec.modelname = f"mjnav_{world.name}_{num_agents}"
     spec.option.timestep = timestep
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    jac = {"auto": mujoco.mjtJacobian.mjJAC_AUTO, "dense": mujoco.mjtJacobian.mjJAC_DENSE,
+           "sparse": mujoco.mjtJacobian.mjJAC_SPARSE}
+    if jacobian not in jac:
+        raise ConfigError("physics.jacobian", f"unknown {jacobian!r} (one of {', '.join(jac)})")
+    spec.option.jacobian = jac[jacobian]
     if dynamics == "planar":
         # Planar robots are driven by velocity actuators on slide/hinge joints; collisions are decided
         # exactly in 2D by mjnav.collision, so MuJoCo's contact pipeline is switched off entirely.
@@ -150,6 +162,9 @@ def build_spec(
         robot = mujoco.MjSpec.from_file(str(ROBOT_XML))
         color = robot_color(i, num_agents)
         robot.geom("deck").rgba = color
+        if not wheel_joints:
+            for side in ("left_wheel", "right_wheel"):
+                robot.delete(robot.joint(side))
         # The base sits at the world origin so the planar joints' qpos are world coordinates.
         frame = spec.worldbody.add_frame(pos=[0.0, 0.0, 0.0])
         spec.attach(robot, prefix=f"robot{i}/", frame=frame)
@@ -224,6 +239,15 @@ class SceneIndex:
             return np.array([fn(fmt.format(i=i)) for i in range(num_agents)], np.int32)
 
         qpos = lambda fmt: ids(fmt, lambda n: int(jnt(n).qposadr[0]))  # noqa: E731
+
+        def opt_qpos(fmt: str) -> np.ndarray:
+            # Optional joints (the wheels may be welded): an empty index array when absent.
+            names = [fmt.format(i=i) for i in range(num_agents)]
+            found = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
+            if min(found) < 0:
+                return np.zeros(0, np.int32)
+            return np.array([model.jnt_qposadr[j] for j in found], np.int32)
+
         dof = lambda fmt: ids(fmt, lambda n: int(jnt(n).dofadr[0]))  # noqa: E731
         act = lambda fmt: ids(fmt, lambda n: int(model.actuator(n).id))  # noqa: E731
         mocap = ids("goal{i}", lambda n: int(model.body_mocapid[model.body(n).id]))
@@ -244,8 +268,8 @@ class SceneIndex:
             dof_x=dof("robot{i}/x"),
             dof_y=dof("robot{i}/y"),
             dof_yaw=dof("robot{i}/yaw"),
-            qpos_wheel_l=qpos("robot{i}/left_wheel"),
-            qpos_wheel_r=qpos("robot{i}/right_wheel"),
+            qpos_wheel_l=opt_qpos("robot{i}/left_wheel"),
+            qpos_wheel_r=opt_qpos("robot{i}/right_wheel"),
             act_x=act("robot{i}/x"),
             act_y=act("robot{i}/y"),
             act_yaw=act("robot{i}/yaw"),
