@@ -94,6 +94,62 @@ def cmd_bench(args: argparse.Namespace) -> None:
     print(format_report(result))
 
 
+def cmd_train(args: argparse.Namespace) -> None:
+    """Train a shared policy with PPO or A2C (Brax) on the preset's worlds."""
+    import jax
+
+    from mjnav.env import make_env
+    from mjnav.errors import ConfigError
+    from mjnav.policies import random_policy
+    from mjnav.rollout import outcome_table, rollout
+    from mjnav.training import make_config, make_policy, save_run, train_ppo
+
+    cfg = make_config(
+        args.preset,
+        algo=args.algo,
+        worlds=tuple(args.worlds) if args.worlds else None,
+        num_timesteps=args.timesteps,
+        seed=args.seed,
+        out=args.out,
+    )
+    out = Path(cfg.out)
+    if (out / "config.json").exists():
+        raise ConfigError("out", f"{out} already holds a run (config.json); choose another --out")
+    if cfg.algo == "ddqn":
+        raise ConfigError(
+            "algo", "ddqn training from the CLI is not wired up yet (mjnav.ddqn.train)"
+        )
+    print(
+        f"training {cfg.algo} preset {cfg.preset} on {', '.join(cfg.worlds)} "
+        f"for {cfg.num_timesteps:,} agent-steps ({jax.default_backend()})",
+        flush=True,
+    )
+
+    def progress(step: int, rec: dict) -> None:
+        sps = rec.get("training/sps", float("nan"))
+        eta = (cfg.num_timesteps - step) / sps if sps == sps and sps > 0 else float("nan")
+        print(
+            f"  {step:>12,} agent-steps  {sps:>10,.0f} agent-steps/s  ETA {eta:6.0f} s", flush=True
+        )
+
+    params, spec, records = train_ppo(cfg, progress)
+    save_run(out, cfg, params, spec, records)
+    name = cfg.worlds[0].split(":")[0]
+    env = make_env(name, None, lidar__num_beams=cfg.num_beams, max_steps=cfg.max_steps)
+    key = jax.random.PRNGKey(cfg.seed + 1)
+    trained = rollout(env, make_policy(spec, params, env.observation_size), key, 16, cfg.max_steps)
+    rand = rollout(env, random_policy(env), key, 16, cfg.max_steps)
+    print(
+        outcome_table(
+            [
+                (f"{name} (trained)", env.num_agents, trained),
+                (f"{name} (random)", env.num_agents, rand),
+            ]
+        )
+    )
+    print(f"saved {out}/params.msgpack, network.json, config.json, progress.jsonl")
+
+
 def _positive(value: str) -> int:
     try:
         n = int(value)

@@ -84,8 +84,11 @@ def build_spec(
     spec.modelname = f"mjnav_{world.name}_{num_agents}"
     spec.option.timestep = timestep
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    jac = {"auto": mujoco.mjtJacobian.mjJAC_AUTO, "dense": mujoco.mjtJacobian.mjJAC_DENSE,
-           "sparse": mujoco.mjtJacobian.mjJAC_SPARSE}
+    jac = {
+        "auto": mujoco.mjtJacobian.mjJAC_AUTO,
+        "dense": mujoco.mjtJacobian.mjJAC_DENSE,
+        "sparse": mujoco.mjtJacobian.mjJAC_SPARSE,
+    }
     if jacobian not in jac:
         raise ConfigError("physics.jacobian", f"unknown {jacobian!r} (one of {', '.join(jac)})")
     spec.option.jacobian = jac[jacobian]

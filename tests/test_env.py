@@ -172,8 +172,9 @@ def test_restarts_never_overlap(small_world):
         return s2, (env.poses(s2.pipeline_state), s2.done, s2.info["parked"])
 
     s = env.reset(jax.random.PRNGKey(0))
-    _, (poses, done, parked) = jax.jit(lambda s: jax.lax.scan(
-        body, s, jax.random.split(jax.random.PRNGKey(1), 300)))(s)
+    _, (poses, done, parked) = jax.jit(
+        lambda s: jax.lax.scan(body, s, jax.random.split(jax.random.PRNGKey(1), 300))
+    )(s)
     poses, done, parked = np.asarray(poses), np.asarray(done) > 0, np.asarray(parked)
     assert done.sum() > 50  # many restarts happened
     d = np.linalg.norm(poses[:, :, None, :2] - poses[:, None, :, :2], axis=-1)

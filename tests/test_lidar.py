@@ -20,7 +20,9 @@ def random_free_poses(world, n, rng, min_sep=2 * KOBUKI_RADIUS + 0.01):
     """Random non-overlapping robot poses clear of the obstacles."""
     out = []
     while len(out) < n:
-        p = np.array([rng.uniform(0, world.width), rng.uniform(0, world.height), rng.uniform(-4, 4)])
+        p = np.array(
+            [rng.uniform(0, world.width), rng.uniform(0, world.height), rng.uniform(-4, 4)]
+        )
         if world.clearance(p[None, :2])[0] <= KOBUKI_RADIUS + 0.01:
             continue
         if any(np.hypot(*(p[:2] - q[:2])) < min_sep for q in out):
@@ -50,7 +52,11 @@ def test_caster_matches_c_rangefinder(world_name, agents, lidar, small_world):
         set_poses(model, data, index, poses)
         c_ranges = data.sensordata[index.sensor_adr]
         ours = cast_numpy(
-            poses, lidar.beam_angles(), world.box_array(), world.circle_array(), KOBUKI_RADIUS,
+            poses,
+            lidar.beam_angles(),
+            world.box_array(),
+            world.circle_array(),
+            KOBUKI_RADIUS,
             lidar.range_max,
         )
         assert ours.shape == (agents, lidar.num_beams)
@@ -80,8 +86,14 @@ def test_no_hit_is_minus_one():
     poses = np.array([[2.0, 5.0, 0.3]])
     set_poses(model, data, index, poses)
     c_ranges = data.sensordata[index.sensor_adr]
-    ours = cast_numpy(poses, lidar.beam_angles(), world.box_array(), world.circle_array(),
-                      KOBUKI_RADIUS, lidar.range_max)
+    ours = cast_numpy(
+        poses,
+        lidar.beam_angles(),
+        world.box_array(),
+        world.circle_array(),
+        KOBUKI_RADIUS,
+        lidar.range_max,
+    )
     assert (c_ranges == -1).any() and (c_ranges > 0).any()
     np.testing.assert_allclose(ours, c_ranges, atol=TOL, rtol=0)
 

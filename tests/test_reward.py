@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjnav import reward as R
+from mjnav import reward as rw
 from mjnav.env import default_config
 
 T2 = default_config().reward
@@ -21,7 +21,7 @@ def test_table2_defaults():
 
 
 def test_distance_reward_positive_and_negative_scaling():
-    r = R.distance_reward(jnp.array([5.0, 5.0, 5.0]), jnp.array([4.8, 5.3, 5.0]), 0.01, 0.002)
+    r = rw.distance_reward(jnp.array([5.0, 5.0, 5.0]), jnp.array([4.8, 5.3, 5.0]), 0.01, 0.002)
     np.testing.assert_allclose(r, [0.2 * 0.01, -0.3 * 0.002, 0.0], rtol=1e-5, atol=1e-9)
 
 
@@ -36,21 +36,23 @@ def test_distance_reward_positive_and_negative_scaling():
     ],
 )
 def test_orientation_reward(yaw, goal, expected):
-    r = R.orientation_reward(
+    r = rw.orientation_reward(
         jnp.array([yaw]), jnp.zeros((1, 2)), jnp.array([goal]), T2.a_pos, T2.a_neg
     )
     np.testing.assert_allclose(r, [expected], atol=1e-8)
 
 
 def test_shortest_distance_reward_only_below_best():
-    r, best = R.shortest_distance_reward(jnp.array([3.0, 3.0, 3.0]), jnp.array([2.5, 3.0, 3.4]), 0.05)
+    r, best = rw.shortest_distance_reward(
+        jnp.array([3.0, 3.0, 3.0]), jnp.array([2.5, 3.0, 3.4]), 0.05
+    )
     np.testing.assert_allclose(r, [0.5 * 0.05, 0.0, 0.0], rtol=1e-6)
     np.testing.assert_allclose(best, [2.5, 3.0, 3.0])
 
 
 def test_min_laser_reward():
     # threshold = radius 0.176 + l_laser 0.3 = 0.476 m
-    r = R.min_laser_reward(jnp.array([0.276, 0.476, 2.0]), 0.176, 0.3, 0.01)
+    r = rw.min_laser_reward(jnp.array([0.276, 0.476, 2.0]), 0.176, 0.3, 0.01)
     np.testing.assert_allclose(r, [-0.2 * 0.01, 0.0, 0.0], atol=1e-8)
 
 
@@ -61,7 +63,7 @@ def test_wiggle_reward_counts_left_right_flips():
     rewards, fs = [], []
     # omega commands alternating hard left / hard right: every step after the first flips F.
     for w in [1.0, -1.0, 1.0, -1.0, 1.0, 1.0, 1.05]:
-        r, f, window = R.wiggle_reward(prev_w, jnp.array([w]), prev_f, window, w_dir, n_max, w_neg)
+        r, f, window = rw.wiggle_reward(prev_w, jnp.array([w]), prev_f, window, w_dir, n_max, w_neg)
         rewards.append(float(r[0]))
         fs.append(int(f[0]))
         prev_w, prev_f = jnp.array([w]), f
@@ -73,10 +75,9 @@ def test_wiggle_reward_counts_left_right_flips():
     np.testing.assert_allclose(rewards[6], -w_neg / T * 4, rtol=1e-6)
 
 
-def test_wiggle_window_forgets_after_T_steps():
-    T = 3
+def test_wiggle_window_forgets_after_t_steps():
     window = jnp.array([[1.0, 1.0, 1.0]])
-    r, _, window = R.wiggle_reward(
+    r, _, window = rw.wiggle_reward(
         jnp.zeros(1), jnp.zeros(1), jnp.zeros(1, jnp.int32), window, 0.2, 2, 0.01
     )
     np.testing.assert_allclose(window, [[1.0, 1.0, 0.0]])

@@ -18,8 +18,18 @@ CASES = [(w, n) for w in list_worlds() for n in get_world(w).agent_counts]
 
 
 def test_all_paper_worlds_present():
-    expected = {"tube", "room", "four_rooms", "hall", "roblab", "swap", "intersection",
-                "bottleneck", "constriction", "multi"}
+    expected = {
+        "tube",
+        "room",
+        "four_rooms",
+        "hall",
+        "roblab",
+        "swap",
+        "intersection",
+        "bottleneck",
+        "constriction",
+        "multi",
+    }
     assert expected <= set(list_worlds())
 
 
@@ -72,7 +82,9 @@ def test_export_loads_and_steps_in_c(tmp_path, small_world):
 
 
 def test_robot_model_facts():
-    model = build_spec(get_world("tube"), 1, lidar=LidarSpec(num_beams=3), lidar_sensors=True).compile()
+    model = build_spec(
+        get_world("tube"), 1, lidar=LidarSpec(num_beams=3), lidar_sensors=True
+    ).compile()
     base = model.body("robot0/base").id
     mass = model.body_subtreemass[base]
     assert mass == pytest.approx(KOBUKI_MASS, rel=1e-6)

@@ -1,0 +1,386 @@
+"""Training: multi-agent, multi-world batches for Brax PPO (and A2C through it), and DDQN.
+
+Brax's PPO wants one reward, value, done and truncation per batch element, and its whole-env auto-reset
+is wrong for per-agent episodes. :class:`AgentBatchEnv` therefore makes every *agent* of every world
+instance one batch element: it holds several worlds, each with its own agent count and number of
+parallel instances, steps them all, and concatenates their agents into one flat batch, so each update
+merges the data of all worlds (the paper trains all known worlds in parallel). Agents restart inside
+``NavEnv``; nothing is reset from outside. It is passed to ``brax.training.agents.ppo.train`` with
+``wrap_env=False``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.base import Env, State
+
+from mjnav.env import REWARD_TERMS, NavEnv, make_env
+from mjnav.errors import ConfigError
+
+
+def _brax_compat() -> None:
+    """brax 0.14.2 calls ``jax.device_put_replicated``, which newer JAX releases removed."""
+    if not hasattr(jax, "device_put_replicated"):
+
+        def device_put_replicated(x: Any, devices: Sequence[Any]) -> Any:
+            return jax.tree.map(
+                lambda a: (
+                    jax.device_put_sharded([a] * len(devices), devices)
+                    if hasattr(jax, "device_put_sharded")
+                    else jnp.stack([a] * len(devices))
+                ),
+                x,
+            )
+
+        jax.device_put_replicated = device_put_replicated  # type: ignore[attr-defined]
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldSlot:
+    """One world of a training batch: its environment and how many parallel instances run."""
+
+    env: NavEnv
+    num_worlds: int
+
+    @property
+    def num_agents(self) -> int:
+        return self.env.num_agents * self.num_worlds
+
+
+class AgentBatchEnv(Env):
+    """Several ``NavEnv`` worlds flattened into one batch of agents (``[N, ...]``, N = sum W_k A_k).
+
+    ``reset(keys)`` takes ``[N, 2]`` keys (Brax passes one per batch element; the first ``sum W_k``
+    are used, one per world instance) and ``step(state, action [N, ...])`` steps every instance.
+    ``state.info`` holds what Brax's training loop reads: ``truncation``, ``time_out`` (timeouts
+    bootstrap), ``episode_done`` and ``episode_metrics``; per-agent outcome codes are in ``outcome``.
+    """
+
+    def __init__(self, slots: Sequence[WorldSlot]) -> None:
+        if not slots:
+            raise ConfigError("worlds", "at least one world is needed")
+        sizes = {s.env.observation_size for s in slots}
+        if len(sizes) != 1:
+            raise ConfigError("worlds", f"worlds disagree on the observation size: {sorted(sizes)}")
+        spaces = {s.env.config.action_space for s in slots}
+        if len(spaces) != 1:
+            raise ConfigError("worlds", f"worlds disagree on the action space: {sorted(spaces)}")
+        self.slots = tuple(slots)
+        self.num_envs = sum(s.num_agents for s in slots)
+        self._obs_size = sizes.pop()
+        self._action_space = spaces.pop()
+        self._action_size = slots[0].env.action_size
+
+    @property
+    def observation_size(self) -> int:
+        return self._obs_size
+
+    @property
+    def action_size(self) -> int:
+        return self._action_size
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    def _flatten(self, states: Sequence[State]) -> State:
+        cat = lambda xs: jnp.concatenate([x.reshape((-1,) + x.shape[2:]) for x in xs])  # noqa: E731
+        done = cat([s.done for s in states])
+        trunc = cat([s.info["truncation"] for s in states])
+        outcome = cat([s.info["outcome"] for s in states])
+        terms = {k: cat([s.info["terms"][k] for s in states]) for k in REWARD_TERMS}
+        info = {
+            "inner": tuple(states),
+            "truncation": trunc,
+            "time_out": trunc,
+            "episode_done": done,
+            "episode_metrics": {"reward": cat([s.reward for s in states])},
+            "outcome": outcome,
+            "terms": terms,
+        }
+        return State(
+            pipeline_state=None,
+            obs=cat([s.obs for s in states]),
+            reward=cat([s.reward for s in states]),
+            done=done,
+            metrics={},
+            info=info,
+        )
+
+    def reset(self, rng: jax.Array) -> State:
+        keys = (
+            rng.reshape(-1, rng.shape[-1]) if rng.ndim > 1 else jax.random.split(rng, self.num_envs)
+        )
+        states, start = [], 0
+        for slot in self.slots:
+            k = keys[start : start + slot.num_worlds]
+            if k.shape[0] < slot.num_worlds:  # fewer keys than instances: derive the rest
+                k = jax.random.split(keys[0], slot.num_worlds)
+            states.append(jax.vmap(slot.env.reset)(k))
+            start += slot.num_worlds
+        return self._flatten(states)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        states, start = [], 0
+        for slot, inner in zip(self.slots, state.info["inner"], strict=True):
+            n = slot.num_agents
+            a = action[start : start + n].reshape(
+                (slot.num_worlds, slot.env.num_agents) + action.shape[1:]
+            )
+            states.append(jax.vmap(slot.env.step)(inner, a))
+            start += n
+        return self._flatten(states)
+
+
+def parse_world_spec(spec: str, default_worlds: int) -> tuple[str, int | None, int]:
+    """``NAME[:AGENTS[:INSTANCES]]`` -> (name, agents or None for the world's default, instances)."""
+    parts = spec.split(":")
+    if not parts[0] or len(parts) > 3:
+        raise ConfigError("worlds", f"expected NAME[:AGENTS[:INSTANCES]], got {spec!r}")
+    try:
+        agents = int(parts[1]) if len(parts) > 1 and parts[1] else None
+        worlds = int(parts[2]) if len(parts) > 2 else default_worlds
+    except ValueError:
+        raise ConfigError(
+            "worlds", f"agent and instance counts must be integers in {spec!r}"
+        ) from None
+    if (agents is not None and agents < 1) or worlds < 1:
+        raise ConfigError("worlds", f"counts must be positive in {spec!r}")
+    return parts[0], agents, worlds
+
+
+@dataclasses.dataclass
+class TrainConfig:
+    """A training run; both the CLI's options and the config saved next to the checkpoints.
+
+    Attributes:
+      preset: name of the preset the values came from.
+      algo: ``ppo``, ``a2c`` (PPO machinery: one pass over the whole batch, no clipping) or ``ddqn``.
+      worlds: ``NAME[:AGENTS[:INSTANCES]]`` entries trained together in every update.
+      worlds_per_entry: parallel instances of an entry that gives none.
+      num_timesteps: agent-steps of experience to collect.
+      num_beams: lidar beams (1081 is the UST-20LX).
+      max_steps: steps before an agent-episode times out.
+      learning_rate, discounting, gae_lambda, clipping_epsilon, unroll_length, minibatch_size: Table 1.
+      num_updates_per_batch: PPO epochs over each batch.
+      entropy_cost: entropy bonus.
+      seed: the run's seed.
+      out: output directory.
+    """
+
+    preset: str = "custom"
+    algo: str = "ppo"
+    worlds: tuple[str, ...] = ("tube",)
+    worlds_per_entry: int = 16
+    num_timesteps: int = 1_000_000
+    num_beams: int = 1081
+    max_steps: int = 500
+    learning_rate: float = 3e-4
+    discounting: float = 0.99
+    gae_lambda: float = 0.95
+    clipping_epsilon: float = 0.2
+    unroll_length: int = 64
+    minibatch_size: int = 4096
+    num_updates_per_batch: int = 4
+    entropy_cost: float = 1e-3
+    num_evals: int = 10
+    seed: int = 0
+    out: str = "runs/custom"
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), indent=1)
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # CPU, about a minute: tube with a short scan, small batches.
+    "smoke": dict(
+        worlds=("tube:2:32",),
+        num_timesteps=64 * 64 * 12,
+        num_beams=64,
+        max_steps=200,
+        unroll_length=16,
+        minibatch_size=256,
+        num_updates_per_batch=2,
+        num_evals=4,
+    ),
+    # The paper's algorithm comparison worlds.
+    "compare": dict(
+        worlds=("tube:2:256", "room:5:128", "four_rooms:12:64"), num_timesteps=50_000_000
+    ),
+    # Train on tube, room and four rooms only (Table 4 evaluates hall and roblab unseen).
+    "generalize": dict(
+        worlds=("tube:2:256", "room:5:128", "four_rooms:12:64"), num_timesteps=200_000_000
+    ),
+    # All known worlds of Table 3 in parallel.
+    "known": dict(
+        worlds=(
+            "tube:2:128",
+            "room:5:64",
+            "four_rooms:12:32",
+            "hall:16:32",
+            "roblab:14:32",
+            "swap:16:32",
+            "intersection:8:32",
+            "intersection:16:32",
+            "bottleneck:4:64",
+            "bottleneck:8:32",
+            "constriction:8:32",
+        ),
+        num_timesteps=2_000_000_000,
+    ),
+}
+ALGOS = ("ppo", "a2c", "ddqn")
+
+
+def make_config(preset: str, **overrides: Any) -> TrainConfig:
+    """The :class:`TrainConfig` of a preset with overrides (unknown preset -> ConfigError)."""
+    if preset not in PRESETS:
+        raise ConfigError("preset", f"unknown preset {preset!r} (one of {', '.join(PRESETS)})")
+    values = dict(PRESETS[preset], preset=preset, out=f"runs/{preset}")
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    cfg = TrainConfig(**values)
+    if cfg.algo not in ALGOS:
+        raise ConfigError("algo", f"unknown algorithm {cfg.algo!r} (one of {', '.join(ALGOS)})")
+    return cfg
+
+
+def build_batch_env(cfg: TrainConfig, action_space: str = "continuous") -> AgentBatchEnv:
+    """The training batch of ``cfg.worlds``."""
+    slots = []
+    for entry in cfg.worlds:
+        name, agents, worlds = parse_world_spec(entry, cfg.worlds_per_entry)
+        env = make_env(
+            name,
+            agents,
+            lidar__num_beams=cfg.num_beams,
+            max_steps=cfg.max_steps,
+            action_space=action_space,
+        )
+        slots.append(WorldSlot(env, worlds))
+    return AgentBatchEnv(slots)
+
+
+def _ppo_kwargs(cfg: TrainConfig, num_envs: int) -> dict[str, Any]:
+    """Map Table 1 onto brax's PPO arguments for ``num_envs`` agents in the batch."""
+    seqs_per_minibatch = max(1, cfg.minibatch_size // cfg.unroll_length)
+    batch_size = min(seqs_per_minibatch, num_envs)
+    if num_envs % batch_size:
+        raise ConfigError(
+            "minibatch_size",
+            f"{num_envs} agents in the batch are not a multiple of {batch_size} sequences",
+        )
+    num_minibatches = num_envs // batch_size
+    kw = dict(
+        num_envs=num_envs,
+        unroll_length=cfg.unroll_length,
+        batch_size=batch_size,
+        num_minibatches=num_minibatches,
+        num_updates_per_batch=cfg.num_updates_per_batch,
+        learning_rate=cfg.learning_rate,
+        discounting=cfg.discounting,
+        gae_lambda=cfg.gae_lambda,
+        clipping_epsilon=cfg.clipping_epsilon,
+        entropy_cost=cfg.entropy_cost,
+    )
+    if cfg.algo == "a2c":
+        # A2C through the same machinery: one gradient step on the whole batch, no clipping.
+        kw.update(
+            batch_size=num_envs, num_minibatches=1, num_updates_per_batch=1, clipping_epsilon=1e9
+        )
+    return kw
+
+
+def train_ppo(
+    cfg: TrainConfig, progress: Callable[[int, dict[str, float]], None] | None = None
+) -> tuple[Any, dict[str, Any], list[dict[str, float]]]:
+    """Train with Brax PPO (or A2C) on ``cfg``; returns (params, network spec, progress records)."""
+    _brax_compat()
+    from brax.training.agents.ppo import train as ppo
+
+    from mjnav.networks import default_network_spec, network_factory_from_spec
+
+    env = build_batch_env(cfg)
+    spec = default_network_spec(cfg.num_beams, 4, "continuous")
+    records: list[dict[str, float]] = []
+    t0 = time.time()
+
+    def progress_fn(step: int, metrics: dict[str, Any]) -> None:
+        rec = {"step": int(step), "wall_s": time.time() - t0}
+        rec.update({k: float(np.asarray(v)) for k, v in metrics.items() if np.ndim(v) == 0})
+        records.append(rec)
+        if progress is not None:
+            progress(step, rec)
+
+    make_inference, params, _ = ppo.train(
+        env,
+        num_timesteps=cfg.num_timesteps,
+        wrap_env=False,
+        episode_length=cfg.max_steps,
+        normalize_observations=True,
+        normalize_observations_std_eps=1e-2,
+        bootstrap_on_timeout=True,
+        network_factory=network_factory_from_spec(spec),
+        seed=cfg.seed,
+        num_evals=cfg.num_evals,
+        run_evals=False,
+        progress_fn=progress_fn,
+        **_ppo_kwargs(cfg, env.num_envs),
+    )
+    del make_inference
+    return params, spec, records
+
+
+def make_policy(
+    spec: dict[str, Any], params: Any, observation_size: int, deterministic: bool = True
+):
+    """A policy ``(obs [A, D], rng) -> action`` from saved PPO ``params`` and its network ``spec``."""
+    from brax.training.acme import running_statistics
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    from mjnav.networks import network_factory_from_spec
+
+    factory = network_factory_from_spec(spec)
+    nets = factory(observation_size, 2, preprocess_observations_fn=running_statistics.normalize)
+    inference = ppo_networks.make_inference_fn(nets)(params, deterministic=deterministic)
+
+    def policy(obs: jax.Array, rng: jax.Array) -> jax.Array:
+        return inference(obs, rng)[0]
+
+    return policy
+
+
+def save_run(out: str | Path, cfg: TrainConfig, params: Any, spec: dict[str, Any], records) -> Path:
+    """Write params (msgpack), the network spec, the resolved config and the curve into ``out``."""
+    from flax import serialization
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / "params.msgpack.tmp"
+    tmp.write_bytes(serialization.to_bytes(jax.device_get(params)))
+    tmp.replace(out / "params.msgpack")  # atomic: never a half-written file
+    (out / "network.json").write_text(json.dumps(spec, indent=1))
+    (out / "config.json").write_text(cfg.to_json())
+    (out / "progress.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
+    return out
+
+
+__all__ = [
+    "AgentBatchEnv",
+    "PRESETS",
+    "TrainConfig",
+    "WorldSlot",
+    "build_batch_env",
+    "make_config",
+    "make_policy",
+    "save_run",
+    "train_ppo",
+]

@@ -1,0 +1,73 @@
+"""Training: the multi-world agent batch, Table 1 mapping, and a smoke run that beats random."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjnav.env import make_env
+from mjnav.errors import ConfigError
+from mjnav.policies import random_policy
+from mjnav.rollout import rollout
+from mjnav.training import (
+    AgentBatchEnv,
+    WorldSlot,
+    _ppo_kwargs,
+    make_config,
+    make_policy,
+    parse_world_spec,
+    train_ppo,
+)
+
+
+def test_agent_batch_merges_worlds(small_world):
+    a = make_env(small_world, 3, lidar__num_beams=8)
+    b = make_env(small_world, 2, lidar__num_beams=8)
+    env = AgentBatchEnv([WorldSlot(a, 2), WorldSlot(b, 3)])
+    assert env.num_envs == 3 * 2 + 2 * 3
+    s = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), env.num_envs))
+    assert s.obs.shape == (12, a.observation_size) and s.reward.shape == (12,)
+    s = jax.jit(env.step)(s, jnp.zeros((12, 2)))
+    for key in ("truncation", "time_out", "episode_done"):
+        assert s.info[key].shape == (12,)
+    assert np.isfinite(s.obs).all()
+
+
+def test_world_spec_parsing():
+    assert parse_world_spec("tube", 8) == ("tube", None, 8)
+    assert parse_world_spec("swap:16:32", 8) == ("swap", 16, 32)
+    with pytest.raises(ConfigError):
+        parse_world_spec("swap:x", 8)
+
+
+def test_table1_mapping_and_a2c():
+    cfg = make_config("compare")
+    kw = _ppo_kwargs(cfg, 4096)
+    assert kw["batch_size"] * cfg.unroll_length == 4096  # PPO minibatch of 4096 transitions
+    assert (kw["learning_rate"], kw["discounting"], kw["gae_lambda"]) == (3e-4, 0.99, 0.95)
+    assert kw["clipping_epsilon"] == 0.2 and kw["unroll_length"] == 64
+    a2c = _ppo_kwargs(make_config("compare", algo="a2c"), 4096)
+    assert a2c["num_minibatches"] == 1 and a2c["num_updates_per_batch"] == 1
+    assert a2c["clipping_epsilon"] > 1e6
+
+
+def test_unknown_preset_and_algo():
+    with pytest.raises(ConfigError, match="preset"):
+        make_config("everything")
+    with pytest.raises(ConfigError, match="algo"):
+        make_config("smoke", algo="sac")
+
+
+@pytest.mark.slow
+def test_smoke_training_beats_random_on_tube():
+    cfg = make_config("smoke")
+    params, spec, records = train_ppo(cfg)
+    assert records and records[-1]["step"] >= cfg.num_timesteps
+    env = make_env("tube", 2, lidar__num_beams=cfg.num_beams, max_steps=cfg.max_steps)
+    key = jax.random.PRNGKey(7)
+    trained = rollout(env, make_policy(spec, params, env.observation_size), key, 16, 200)
+    rand = rollout(env, random_policy(env), key, 16, 200)
+    assert trained.metrics["reward/total"] > rand.metrics["reward/total"] + 0.01
+    assert trained.rates()["goal"] > rand.rates()["goal"]
