@@ -6,8 +6,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from conftest import SMALL_BEAMS
+
 from mjnav.env import OUTCOME_GOAL, OUTCOME_ROBOT, OUTCOME_TIMEOUT, OUTCOME_WORLD, make_env
 from mjnav.errors import ConfigError, WorldError
 from mjnav.policies import random_policy
