@@ -132,8 +132,8 @@ def cmd_train(args: argparse.Namespace) -> None:
             f"  {step:>12,} agent-steps  {sps:>10,.0f} agent-steps/s  ETA {eta:6.0f} s", flush=True
         )
 
-    params, spec, records = train_ppo(cfg, progress)
-    save_run(out, cfg, params, spec, records)
+    params, spec, records, batch_env = train_ppo(cfg, progress)
+    save_run(out, cfg, params, spec, records, batch_env)
     name = cfg.worlds[0].split(":")[0]
     env = make_env(name, None, lidar__num_beams=cfg.num_beams, max_steps=cfg.max_steps)
     key = jax.random.PRNGKey(cfg.seed + 1)
@@ -147,7 +147,7 @@ def cmd_train(args: argparse.Namespace) -> None:
             ]
         )
     )
-    print(f"saved {out}/params.msgpack, network.json, config.json, progress.jsonl")
+    print(f"saved {out}/params.msgpack, network.json, config.json, progress.jsonl, world_*.xml")
 
 
 def _positive(value: str) -> int:

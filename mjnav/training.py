@@ -301,8 +301,8 @@ def _ppo_kwargs(cfg: TrainConfig, num_envs: int) -> dict[str, Any]:
 
 def train_ppo(
     cfg: TrainConfig, progress: Callable[[int, dict[str, float]], None] | None = None
-) -> tuple[Any, dict[str, Any], list[dict[str, float]]]:
-    """Train with Brax PPO (or A2C) on ``cfg``; returns (params, network spec, progress records)."""
+) -> tuple[Any, dict[str, Any], list[dict[str, float]], AgentBatchEnv]:
+    """Train with Brax PPO (or A2C) on ``cfg``; returns (params, network spec, curve, batch env)."""
     _brax_compat()
     from brax.training.agents.ppo import train as ppo
 
@@ -336,7 +336,7 @@ def train_ppo(
         **_ppo_kwargs(cfg, env.num_envs),
     )
     del make_inference
-    return params, spec, records
+    return params, spec, records, env
 
 
 def make_policy(
@@ -358,8 +358,15 @@ def make_policy(
     return policy
 
 
-def save_run(out: str | Path, cfg: TrainConfig, params: Any, spec: dict[str, Any], records) -> Path:
-    """Write params (msgpack), the network spec, the resolved config and the curve into ``out``."""
+def save_run(
+    out: str | Path,
+    cfg: TrainConfig,
+    params: Any,
+    spec: dict[str, Any],
+    records: list[dict[str, float]],
+    env: AgentBatchEnv | None = None,
+) -> Path:
+    """Write params (msgpack), network spec, resolved config, curve and world MJCFs into ``out``."""
     from flax import serialization
 
     out = Path(out)
@@ -370,6 +377,12 @@ def save_run(out: str | Path, cfg: TrainConfig, params: Any, spec: dict[str, Any
     (out / "network.json").write_text(json.dumps(spec, indent=1))
     (out / "config.json").write_text(cfg.to_json())
     (out / "progress.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
+    if env is not None:
+        # Each trained world as MJCF, so it can be reopened in the MuJoCo viewer.
+        for slot in env.slots:
+            e = slot.env
+            name = f"world_{e.world.name}_{e.num_agents}.xml"
+            (out / name).write_text(e.export_spec().to_xml())
     return out
 
 

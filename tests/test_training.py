@@ -63,7 +63,7 @@ def test_unknown_preset_and_algo():
 @pytest.mark.slow
 def test_smoke_training_beats_random_on_tube():
     cfg = make_config("smoke")
-    params, spec, records = train_ppo(cfg)
+    params, spec, records, _ = train_ppo(cfg)
     assert records and records[-1]["step"] >= cfg.num_timesteps
     env = make_env("tube", 2, lidar__num_beams=cfg.num_beams, max_steps=cfg.max_steps)
     key = jax.random.PRNGKey(7)
