@@ -15,7 +15,7 @@ $(VENV)/.installed: pyproject.toml constraints.txt
 install: $(VENV)/.installed
 
 demo: $(VENV)/.installed
-	MUJOCO_GL=$${MUJOCO_GL:-osmesa} $(BIN)/mjnav demo
+	$(BIN)/mjnav demo
 
 test: $(VENV)/.installed
 	$(BIN)/python -m pytest -q tests
