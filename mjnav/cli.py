@@ -192,6 +192,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(func=cmd_demo)
 
+    s = sub.add_parser("train", help="train a policy (PPO / A2C)", description=cmd_train.__doc__)
+    s.add_argument("--preset", default="smoke", help="smoke, compare, generalize or known")
+    s.add_argument("--algo", default="ppo", help="ppo or a2c")
+    s.add_argument("--worlds", nargs="+", default=None, help="NAME[:AGENTS[:INSTANCES]] entries")
+    s.add_argument("--timesteps", type=_positive, default=None, help="agent-steps to train")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", default=None, help="output directory (default runs/PRESET)")
+    s.set_defaults(func=cmd_train)
+
     s = sub.add_parser(
         "bench", help="environment throughput benchmark", description=cmd_bench.__doc__
     )

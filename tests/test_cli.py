@@ -66,3 +66,16 @@ def test_export_writes_loadable_mjcf(tmp_path):
     assert main(["export", "tube", "--beams", "9", "-o", str(out)]) == 0
     model = mujoco.MjModel.from_xml_path(str(out))
     assert model.nsensor == 2 * 9
+
+
+def test_train_refuses_a_directory_holding_a_run(tmp_path):
+    (tmp_path / "config.json").write_text("{}")
+    p = run_cli("train", "--preset", "smoke", "--out", str(tmp_path))
+    assert p.returncode == 2 and "already holds a run" in p.stderr
+    assert "Traceback" not in p.stderr
+    assert (tmp_path / "config.json").read_text() == "{}"  # nothing overwritten
+
+
+def test_train_unknown_preset():
+    p = run_cli("train", "--preset", "everything")
+    assert p.returncode == 2 and "unknown preset" in p.stderr
