@@ -95,14 +95,14 @@ def cmd_bench(args: argparse.Namespace) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> None:
-    """Train a shared policy with PPO or A2C (Brax) on the preset's worlds."""
+    """Train a shared policy with PPO or A2C (resumable, Orbax checkpoints, TensorBoard)."""
     import jax
 
     from mjnav.env import make_env
     from mjnav.errors import ConfigError
     from mjnav.policies import random_policy
     from mjnav.rollout import outcome_table, rollout
-    from mjnav.training import make_config, make_policy, save_run, train_ppo
+    from mjnav.training import load_run, make_config, make_policy, train_ppo
 
     cfg = make_config(
         args.preset,
@@ -112,28 +112,30 @@ def cmd_train(args: argparse.Namespace) -> None:
         seed=args.seed,
         out=args.out,
     )
-    out = Path(cfg.out)
-    if (out / "config.json").exists():
-        raise ConfigError("out", f"{out} already holds a run (config.json); choose another --out")
     if cfg.algo == "ddqn":
         raise ConfigError(
             "algo", "ddqn training from the CLI is not wired up yet (mjnav.ddqn.train)"
         )
+    out = Path(cfg.out)
     print(
-        f"training {cfg.algo} preset {cfg.preset} on {', '.join(cfg.worlds)} "
-        f"for {cfg.num_timesteps:,} agent-steps ({jax.default_backend()})",
+        f"training {cfg.algo} preset {cfg.preset} on {', '.join(cfg.worlds)} for "
+        f"{cfg.num_timesteps:,} agent-steps ({jax.default_backend()}) -> {out}",
         flush=True,
     )
+    if args.engine == "brax":
+        if (out / "config.json").exists():
+            raise ConfigError(
+                "out", f"{out} already holds a run (config.json); choose another --out"
+            )
+        from mjnav.training import save_run
 
-    def progress(step: int, rec: dict) -> None:
-        sps = rec.get("training/sps", float("nan"))
-        eta = (cfg.num_timesteps - step) / sps if sps == sps and sps > 0 else float("nan")
-        print(
-            f"  {step:>12,} agent-steps  {sps:>10,.0f} agent-steps/s  ETA {eta:6.0f} s", flush=True
-        )
+        params, spec, records, batch_env = train_ppo(cfg)
+        save_run(out, cfg, params, spec, records, batch_env)
+    else:
+        from mjnav.ppo import train
 
-    params, spec, records, batch_env = train_ppo(cfg, progress)
-    save_run(out, cfg, params, spec, records, batch_env)
+        train(cfg, resume=args.resume, checkpoint_every=args.checkpoint_every)
+    _, spec, params = load_run(out)
     name = cfg.worlds[0].split(":")[0]
     env = make_env(name, None, lidar__num_beams=cfg.num_beams, max_steps=cfg.max_steps)
     key = jax.random.PRNGKey(cfg.seed + 1)
@@ -147,7 +149,7 @@ def cmd_train(args: argparse.Namespace) -> None:
             ]
         )
     )
-    print(f"saved {out}/params.msgpack, network.json, config.json, progress.jsonl, world_*.xml")
+    print(f"saved {out}: params.msgpack network.json config.json progress.jsonl checkpoints/ tb/")
 
 
 def _positive(value: str) -> int:
@@ -199,6 +201,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--timesteps", type=_positive, default=None, help="agent-steps to train")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", default=None, help="output directory (default runs/PRESET)")
+    s.add_argument(
+        "--resume", action="store_true", help="continue the run in --out from its latest checkpoint"
+    )
+    s.add_argument(
+        "--checkpoint-every", type=_positive, default=10, help="updates between checkpoints"
+    )
+    s.add_argument(
+        "--engine",
+        choices=("mjnav", "brax"),
+        default="mjnav",
+        help="mjnav: resumable loop on Brax's PPO parts (default); brax: brax ppo.train",
+    )
     s.set_defaults(func=cmd_train)
 
     s = sub.add_parser(

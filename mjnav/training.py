@@ -363,7 +363,7 @@ def save_run(
     cfg: TrainConfig,
     params: Any,
     spec: dict[str, Any],
-    records: list[dict[str, float]],
+    records: list[dict[str, float]] | None,
     env: AgentBatchEnv | None = None,
 ) -> Path:
     """Write params (msgpack), network spec, resolved config, curve and world MJCFs into ``out``."""
@@ -376,7 +376,8 @@ def save_run(
     tmp.replace(out / "params.msgpack")  # atomic: never a half-written file
     (out / "network.json").write_text(json.dumps(spec, indent=1))
     (out / "config.json").write_text(cfg.to_json())
-    (out / "progress.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
+    if records is not None:  # None: the caller appends its own curve
+        (out / "progress.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
     if env is not None:
         # Each trained world as MJCF, so it can be reopened in the MuJoCo viewer.
         for slot in env.slots:
@@ -386,6 +387,57 @@ def save_run(
     return out
 
 
+def load_run(path: str | Path) -> tuple[TrainConfig, dict[str, Any], Any]:
+    """Read a saved run (``save_run``'s directory): (config, network spec, params).
+
+    Raises:
+      MjnavError: a file is missing or cannot be read (names the file).
+    """
+    from flax import serialization
+
+    from mjnav.errors import MjnavError
+    from mjnav.networks import network_factory_from_spec
+
+    path = Path(path)
+    if not path.is_dir():
+        raise MjnavError(f"{path}: policy directory not found")
+    files = {}
+    for name in ("config.json", "network.json", "params.msgpack"):
+        f = path / name
+        if not f.is_file():
+            raise MjnavError(
+                f"{f}: missing (a policy directory holds config.json, network.json, params.msgpack)"
+            )
+        files[name] = f
+    try:
+        cfg_dict = json.loads(files["config.json"].read_text())
+        cfg_dict["worlds"] = tuple(cfg_dict.get("worlds", ()))
+        cfg = TrainConfig(**cfg_dict)
+        spec = json.loads(files["network.json"].read_text())
+    except (json.JSONDecodeError, TypeError) as e:
+        raise MjnavError(f"{path}: corrupt run files: {e}") from None
+    factory = network_factory_from_spec(spec)
+    obs_size = spec.get("frames", 4) * (spec.get("num_beams", cfg.num_beams) + 5)
+    template = _param_template(factory, obs_size)
+    try:
+        params = serialization.from_bytes(template, files["params.msgpack"].read_bytes())
+    except Exception as e:  # msgpack raises several types for corrupt or mismatched data
+        raise MjnavError(
+            f"{files['params.msgpack']}: cannot be read as this network's params: {e}"
+        ) from None
+    return cfg, spec, params
+
+
+def _param_template(factory: Callable[..., Any], obs_size: int) -> Any:
+    """Abstract (normalizer, policy, value) params of the network, for deserialisation."""
+    from brax.training.acme import running_statistics, specs
+
+    nets = factory(obs_size, 2, preprocess_observations_fn=running_statistics.normalize)
+    key = jax.random.PRNGKey(0)
+    normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.dtype("float32")))
+    return (normalizer, nets.policy_network.init(key), nets.value_network.init(key))
+
+
 __all__ = [
     "AgentBatchEnv",
     "PRESETS",
@@ -393,6 +445,7 @@ __all__ = [
     "WorldSlot",
     "build_batch_env",
     "make_config",
+    "load_run",
     "make_policy",
     "save_run",
     "train_ppo",

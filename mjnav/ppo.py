@@ -1,0 +1,288 @@
+"""Resumable multi-agent PPO / A2C on Brax's PPO pieces, with Orbax checkpoints and TensorBoard.
+
+``brax.training.agents.ppo.train`` restores only network parameters from a checkpoint, not the optimizer
+state, the step count or the RNG, so a run interrupted with ``kill -9`` could not continue exactly. This
+loop keeps Brax's parts (its PPO networks and loss ``compute_ppo_loss`` with truncation handling, its
+``generate_unroll``, ``gradient_update_fn`` and running observation statistics) and owns the outer loop:
+
+* one jitted ``update(state, env_state) -> (state, env_state, metrics)``: an unroll of ``unroll_length``
+  steps of every agent of the :class:`~mjnav.training.AgentBatchEnv`, timeouts bootstrapped with the value
+  of the timed-out state (as Brax's ``bootstrap_on_timeout``), normaliser update, then
+  ``num_updates_per_batch`` epochs over shuffled minibatches;
+* the whole :class:`TrainState` (params, optimizer state, normaliser, agent-step count, RNG) saved with
+  Orbax every ``checkpoint_every`` updates; Orbax writes into a temporary directory and renames it when
+  complete, so a crash never leaves a half-written checkpoint, and ``resume`` restores the latest one.
+  The environment state is not saved: a resumed run resets its worlds with a key from the saved RNG.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from brax.training import acting, gradients
+from brax.training.acme import running_statistics, specs
+from brax.training.agents.ppo import losses as ppo_losses
+from brax.training.agents.ppo import networks as ppo_networks
+
+from mjnav.env import OUTCOME_NAMES, REWARD_TERMS
+from mjnav.errors import ConfigError, MjnavError
+from mjnav.networks import default_network_spec, network_factory_from_spec
+from mjnav.training import AgentBatchEnv, TrainConfig, build_batch_env
+
+
+@flax.struct.dataclass
+class TrainState:
+    """Everything a resumed run needs besides the configuration."""
+
+    params: ppo_losses.PPONetworkParams
+    optimizer_state: optax.OptState
+    normalizer_params: running_statistics.RunningStatisticsState
+    env_steps: jax.Array
+    rng: jax.Array
+
+
+def _sizes(cfg: TrainConfig, num_envs: int) -> tuple[int, int, int, float]:
+    """(minibatches, epochs, sequences per minibatch, clip) for PPO or A2C on ``num_envs`` agents."""
+    if cfg.algo == "a2c":
+        # A2C through the same machinery: one gradient step on the whole batch, no clipping.
+        return 1, 1, num_envs, 1e9
+    per_mb = max(1, min(num_envs, cfg.minibatch_size // cfg.unroll_length))
+    if num_envs % per_mb:
+        raise ConfigError(
+            "minibatch_size", f"{num_envs} agents are not a multiple of {per_mb} sequences"
+        )
+    return num_envs // per_mb, cfg.num_updates_per_batch, per_mb, cfg.clipping_epsilon
+
+
+def make_trainer(cfg: TrainConfig, env: AgentBatchEnv | None = None):
+    """Build (env, networks, init_fn, update_fn) for ``cfg``; ``update_fn`` is jitted."""
+    if cfg.algo not in ("ppo", "a2c"):
+        raise ConfigError("algo", f"{cfg.algo!r} is not trained by this loop (ppo, a2c)")
+    env = env or build_batch_env(cfg)
+    spec = default_network_spec(cfg.num_beams, 4, "continuous")
+    nets = network_factory_from_spec(spec)(
+        env.observation_size,
+        env.action_size,
+        preprocess_observations_fn=running_statistics.normalize,
+    )
+    optimizer = optax.adam(cfg.learning_rate)
+    n_mb, epochs, per_mb, clip = _sizes(cfg, env.num_envs)
+    loss_fn = functools.partial(
+        ppo_losses.compute_ppo_loss,
+        ppo_network=nets,
+        entropy_cost=cfg.entropy_cost,
+        discounting=cfg.discounting,
+        gae_lambda=cfg.gae_lambda,
+        clipping_epsilon=clip,
+        normalize_advantage=True,
+    )
+    grad_step = gradients.gradient_update_fn(loss_fn, optimizer, pmap_axis_name=None, has_aux=True)
+    make_policy = ppo_networks.make_inference_fn(nets, compute_value=True)
+
+    def init(rng: jax.Array) -> TrainState:
+        k_pol, k_val, rng = jax.random.split(rng, 3)
+        params = ppo_losses.PPONetworkParams(
+            policy=nets.policy_network.init(k_pol), value=nets.value_network.init(k_val)
+        )
+        obs_spec = specs.Array((env.observation_size,), jnp.dtype("float32"))
+        return TrainState(
+            params=params,
+            optimizer_state=optimizer.init(params),
+            normalizer_params=running_statistics.init_state(obs_spec),
+            env_steps=jnp.zeros((), jnp.int64 if jax.config.jax_enable_x64 else jnp.int32),
+            rng=rng,
+        )
+
+    def sgd_epoch(carry, _, data, normalizer_params):
+        opt_state, params, key = carry
+        key, k_perm, k_loss = jax.random.split(key, 3)
+        perm = jax.random.permutation(k_perm, env.num_envs)
+        shuffled = jax.tree.map(lambda x: x[perm].reshape((n_mb, per_mb) + x.shape[1:]), data)
+
+        def minibatch(carry, mb):
+            opt_state, params, k = carry
+            k, k_mb = jax.random.split(k)
+            (_, metrics), params, opt_state = grad_step(
+                params, normalizer_params, mb, k_mb, optimizer_state=opt_state
+            )
+            return (opt_state, params, k), metrics
+
+        (opt_state, params, _), metrics = jax.lax.scan(
+            minibatch, (opt_state, params, k_loss), shuffled
+        )
+        return (opt_state, params, key), metrics
+
+    def update(state: TrainState, env_state):
+        rng, k_unroll, k_sgd = jax.random.split(state.rng, 3)
+        policy = make_policy((state.normalizer_params, state.params.policy, state.params.value))
+        env_state, data = acting.generate_unroll(
+            env,
+            env_state,
+            policy,
+            k_unroll,
+            cfg.unroll_length,
+            extra_fields=("truncation", "time_out", "outcome", "terms"),
+        )
+        # [T, N, ...] -> [N, T, ...]: one sequence per agent.
+        data = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), data)
+        extras = data.extras["state_extras"]
+        # Timeouts bootstrap: add gamma * V(s) at the truncated step (Brax's bootstrap_on_timeout).
+        value = data.extras["policy_extras"]["value"]
+        data = data._replace(reward=data.reward + cfg.discounting * extras["time_out"] * value)
+        normalizer_params = running_statistics.update(state.normalizer_params, data.observation)
+        (opt_state, params, _), loss_metrics = jax.lax.scan(
+            functools.partial(sgd_epoch, data=data, normalizer_params=normalizer_params),
+            (state.optimizer_state, state.params, k_sgd),
+            None,
+            length=epochs,
+        )
+        outcome = extras["outcome"]
+        ended = jnp.maximum((outcome > 0).sum(), 1)
+        metrics = {f"loss/{k}": v.mean() for k, v in loss_metrics.items()}
+        for code, name in OUTCOME_NAMES.items():
+            metrics[f"episode/{name}_rate"] = (outcome == code).sum() / ended
+        metrics["episode/ended"] = (outcome > 0).sum().astype(jnp.float32)
+        for k in REWARD_TERMS:
+            metrics[f"reward/{k}"] = extras["terms"][k].mean()
+        metrics["reward/total"] = data.reward.mean()
+        new_state = TrainState(
+            params=params,
+            optimizer_state=opt_state,
+            normalizer_params=normalizer_params,
+            env_steps=state.env_steps + cfg.unroll_length * env.num_envs,
+            rng=rng,
+        )
+        return new_state, env_state, metrics
+
+    return env, spec, nets, init, jax.jit(update, donate_argnums=(1,))
+
+
+def _checkpointer(directory: Path):
+    import orbax.checkpoint as ocp
+
+    return ocp.CheckpointManager(
+        directory.resolve(), options=ocp.CheckpointManagerOptions(max_to_keep=3, create=True)
+    )
+
+
+def train(
+    cfg: TrainConfig,
+    *,
+    resume: bool = False,
+    checkpoint_every: int = 10,
+    log: Callable[[str], None] = print,
+    progress_bar: bool = True,
+) -> tuple[TrainState, dict[str, Any], list[dict[str, float]]]:
+    """Run (or resume) PPO/A2C for ``cfg.num_timesteps`` agent-steps; returns (state, spec, curve).
+
+    Writes into ``cfg.out``: ``config.json``, ``network.json``, ``checkpoints/`` (Orbax, the last 3),
+    ``progress.jsonl`` (one line per update, appended), ``tb/`` (TensorBoard scalars) and the final
+    ``params.msgpack`` (the brax ``(normalizer, policy, value)`` tuple, as :func:`training.save_run`).
+    """
+    import orbax.checkpoint as ocp
+    from tensorboardX import SummaryWriter
+    from tqdm import tqdm
+
+    from mjnav.training import save_run
+
+    out = Path(cfg.out)
+    if (out / "config.json").exists() and not resume:
+        raise ConfigError("out", f"{out} already holds a run; pass --resume to continue it")
+    if resume and not (out / "config.json").exists():
+        raise ConfigError("out", f"{out} holds no run to resume")
+    if resume:
+        saved = json.loads((out / "config.json").read_text())
+        if saved.get("worlds") is not None and tuple(saved["worlds"]) != tuple(cfg.worlds):
+            raise ConfigError(
+                "worlds", f"the run in {out} trained on {saved['worlds']}, not {cfg.worlds}"
+            )
+    env, spec, _, init, update = make_trainer(cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(cfg.to_json())
+    (out / "network.json").write_text(json.dumps(spec, indent=1))
+    manager = _checkpointer(out / "checkpoints")
+
+    state = init(jax.random.PRNGKey(cfg.seed))
+    if resume and manager.latest_step() is not None:
+        step = manager.latest_step()
+        try:
+            state = manager.restore(step, args=ocp.args.StandardRestore(state))
+        except Exception as e:  # shape mismatch, corrupt files: one clear line for the user
+            raise MjnavError(
+                f"{out}/checkpoints/{step}: cannot restore into this network: {e}"
+            ) from None
+        log(f"resumed from update {step} at {int(state.env_steps):,} agent-steps")
+        _truncate_curve(out / "progress.jsonl", step)
+    rng_env = jax.random.fold_in(state.rng, 7)
+    env_state = jax.jit(env.reset)(jax.random.split(rng_env, env.num_envs))
+
+    per_update = cfg.unroll_length * env.num_envs
+    total_updates = max(1, -(-cfg.num_timesteps // per_update))
+    done_updates = int(state.env_steps) // per_update
+    writer = SummaryWriter(str(out / "tb"))
+    records: list[dict[str, float]] = []
+    bar = tqdm(
+        total=total_updates * per_update,
+        initial=done_updates * per_update,
+        unit="agent-step",
+        unit_scale=True,
+        disable=not progress_bar,
+        dynamic_ncols=True,
+    )
+    t_last = time.time()
+    with (out / "progress.jsonl").open("a") as curve:
+        for u in range(done_updates, total_updates):
+            state, env_state, metrics = update(state, env_state)
+            metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+            now = time.time()
+            metrics["perf/agent_steps_per_s"] = per_update / max(now - t_last, 1e-9)
+            t_last = now
+            steps = int(state.env_steps)
+            rec = {"update": u + 1, "agent_steps": steps, **metrics}
+            records.append(rec)
+            curve.write(json.dumps(rec) + "\n")
+            curve.flush()
+            for k, v in metrics.items():
+                writer.add_scalar(k, v, steps)
+            bar.update(per_update)
+            bar.set_postfix(success=f"{metrics['episode/goal_rate']:.3f}")
+            if (u + 1) % checkpoint_every == 0 or u + 1 == total_updates:
+                manager.save(u + 1, args=ocp.args.StandardSave(state))
+                manager.wait_until_finished()
+    bar.close()
+    writer.close()
+    params = (state.normalizer_params, state.params.policy, state.params.value)
+    save_run(out, cfg, params, spec, None, env)
+    return state, spec, records
+
+
+def _truncate_curve(path: Path, last_update: int) -> None:
+    """Drop curve lines written after the checkpoint a run resumes from (they are recomputed)."""
+    if not path.exists():
+        return
+    keep = []
+    for line in path.read_text().splitlines():
+        try:
+            if json.loads(line)["update"] <= last_update:
+                keep.append(line)
+        except (json.JSONDecodeError, KeyError):
+            continue  # a line cut by the crash
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text("".join(k + "\n" for k in keep))
+    tmp.replace(path)
+
+
+def final_success(records: list[dict[str, float]], last: int = 5) -> float:
+    """Mean success rate over the last ``last`` updates of a curve."""
+    vals = [r["episode/goal_rate"] for r in records[-last:] if r.get("episode/ended", 0) > 0]
+    return float(np.mean(vals)) if vals else float("nan")

@@ -1,0 +1,491 @@
+"""Headless rendering: rollout videos (the paper's Figures 3-4) and world maps (its Figure 2).
+
+:func:`render_rollout` runs one world instance under a policy (jitted, unbatched ``env.step``), mirrors
+every step into a MuJoCo C ``MjData`` of the exported model (wheel joints kept, so wheels spin), renders
+the top camera with ``mujoco.Renderer`` and draws overlays as user geoms of the ``mjvScene``: each
+robot's trail in its colour, outcome marks where agent-episodes end (green ring goal, red cross world
+collision, magenta cross robot collision, orange ring timeout), optionally one robot's lidar rays (its
+newest observation frame) and its A* path. Videos are MP4 (H.264) through mediapy with the ffmpeg of
+``imageio-ffmpeg``.
+
+GL backend: ``MUJOCO_GL`` when set; otherwise EGL when it can render (a GPU), else OSMesa (software; on
+Debian ``apt-get install libosmesa6``). MuJoCo picks its GL context class when ``mujoco`` is imported,
+which has happened long before this module runs, so after choosing a backend we set ``MUJOCO_GL`` /
+``PYOPENGL_PLATFORM`` and reload ``mujoco.rendering.classic.gl_context`` (the renderer reads the class
+from that module at construction). Each candidate is probed in a subprocess, because a failed EGL
+attempt leaves PyOpenGL bound to EGL for the rest of the process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import math
+import os
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from mjnav.errors import MjnavError
+
+Policy = Callable[[jax.Array, jax.Array], jax.Array]
+
+GL_BACKENDS = ("egl", "osmesa")
+_BACKEND: str | None = None
+
+# Outcome code -> mark colour (RGBA) and shape.
+_MARKS: dict[int, tuple[tuple[float, float, float, float], str]] = {
+    1: ((0.1, 0.8, 0.2, 0.9), "ring"),  # goal
+    2: ((0.9, 0.1, 0.1, 0.95), "cross"),  # collision with the world
+    3: ((0.85, 0.1, 0.85, 0.95), "cross"),  # collision with a robot
+    4: ((1.0, 0.55, 0.0, 0.9), "ring"),  # timeout
+}
+
+_PROBE = """
+import mujoco
+m = mujoco.MjModel.from_xml_string(
+    '<mujoco><worldbody><light pos="0 0 3"/><geom type="sphere" size=".5" rgba="1 0 0 1"/>'
+    '</worldbody></mujoco>')
+d = mujoco.MjData(m)
+mujoco.mj_forward(m, d)
+r = mujoco.Renderer(m, 32, 32)
+r.update_scene(d)
+img = r.render()
+print("MJNAV_GL_OK", float(img.mean()))
+"""
+
+
+def _probe(backend: str, timeout: float = 60.0) -> bool:
+    """Whether ``backend`` renders a frame, tried in a fresh interpreter."""
+    env = dict(os.environ, MUJOCO_GL=backend)
+    if backend in GL_BACKENDS:
+        env["PYOPENGL_PLATFORM"] = backend
+    try:
+        p = subprocess.run(
+            [sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, timeout=timeout
+        )
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return p.returncode == 0 and "MJNAV_GL_OK" in p.stdout
+
+
+def gl_backend() -> str:
+    """Choose, activate and return the GL backend (cached); MjnavError when none can render."""
+    global _BACKEND
+    if _BACKEND is not None:
+        return _BACKEND
+    preset = os.environ.get("MUJOCO_GL", "").strip().lower()
+    candidates = (preset,) if preset else GL_BACKENDS
+    for backend in candidates:
+        if _probe(backend):
+            break
+    else:
+        hint = (
+            f"MUJOCO_GL={preset} cannot render"
+            if preset
+            else "neither EGL (needs a GPU driver) nor OSMesa works"
+        )
+        raise MjnavError(
+            f"no OpenGL backend for headless rendering: {hint}; install OSMesa "
+            "(Debian/Ubuntu: apt-get install libosmesa6) or set MUJOCO_GL to a working backend"
+        )
+    os.environ["MUJOCO_GL"] = backend
+    if backend in GL_BACKENDS:
+        os.environ["PYOPENGL_PLATFORM"] = backend
+    import mujoco.rendering.classic.gl_context as gl_context
+
+    if getattr(gl_context, "_MUJOCO_GL", None) != backend:
+        importlib.reload(gl_context)
+    _BACKEND = backend
+    return backend
+
+
+def gl_available() -> bool:
+    """Whether some GL backend renders (for skipping tests)."""
+    try:
+        gl_backend()
+    except MjnavError:
+        return False
+    return True
+
+
+def _renderer(model: Any, width: int, height: int, max_geom: int = 20000) -> Any:
+    import mujoco
+
+    gl_backend()
+    model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), width)
+    model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
+    try:
+        return mujoco.Renderer(model, height=height, width=width, max_geom=max_geom)
+    except Exception as e:  # GL errors come in several types (EGLError, RuntimeError, ...)
+        raise MjnavError(f"cannot create a {os.environ.get('MUJOCO_GL')} GL context: {e}") from None
+
+
+# --------------------------------------------------------------------------------------------------
+# Overlay geoms
+
+
+def _add_geom(scene: Any, gtype: int, size, pos, mat, rgba) -> Any | None:
+    """Append one user geom to ``scene``; None when the scene is full (overlays are best effort)."""
+    import mujoco
+
+    if scene.ngeom >= scene.maxgeom:
+        return None
+    g = scene.geoms[scene.ngeom]
+    mujoco.mjv_initGeom(
+        g,
+        gtype,
+        np.asarray(size, np.float64),
+        np.asarray(pos, np.float64),
+        np.asarray(mat, np.float64).ravel(),
+        np.asarray(rgba, np.float32),
+    )
+    scene.ngeom += 1
+    return g
+
+
+def _add_segment(scene: Any, a, b, z: float, width: float, rgba) -> None:
+    """A flat capsule from ``a`` to ``b`` (x, y) at height ``z`` (lines would be 1 px in OSMesa)."""
+    import mujoco
+
+    if math.hypot(b[0] - a[0], b[1] - a[1]) < 1e-6:
+        return
+    g = _add_geom(scene, mujoco.mjtGeom.mjGEOM_CAPSULE, [0, 0, 0], [0, 0, 0], np.eye(3), rgba)
+    if g is not None:
+        mujoco.mjv_connector(
+            g,
+            mujoco.mjtGeom.mjGEOM_CAPSULE,
+            width,
+            np.array([a[0], a[1], z], np.float64),
+            np.array([b[0], b[1], z], np.float64),
+        )
+
+
+def _add_polyline(scene: Any, pts: np.ndarray, z: float, width: float, rgba) -> None:
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        _add_segment(scene, a, b, z, width, rgba)
+
+
+def _add_mark(scene: Any, xy, outcome: int, z: float = 0.3) -> None:
+    """Outcome mark at ``xy``: a ring (goal, timeout) or a cross (collisions)."""
+    rgba, shape = _MARKS[int(outcome)]
+    r = 0.3
+    if shape == "ring":
+        n = 16
+        ang = np.linspace(0, 2 * np.pi, n + 1)
+        pts = np.stack([xy[0] + r * np.cos(ang), xy[1] + r * np.sin(ang)], -1)
+        _add_polyline(scene, pts, z, 0.035, rgba)
+    else:
+        for s in (1, -1):
+            a = (xy[0] - r * 0.8, xy[1] - s * r * 0.8)
+            b = (xy[0] + r * 0.8, xy[1] + s * r * 0.8)
+            _add_segment(scene, a, b, z, 0.05, rgba)
+
+
+# --------------------------------------------------------------------------------------------------
+# Rollout video
+
+
+def _set_ffmpeg() -> None:
+    import imageio_ffmpeg
+    import mediapy
+
+    mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
+
+
+def render_rollout(
+    env: Any,
+    policy: Policy,
+    rng: jax.Array,
+    num_steps: int,
+    out_path: str | Path | None,
+    *,
+    width: int = 640,
+    height: int = 640,
+    show_lidar_of: int | None = None,
+    astar_of: int | None = None,
+    fps: float | None = None,
+    trail_steps: int = 60,
+    mark_steps: int = 8,
+    max_rays: int = 90,
+) -> list[np.ndarray]:
+    """Render ``num_steps`` control steps of one world under ``policy``; write an MP4 if asked.
+
+    Args:
+      env: the environment (one world instance is run).
+      policy: ``(obs [A, D], rng) -> action``.
+      rng: seed of the reset, the policy and the env.
+      num_steps: control steps (one frame each, plus the initial frame).
+      out_path: ``.mp4`` to write, or None to only return the frames.
+      width, height: frame size in pixels.
+      show_lidar_of: draw this robot's lidar rays (newest frame of its observation).
+      astar_of: draw this robot's A* path from its episode start to its goal.
+      fps: video frame rate (default real time, ``1 / ctrl_dt``).
+      trail_steps: steps of trail kept per robot.
+      mark_steps: frames an outcome mark stays visible.
+      max_rays: at most this many lidar rays are drawn (evenly subsampled).
+
+    Returns:
+      The frames, ``uint8 [height, width, 3]`` each.
+    """
+    import mujoco
+
+    from mjnav.grid import occupancy_grid, plan_path
+    from mjnav.policies import last_frame
+    from mjnav.scene import SceneIndex, robot_color
+
+    A = env.num_agents
+    for name, i in (("show_lidar_of", show_lidar_of), ("astar_of", astar_of)):
+        if i is not None and not 0 <= i < A:
+            raise MjnavError(f"{name}: robot {i} does not exist (the world has {A} robots)")
+    if num_steps < 1:
+        raise MjnavError(f"steps must be positive, got {num_steps}")
+    model = env.export_spec().compile()
+    data = mujoco.MjData(model)
+    index = SceneIndex.from_model(model, A, env.lidar.num_beams)
+    renderer = _renderer(model, width, height)
+    opt = mujoco.MjvOption()
+
+    step = jax.jit(env.step)
+    act = jax.jit(policy)
+    k_reset, rng = jax.random.split(rng)
+    state = jax.jit(env.reset)(k_reset)
+
+    colors = [robot_color(i, A) for i in range(A)]
+    trails: list[list[np.ndarray]] = [[] for _ in range(A)]
+    marks: list[tuple[np.ndarray, int, int]] = []  # (xy, outcome, frame it appeared)
+    beams = np.asarray(env.lidar.beam_angles())
+    ray_idx = np.unique(np.linspace(0, len(beams) - 1, min(max_rays, len(beams))).astype(int))
+    grid_cache: dict[str, Any] = {}
+    astar_cache: dict[tuple[float, ...], np.ndarray | None] = {}
+    episode_start = np.asarray(env.poses(state.pipeline_state))[:, :2].copy()
+
+    def draw(state: Any, t: int) -> np.ndarray:
+        poses = np.asarray(env.poses(state.pipeline_state))
+        info = state.info
+        data.qpos[:] = model.qpos0
+        data.qpos[index.qpos_x], data.qpos[index.qpos_y] = poses[:, 0], poses[:, 1]
+        data.qpos[index.qpos_yaw] = poses[:, 2]
+        if len(index.qpos_wheel_l):
+            wheel = np.asarray(info["wheel"])
+            data.qpos[index.qpos_wheel_l], data.qpos[index.qpos_wheel_r] = wheel[:, 0], wheel[:, 1]
+        data.mocap_pos[index.mocap_goal, :2] = np.asarray(info["goal"])
+        mujoco.mj_forward(model, data)
+        renderer.update_scene(data, camera="top", scene_option=opt)
+        scene = renderer.scene
+        z = 0.02
+        for i in range(A):
+            if len(trails[i]) > 1:
+                rgba = (*colors[i][:3], 0.8)
+                _add_polyline(scene, np.asarray(trails[i]), z, 0.03, rgba)
+        if astar_of is not None:
+            if "grid" not in grid_cache:
+                grid_cache["grid"] = occupancy_grid(env.world, 0.05, env.config.robot.radius)
+            g = np.asarray(info["goal"])[astar_of]
+            key = (*np.round(episode_start[astar_of], 3), *np.round(g, 3))
+            if key not in astar_cache:
+                grid, origin, res = grid_cache["grid"]
+                astar_cache[key] = plan_path(grid, origin, res, episode_start[astar_of], g)
+            path = astar_cache[key]
+            if path is not None:
+                _add_polyline(scene, path, z + 0.01, 0.04, (0.1, 0.3, 1.0, 0.7))
+        if show_lidar_of is not None:
+            ranges = np.asarray(last_frame(env, state.obs)[0])[show_lidar_of]
+            x, y, yaw = poses[show_lidar_of]
+            for k in ray_idx:
+                a = yaw + beams[k]
+                r = float(ranges[k])
+                end = (x + r * math.cos(a), y + r * math.sin(a))
+                _add_segment(scene, (x, y), end, 0.25, 0.008, (1.0, 0.2, 0.1, 0.5))
+        for xy, outcome, t0 in marks:
+            if t - t0 < mark_steps:
+                _add_mark(scene, xy, outcome)
+        return renderer.render().copy()
+
+    frames = [draw(state, 0)]
+    for i in range(A):
+        trails[i].append(episode_start[i])
+    for t in range(1, num_steps + 1):
+        rng, k_act = jax.random.split(rng)
+        prev = np.asarray(env.poses(state.pipeline_state))[:, :2]
+        state = step(state, act(state.obs, k_act))
+        pos = np.asarray(env.poses(state.pipeline_state))[:, :2]
+        outcome = np.asarray(state.info["outcome"])
+        for i in range(A):
+            if outcome[i] > 0:
+                # The robot was teleported to its next start; its last observed position marks the end.
+                marks.append((prev[i], int(outcome[i]), t))
+                trails[i] = [pos[i]]
+                episode_start[i] = pos[i]
+            else:
+                trails[i] = (trails[i] + [pos[i]])[-trail_steps:]
+        frames.append(draw(state, t))
+    renderer.close()
+    if out_path is not None:
+        write_video(out_path, frames, fps or 1.0 / float(env.config.ctrl_dt))
+    return frames
+
+
+def write_video(out_path: str | Path, frames: list[np.ndarray], fps: float) -> Path:
+    """Write ``frames`` as an H.264 MP4 with mediapy (ffmpeg from imageio-ffmpeg)."""
+    import mediapy
+
+    _set_ffmpeg()
+    out = Path(out_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    mediapy.write_video(str(out), frames, fps=fps)
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# World map (Figure 2)
+
+
+def show_world(world: Any, out_png: str | Path, *, size: int = 800, dpi: int = 100) -> Path:
+    """Top-down map of ``world`` with its obstacles and start/goal nodes as a PNG (matplotlib).
+
+    Random-pairing nodes are orange (the paper's nodes); groups get one colour each, starts as
+    circles and goals as crosses. The image is ``size`` pixels on its longer side.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")  # headless, and no GL needed
+    import matplotlib.patches as mpatches
+    import matplotlib.pyplot as plt
+
+    from mjnav.world import get_world
+
+    w = get_world(world)
+    aspect = w.height / w.width
+    fw, fh = (size, size * aspect) if aspect <= 1 else (size / aspect, size)
+    fig = plt.figure(figsize=(fw / dpi, fh / dpi), dpi=dpi)
+    ax = fig.add_axes((0, 0, 1, 1))
+    ax.set_xlim(0, w.width)
+    ax.set_ylim(0, w.height)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    ax.add_patch(mpatches.Rectangle((0, 0), w.width, w.height, color=(0.95, 0.95, 0.95)))
+    for cx, cy, hx, hy, yaw in w.box_array():
+        c, s = math.cos(yaw), math.sin(yaw)
+        # Rectangle anchors at its lower-left corner before rotating about it.
+        x0 = cx - (c * hx - s * hy)
+        y0 = cy - (s * hx + c * hy)
+        ax.add_patch(
+            mpatches.Rectangle(
+                (x0, y0), 2 * hx, 2 * hy, angle=math.degrees(yaw), color=(0.1, 0.1, 0.12)
+            )
+        )
+    for cx, cy, r in w.circle_array():
+        ax.add_patch(mpatches.Circle((cx, cy), r, color=(0.25, 0.25, 0.3)))
+    if w.pairing == "random":
+        n = np.asarray(w.nodes)
+        ax.scatter(n[:, 0], n[:, 1], s=60, c="darkorange", edgecolors="k", zorder=3)
+    else:
+        for k, g in enumerate(w.groups):
+            col = plt.get_cmap("tab10")(k % 10)
+            s, gl = np.asarray(g.starts), np.asarray(g.goals)
+            ax.scatter(s[:, 0], s[:, 1], s=60, color=col, edgecolors="k", zorder=3)
+            ax.scatter(gl[:, 0], gl[:, 1], s=70, color=col, marker="x", linewidths=2, zorder=3)
+    out = Path(out_png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=dpi)
+    plt.close(fig)
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Command line
+
+
+def _nonneg(value: str) -> int:
+    try:
+        n = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value!r}") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value!r}")
+    return n
+
+
+def _positive(value: str) -> int:
+    n = _nonneg(value)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}")
+    return n
+
+
+def cmd_render(args: argparse.Namespace) -> None:
+    """Render a rollout of one world as an MP4 (trails, goals, outcome marks, lidar, A*)."""
+    from mjnav.env import make_env
+    from mjnav.evaluate import policy_beams, policy_from_arg
+
+    beams = args.beams or policy_beams(args.policy) or 1081
+    env = make_env(args.world, args.agents, lidar__num_beams=beams, max_steps=args.max_steps)
+    policy = policy_from_arg(args.policy, env, deterministic=not args.stochastic)
+    render_rollout(
+        env,
+        policy,
+        jax.random.PRNGKey(args.seed),
+        args.steps,
+        args.output,
+        width=args.width,
+        height=args.height,
+        show_lidar_of=args.lidar,
+        astar_of=args.astar,
+        fps=args.fps,
+    )
+    print(
+        f"wrote {args.output} ({args.steps + 1} frames {args.width}x{args.height}, "
+        f"GL {gl_backend()})"
+    )
+
+
+def cmd_show(args: argparse.Namespace) -> None:
+    """Draw a world's map with its start and goal nodes as a PNG (the paper's Figure 2)."""
+    out = show_world(args.world, args.output, size=args.size)
+    print(f"wrote {out}")
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``render`` and ``show`` commands to the ``mjnav`` CLI's subparsers."""
+    s = subparsers.add_parser(
+        "render", help="render a rollout video (MP4)", description=cmd_render.__doc__
+    )
+    s.add_argument("--policy", default="scripted", help="run directory, 'scripted' or 'random'")
+    s.add_argument("--world", default="swap", help="world name or file (default: swap)")
+    s.add_argument("--agents", type=_positive, default=None, help="robots (default: the world's)")
+    s.add_argument("-o", "--output", required=True, help="output .mp4 path")
+    s.add_argument("--steps", type=_positive, default=200, help="control steps (0.25 s each)")
+    s.add_argument("--max-steps", type=_positive, default=500, help="steps before a timeout")
+    s.add_argument("--lidar", type=_nonneg, default=None, metavar="ROBOT", help="draw its rays")
+    s.add_argument("--astar", type=_nonneg, default=None, metavar="ROBOT", help="draw its A* path")
+    s.add_argument("--beams", type=_positive, default=None, help="lidar beams (default: policy's)")
+    s.add_argument("--width", type=_positive, default=640)
+    s.add_argument("--height", type=_positive, default=640)
+    s.add_argument("--fps", type=float, default=None, help="frame rate (default: real time)")
+    s.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
+    s.add_argument("--seed", type=int, default=0)
+    s.set_defaults(func=cmd_render)
+
+    s = subparsers.add_parser(
+        "show", help="draw a world map with its nodes (PNG)", description=cmd_show.__doc__
+    )
+    s.add_argument("world", help="world name or world file")
+    s.add_argument("-o", "--output", required=True, help="output .png path")
+    s.add_argument("--size", type=_positive, default=800, help="pixels on the longer side")
+    s.set_defaults(func=cmd_show)
+
+
+__all__ = [
+    "gl_available",
+    "gl_backend",
+    "register",
+    "render_rollout",
+    "show_world",
+    "write_video",
+]
