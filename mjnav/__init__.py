@@ -2,27 +2,33 @@
 
 Stages of the data flow, one module each:
   world.py (world description) -> scene.py (MjSpec / MJCF) -> env.py (batched multi-agent MJX env,
-  with lidar.py and collision.py) -> training -> checkpoints -> rollout.py (evaluation) / video.
+  with lidar.py and collision.py) -> training.py / ppo.py (trainer, checkpoints) -> rollout.py
+  (evaluation) -> policy_export.py (JAX-free policy for a robot computer).
+
+The top-level names are loaded lazily so that a module without JAX needs (``mjnav.policy_export``)
+can be imported on a robot computer without JAX or MuJoCo.
 """
 
-import contextlib as _contextlib
-import io as _io
+from __future__ import annotations
 
-# mujoco.mjx prints "Failed to import warp" to stdout when the optional Warp backend is absent; that
-# line would pollute every command's output (and JSON lines), so the import is made quietly here once.
-with _contextlib.redirect_stdout(_io.StringIO()):
-    import mujoco.mjx  # noqa: F401
+import importlib
+from typing import Any
 
-from mjnav.env import DISCRETE_ACTIONS, NavEnv, default_config, make_env
-from mjnav.world import World, get_world, list_worlds
-
-__all__ = [
-    "DISCRETE_ACTIONS",
-    "NavEnv",
-    "World",
-    "default_config",
-    "get_world",
-    "list_worlds",
-    "make_env",
-]
 __version__ = "0.1.0"
+
+_LAZY = {
+    "DISCRETE_ACTIONS": "mjnav.env",
+    "NavEnv": "mjnav.env",
+    "default_config": "mjnav.env",
+    "make_env": "mjnav.env",
+    "World": "mjnav.world",
+    "get_world": "mjnav.world",
+    "list_worlds": "mjnav.world",
+}
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'mjnav' has no attribute {name!r}")

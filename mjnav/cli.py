@@ -16,6 +16,7 @@ def _quiet_imports() -> None:
     # MJX logs an optional-backend import failure (warp) at import time; it is noise for CLI users.
     logging.getLogger().setLevel(logging.ERROR)
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
+    import mjnav._mjx  # noqa: F401  (first, quiet import of mujoco.mjx; brax imports it too)
 
 
 def cmd_worlds(args: argparse.Namespace) -> None:
@@ -229,6 +230,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--repeats", type=_positive, default=3)
     s.set_defaults(func=cmd_bench)
+
+    from mjnav.policy_export import register as register_export_policy  # numpy-only import
+
+    register_export_policy(sub)
     return p
 
 
@@ -241,6 +246,8 @@ def main(argv: list[str] | None = None) -> int:
     except MjnavError as e:
         print(f"mjnav {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into `head` and the like
+        return 0
     except KeyboardInterrupt:
         print(f"mjnav {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -32,8 +32,8 @@ import mujoco
 import numpy as np
 from brax.envs.base import Env, State
 from ml_collections import config_dict
-from mujoco import mjx
 
+from mjnav._mjx import mjx
 from mjnav.collision import robot_collisions, world_collisions
 from mjnav.errors import ConfigError
 from mjnav.lidar import cast

@@ -253,8 +253,22 @@ def render_rollout(
 
     step = jax.jit(env.step)
     act = jax.jit(policy)
+    lidar_of = 0 if show_lidar_of is None else show_lidar_of
+
+    @jax.jit
+    def observe(state: Any) -> dict[str, jax.Array]:
+        # Everything the frame needs in one transfer: eager indexing would compile op by op.
+        return {
+            "poses": env.poses(state.pipeline_state),
+            "outcome": state.info["outcome"],
+            "goal": state.info["goal"],
+            "wheel": state.info["wheel"],
+            "ranges": last_frame(env, state.obs)[0][lidar_of],
+        }
+
     k_reset, rng = jax.random.split(rng)
     state = jax.jit(env.reset)(k_reset)
+    obs0 = jax.device_get(observe(state))
 
     colors = [robot_color(i, A) for i in range(A)]
     trails: list[list[np.ndarray]] = [[] for _ in range(A)]
@@ -263,11 +277,10 @@ def render_rollout(
     ray_idx = np.unique(np.linspace(0, len(beams) - 1, min(max_rays, len(beams))).astype(int))
     grid_cache: dict[str, Any] = {}
     astar_cache: dict[tuple[float, ...], np.ndarray | None] = {}
-    episode_start = np.asarray(env.poses(state.pipeline_state))[:, :2].copy()
+    episode_start = np.asarray(obs0["poses"])[:, :2].copy()
 
-    def draw(state: Any, t: int) -> np.ndarray:
-        poses = np.asarray(env.poses(state.pipeline_state))
-        info = state.info
+    def draw(info: dict[str, np.ndarray], t: int) -> np.ndarray:
+        poses = np.asarray(info["poses"])
         data.qpos[:] = model.qpos0
         data.qpos[index.qpos_x], data.qpos[index.qpos_y] = poses[:, 0], poses[:, 1]
         data.qpos[index.qpos_yaw] = poses[:, 2]
@@ -278,6 +291,9 @@ def render_rollout(
         mujoco.mj_forward(model, data)
         renderer.update_scene(data, camera="top", scene_option=opt)
         scene = renderer.scene
+        # Shadows and reflections triple the frame time of software GL and add nothing top-down.
+        scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         z = 0.02
         for i in range(A):
             if len(trails[i]) > 1:
@@ -295,7 +311,7 @@ def render_rollout(
             if path is not None:
                 _add_polyline(scene, path, z + 0.01, 0.04, (0.1, 0.3, 1.0, 0.7))
         if show_lidar_of is not None:
-            ranges = np.asarray(last_frame(env, state.obs)[0])[show_lidar_of]
+            ranges = np.asarray(info["ranges"])
             x, y, yaw = poses[show_lidar_of]
             for k in ray_idx:
                 a = yaw + beams[k]
@@ -307,15 +323,16 @@ def render_rollout(
                 _add_mark(scene, xy, outcome)
         return renderer.render().copy()
 
-    frames = [draw(state, 0)]
+    frames = [draw(obs0, 0)]
     for i in range(A):
         trails[i].append(episode_start[i])
+    prev = np.asarray(obs0["poses"])[:, :2]
     for t in range(1, num_steps + 1):
         rng, k_act = jax.random.split(rng)
-        prev = np.asarray(env.poses(state.pipeline_state))[:, :2]
         state = step(state, act(state.obs, k_act))
-        pos = np.asarray(env.poses(state.pipeline_state))[:, :2]
-        outcome = np.asarray(state.info["outcome"])
+        cur = jax.device_get(observe(state))
+        pos = np.asarray(cur["poses"])[:, :2]
+        outcome = np.asarray(cur["outcome"])
         for i in range(A):
             if outcome[i] > 0:
                 # The robot was teleported to its next start; its last observed position marks the end.
@@ -324,7 +341,8 @@ def render_rollout(
                 episode_start[i] = pos[i]
             else:
                 trails[i] = (trails[i] + [pos[i]])[-trail_steps:]
-        frames.append(draw(state, t))
+        frames.append(draw(cur, t))
+        prev = pos
     renderer.close()
     if out_path is not None:
         write_video(out_path, frames, fps or 1.0 / float(env.config.ctrl_dt))

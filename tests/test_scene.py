@@ -7,8 +7,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from mujoco import mjx
 
+from mjnav._mjx import mjx
 from mjnav.env import make_env
 from mjnav.robot import KOBUKI_MASS, LidarSpec
 from mjnav.scene import SceneIndex, build_spec
