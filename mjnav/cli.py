@@ -113,11 +113,10 @@ def cmd_train(args: argparse.Namespace) -> None:
         seed=args.seed,
         out=args.out,
     )
-    if cfg.algo == "ddqn":
-        raise ConfigError(
-            "algo", "ddqn training from the CLI is not wired up yet (mjnav.ddqn.train)"
-        )
     out = Path(cfg.out)
+    if cfg.algo == "ddqn":
+        _train_ddqn(cfg, out)
+        return
     print(
         f"training {cfg.algo} preset {cfg.preset} on {', '.join(cfg.worlds)} for "
         f"{cfg.num_timesteps:,} agent-steps ({jax.default_backend()}) -> {out}",
@@ -151,6 +150,61 @@ def cmd_train(args: argparse.Namespace) -> None:
         )
     )
     print(f"saved {out}: params.msgpack network.json config.json progress.jsonl checkpoints/ tb/")
+
+
+def _train_ddqn(cfg, out: Path) -> None:
+    """DDQN on the discrete actions (Table 1: Adam 5e-5, gamma 0.95, batch 64, target every 250)."""
+    import dataclasses
+    import json
+
+    import jax
+    from flax import serialization
+
+    from mjnav import ddqn
+    from mjnav.env import make_env
+    from mjnav.errors import ConfigError
+    from mjnav.policies import random_policy
+    from mjnav.rollout import outcome_table, rollout
+    from mjnav.training import build_batch_env
+
+    if (out / "config.json").exists():
+        raise ConfigError("out", f"{out} already holds a run (config.json); choose another --out")
+    env = build_batch_env(cfg, action_space="discrete")
+    dcfg = ddqn.DDQNConfig(num_beams=cfg.num_beams, num_timesteps=cfg.num_timesteps)
+    print(
+        f"training ddqn on {', '.join(cfg.worlds)} for {cfg.num_timesteps:,} agent-steps",
+        flush=True,
+    )
+
+    def progress(steps: int, m: dict) -> None:
+        print(
+            f"  {steps:>12,} agent-steps  loss {m['loss']:.4f}  epsilon {m['epsilon']:.2f}  "
+            f"episodes {m['episodes']:.0f}",
+            flush=True,
+        )
+
+    state, _ = ddqn.train(env, dcfg, jax.random.PRNGKey(cfg.seed), progress)
+    out.mkdir(parents=True, exist_ok=True)
+    params = (state.normalizer_params, state.params)
+    tmp = out / "ddqn_params.msgpack.tmp"
+    tmp.write_bytes(serialization.to_bytes(jax.device_get(params)))
+    tmp.replace(out / "ddqn_params.msgpack")
+    (out / "ddqn.json").write_text(json.dumps(dataclasses.asdict(dcfg), indent=1))
+    (out / "config.json").write_text(cfg.to_json())
+    name = cfg.worlds[0].split(":")[0]
+    ev = make_env(
+        name, None, lidar__num_beams=cfg.num_beams, max_steps=cfg.max_steps, action_space="discrete"
+    )
+    greedy = ddqn.make_policy(dcfg)(params, deterministic=True)
+    key = jax.random.PRNGKey(cfg.seed + 1)
+    trained = rollout(ev, lambda o, k: greedy(o, k)[0], key, 16, cfg.max_steps)
+    rand = rollout(ev, random_policy(ev), key, 16, cfg.max_steps)
+    print(
+        outcome_table(
+            [(f"{name} (ddqn)", ev.num_agents, trained), (f"{name} (random)", ev.num_agents, rand)]
+        )
+    )
+    print(f"saved {out}: ddqn_params.msgpack ddqn.json config.json")
 
 
 def _positive(value: str) -> int:
@@ -197,7 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("train", help="train a policy (PPO / A2C)", description=cmd_train.__doc__)
     s.add_argument("--preset", default="smoke", help="smoke, compare, generalize or known")
-    s.add_argument("--algo", default="ppo", help="ppo or a2c")
+    s.add_argument("--algo", default="ppo", help="ppo, a2c or ddqn")
     s.add_argument("--worlds", nargs="+", default=None, help="NAME[:AGENTS[:INSTANCES]] entries")
     s.add_argument("--timesteps", type=_positive, default=None, help="agent-steps to train")
     s.add_argument("--seed", type=int, default=0)

@@ -250,6 +250,8 @@ def render_rollout(
     index = SceneIndex.from_model(model, A, env.lidar.num_beams)
     renderer = _renderer(model, width, height)
     opt = mujoco.MjvOption()
+    # The exported model has one rangefinder per beam; MuJoCo would draw all of them as yellow lines.
+    opt.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = 0
 
     step = jax.jit(env.step)
     act = jax.jit(policy)
