@@ -4,7 +4,17 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test lint install
+.PHONY: demo test lint install sysdeps
+
+# Off-screen rendering on a CPU machine needs Mesa's OSMesa (Debian libosmesa6). Installed when running
+# as root with apt and missing; otherwise the render tests skip and `mjnav render` says what is missing.
+sysdeps:
+	@if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    (apt-get update -qq && apt-get install -y -qq libosmesa6 >/dev/null) || \
+	      echo "warning: could not install libosmesa6; rendering tests will be skipped"; \
+	  else echo "note: libosmesa6 not found (apt-get install libosmesa6) for CPU rendering"; fi; \
+	fi
 
 $(VENV)/.installed: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -14,10 +24,10 @@ $(VENV)/.installed: pyproject.toml constraints.txt
 
 install: $(VENV)/.installed
 
-demo: $(VENV)/.installed
+demo: $(VENV)/.installed sysdeps
 	$(BIN)/mjnav demo
 
-test: $(VENV)/.installed
+test: $(VENV)/.installed sysdeps
 	$(BIN)/python -m pytest -q tests
 
 lint: $(VENV)/.installed

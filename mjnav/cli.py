@@ -285,8 +285,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--repeats", type=_positive, default=3)
     s.set_defaults(func=cmd_bench)
 
+    from mjnav.evaluate import register as register_eval  # eval, paper
     from mjnav.policy_export import register as register_export_policy  # numpy-only import
+    from mjnav.render import register as register_render  # render, show
 
+    register_eval(sub)
+    register_render(sub)
     register_export_policy(sub)
     return p
 

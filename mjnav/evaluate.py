@@ -546,6 +546,7 @@ def paper_tables(
     num_beams: int | None = None,
     seed: int = 0,
     worlds: dict[str, World] | None = None,
+    max_agents: int | None = None,
     deterministic: bool = True,
     progress: Callable[[str], None] | None = None,
 ) -> str:
@@ -561,6 +562,7 @@ def paper_tables(
       num_beams: lidar beams (default: the policy's, else 1081).
       seed: evaluation seed.
       worlds: replace registered world names by these worlds (tests use tiny worlds).
+      max_agents: run at most this many agents per row (smoke tests; the row says so).
       deterministic: deterministic (mean) or stochastic policy actions.
       progress: called with a line per finished row.
     """
@@ -583,12 +585,14 @@ def paper_tables(
     for i, (name, agents, max_steps, p_goal, p_to, p_col) in enumerate(rows):
         t0 = time.time()
         world: str | World = (worlds or {}).get(name, name)
-        env = make_env(world, agents, lidar__num_beams=beams, max_steps=max_steps)
+        n = min(agents, max_agents) if max_agents else agents
+        env = make_env(world, n, lidar__num_beams=beams, max_steps=max_steps)
         policy = policy_from_arg(policy_arg, env, deterministic)
         steps = num_steps or max(1, int(round(episodes_scale * 4 * max_steps)))
         r = evaluate(env, policy, jax.random.PRNGKey(seed + i), num_worlds, steps)
         rt, ci, m = r.rates(), r.rate_cis(), r.metrics()
-        cells = [name, str(agents), str(max_steps), str(r.episodes)]
+        label = str(agents) if n == agents else f"{agents} (ran {n})"
+        cells = [name, label, str(max_steps), str(r.episodes)]
         cells += [_pct(rt["goal"], ci["goal"]), f"{p_goal:.2f} %"]
         cells += [_pct(rt["timeout"], ci["timeout"]), f"{p_to:.2f} %"]
         cells += [_pct(rt["collision"], ci["collision"]), f"{p_col:.2f} %"]

@@ -370,7 +370,7 @@ def show_world(world: Any, out_png: str | Path, *, size: int = 800, dpi: int = 1
     """Top-down map of ``world`` with its obstacles and start/goal nodes as a PNG (matplotlib).
 
     Random-pairing nodes are orange (the paper's nodes); groups get one colour each, starts as
-    circles and goals as crosses. The image is ``size`` pixels on its longer side.
+    filled circles and goals as hollow squares. The image is ``size`` pixels on its longer side.
     """
     import matplotlib
 
@@ -382,7 +382,7 @@ def show_world(world: Any, out_png: str | Path, *, size: int = 800, dpi: int = 1
 
     w = get_world(world)
     aspect = w.height / w.width
-    fw, fh = (size, size * aspect) if aspect <= 1 else (size / aspect, size)
+    fw, fh = (size, round(size * aspect)) if aspect <= 1 else (round(size / aspect), size)
     fig = plt.figure(figsize=(fw / dpi, fh / dpi), dpi=dpi)
     ax = fig.add_axes((0, 0, 1, 1))
     ax.set_xlim(0, w.width)
@@ -410,11 +410,27 @@ def show_world(world: Any, out_png: str | Path, *, size: int = 800, dpi: int = 1
             col = plt.get_cmap("tab10")(k % 10)
             s, gl = np.asarray(g.starts), np.asarray(g.goals)
             ax.scatter(s[:, 0], s[:, 1], s=60, color=col, edgecolors="k", zorder=3)
-            ax.scatter(gl[:, 0], gl[:, 1], s=70, color=col, marker="x", linewidths=2, zorder=3)
+            # Goals often coincide with another group's starts: hollow squares keep both visible.
+            ax.scatter(
+                gl[:, 0],
+                gl[:, 1],
+                s=170,
+                facecolors="none",
+                edgecolors=[col],
+                marker="s",
+                linewidths=2,
+                zorder=4,
+            )
     out = Path(out_png)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=dpi)
     plt.close(fig)
+    from PIL import Image
+
+    # Matplotlib truncates fractional pixel sizes; snap to the exact size asked for.
+    with Image.open(out) as img:
+        if img.size != (fw, fh):
+            img.convert("RGB").resize((fw, fh), Image.Resampling.LANCZOS).save(out)
     return out
 
 

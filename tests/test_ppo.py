@@ -94,3 +94,18 @@ def test_kill_9_then_resume(tmp_path):
         json.loads(line)["update"] for line in (out / "progress.jsonl").read_text().splitlines()
     ]
     assert curve == list(range(1, saved[-1] + 2))  # no gap, no duplicate
+
+
+def test_resume_with_another_network_is_refused(tmp_path):
+    from mjnav.errors import MjnavError
+
+    out = tmp_path / "run"
+    train(tiny(out, 1), checkpoint_every=1, progress_bar=False)
+    with pytest.raises(MjnavError, match="cannot restore"):
+        train(tiny(out, 2, num_beams=32), resume=True, progress_bar=False, log=lambda s: None)
+
+
+def test_a2c_runs_updates(tmp_path):
+    state, _, rec = train(tiny(tmp_path / "a2c", 2, algo="a2c"), progress_bar=False)
+    assert int(state.env_steps) == 2048
+    assert all(np.isfinite(r["loss/total_loss"]) for r in rec)

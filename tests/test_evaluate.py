@@ -1,0 +1,172 @@
+"""Evaluation: statistics, path metrics, batched evaluation, policy loading and the paper tables."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import jax
+import numpy as np
+import pytest
+
+from mjnav.errors import MjnavError
+from mjnav.evaluate import (
+    PAPER_TABLES,
+    evaluate,
+    mean_ci,
+    paper_tables,
+    path_ratio,
+    policy_from_arg,
+    shortest_paths,
+    spl,
+    wilson_interval,
+)
+from mjnav.world import world_from_dict
+
+BEAMS = 16
+
+
+def tiny_world_dict(name: str = "tiny") -> dict:
+    """A 4 x 3 m room with one pillar and four nodes: compiles and runs fast."""
+    return {
+        "name": name,
+        "arena": {"width": 4, "height": 3},
+        "obstacles": [{"type": "circle", "center": [2.0, 1.5], "radius": 0.25}],
+        "nodes": [[0.6, 0.6], [3.4, 0.6], [3.4, 2.4], [0.6, 2.4]],
+        "agents": [2],
+    }
+
+
+@pytest.fixture(scope="module")
+def tiny_env():
+    from mjnav.env import make_env
+
+    return make_env(world_from_dict(tiny_world_dict()), 2, lidar__num_beams=BEAMS, max_steps=60)
+
+
+def test_wilson_known_values():
+    # Reference values (e.g. statsmodels proportion_confint(method="wilson")).
+    lo, hi = wilson_interval(8, 10)
+    assert lo == pytest.approx(0.4902, abs=1e-4) and hi == pytest.approx(0.9433, abs=1e-4)
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
+    lo, hi = wilson_interval(10, 10)
+    assert lo == pytest.approx(0.7225, abs=1e-4) and hi == pytest.approx(1.0)
+    assert all(math.isnan(x) for x in wilson_interval(0, 0))
+
+
+def test_mean_ci():
+    m, lo, hi = mean_ci(np.array([1.0, 2.0, 3.0, np.nan]))
+    assert m == 2.0 and hi - m == pytest.approx(1.959964 * 1.0 / math.sqrt(3), rel=1e-6)
+    assert math.isnan(mean_ci(np.array([]))[0])
+
+
+def test_spl_and_path_ratio_on_constructed_trajectories():
+    # Three episodes: straight success, success with a detour of twice the optimum, failure.
+    pts = [np.array([[0, 0], [3, 0]]), np.array([[0, 0], [0, 1.5], [3, 1.5], [3, 0]]), None]
+    travelled = np.array(
+        [np.hypot(*np.diff(p, axis=0).T).sum() if p is not None else 1.0 for p in pts]
+    )
+    shortest = np.array([3.0, 3.0, 3.0])
+    success = np.array([1, 1, 0])
+    np.testing.assert_allclose(travelled[:2], [3.0, 6.0])
+    np.testing.assert_allclose(spl(success, travelled, shortest), [1.0, 0.5, 0.0])
+    np.testing.assert_allclose(path_ratio(travelled, shortest), [1.0, 2.0, 1 / 3])
+    # Driving less than the reference (inside the goal tolerance) caps SPL at 1.
+    assert spl(np.array([1]), np.array([2.0]), np.array([3.0]))[0] == 1.0
+    assert math.isnan(spl(np.array([1]), np.array([2.0]), np.array([np.inf]))[0])
+
+
+def test_shortest_paths_straight_and_around():
+    w = world_from_dict(
+        {
+            "name": "wall",
+            "arena": {"width": 6, "height": 4},
+            "obstacles": [{"type": "box", "center": [3, 1.25], "size": [0.2, 2.5]}],
+            "nodes": [[1, 3.4], [5, 3.4], [1, 0.6], [5, 0.6]],
+        }
+    )
+    d = shortest_paths(w, np.array([[1, 3.4], [1, 0.6]]), np.array([[5, 3.4], [5, 0.6]]), 0.176)
+    assert d[0] == pytest.approx(4.0, abs=0.25)  # straight above the wall
+    assert d[1] > 6.0  # around the wall's top end
+
+
+def test_evaluate_scripted_small_world(tiny_env):
+    r = evaluate(tiny_env, policy_from_arg("scripted", tiny_env), jax.random.PRNGKey(0), 2, 120)
+    assert r.episodes > 0
+    rates = r.rates()
+    total = sum(rates[k] for k in ("goal", "timeout", "collision_world", "collision_robot"))
+    assert total == pytest.approx(1.0)
+    for k, (lo, hi) in r.rate_cis().items():
+        assert 0.0 <= lo <= rates[k] <= hi <= 1.0
+    assert np.isfinite(r.shortest).all()
+    assert (r.travelled >= 0).all() and (r.duration > 0).all()
+    m = r.metrics()
+    assert math.isfinite(m["spl"][0]) and 0.0 <= m["spl"][0] <= 1.0
+    if rates["goal"] > 0:
+        assert math.isfinite(m["time_to_goal_s"][0]) and m["path_ratio"][0] > 0.5
+        goal = r.outcome == 1
+        # A successful episode drives at least the straight-line distance to the goal region.
+        straight = np.linalg.norm(r.goal[goal] - r.start[goal], axis=-1) - 0.3
+        assert (r.travelled[goal] >= straight - 0.05).all()
+    d = json.loads(json.dumps(r.to_dict(episodes=True)))
+    assert d["episodes"] == r.episodes and "spl" in d["metrics"]
+    assert "| tiny |" in r.markdown()
+
+
+def _fake_run(path, beams: int):
+    """A run directory with untrained params of the network (no training)."""
+    from mjnav.networks import network_factory_from_spec
+    from mjnav.training import TrainConfig, _param_template, save_run
+
+    spec = {"name": "mjnav.lidar_ppo", "version": 1, "num_beams": beams, "frames": 4}
+    spec.update(
+        action_space="continuous",
+        num_discrete=10,
+        std_type="param",
+        init_noise_std=1.0,
+        min_std=0.001,
+        kernel_init="orthogonal",
+        obs_key="state",
+    )
+    factory = network_factory_from_spec(spec)
+    params = _param_template(factory, 4 * (beams + 5))
+    save_run(path, TrainConfig(num_beams=beams), params, spec, [])
+    return path
+
+
+def test_policy_from_arg_errors(tmp_path, tiny_env):
+    with pytest.raises(MjnavError, match="not found"):
+        policy_from_arg(str(tmp_path / "missing"), tiny_env)
+    run = _fake_run(tmp_path / "run", BEAMS)
+    pol = policy_from_arg(str(run), tiny_env)
+    a = jax.jit(pol)(jax.numpy.zeros((2, tiny_env.observation_size)), jax.random.PRNGKey(0))
+    assert a.shape == (2, 2)
+    wrong = _fake_run(tmp_path / "wrong", 24)
+    with pytest.raises(MjnavError, match=r"24 .*16|16 .*24"):
+        policy_from_arg(str(wrong), tiny_env)
+    (run / "params.msgpack").write_bytes(b"not msgpack at all")
+    with pytest.raises(MjnavError, match="params.msgpack"):
+        policy_from_arg(str(run), tiny_env)
+
+
+def test_paper_tables_tiny():
+    # Table 5's world replaced by the tiny one and its 24 agents capped at 2: a smoke test of the rows.
+    w = world_from_dict(tiny_world_dict("multi"))
+    text = paper_tables(
+        "multi",
+        "scripted",
+        num_worlds=1,
+        num_steps=8,
+        num_beams=8,
+        worlds={"multi": w},
+        max_agents=2,
+    )
+    rows = [line for line in text.splitlines() if line.startswith("| multi |")]
+    assert len(rows) == len(PAPER_TABLES["multi"][1]) == 2
+    assert "87.38 %" in text and "93.32 %" in text and "24 (ran 2)" in rows[0]
+
+
+def test_paper_tables_unknown_kind():
+    with pytest.raises(MjnavError, match="unknown table"):
+        paper_tables("bogus", "scripted")

@@ -1,0 +1,89 @@
+"""Headless rendering: frames, MP4 files and world maps (skipped without a GL backend)."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+from PIL import Image
+
+from mjnav.world import world_from_dict
+
+
+def _gl() -> bool:
+    from mjnav.render import gl_available
+
+    return gl_available()
+
+
+needs_gl = pytest.mark.skipif(not _gl(), reason="no GL backend (EGL/OSMesa) can render here")
+
+
+@pytest.fixture(scope="module")
+def env():
+    from mjnav.env import make_env
+
+    w = world_from_dict(
+        {
+            "name": "tiny",
+            "arena": {"width": 4, "height": 3},
+            "obstacles": [{"type": "circle", "center": [2.0, 1.5], "radius": 0.25}],
+            "nodes": [[0.6, 0.6], [3.4, 0.6], [3.4, 2.4], [0.6, 2.4]],
+        }
+    )
+    return make_env(w, 2, lidar__num_beams=16, max_steps=40)
+
+
+@needs_gl
+def test_render_rollout_frames_and_mp4(tmp_path, env):
+    import imageio_ffmpeg
+
+    from mjnav.policies import gap_follower
+    from mjnav.render import render_rollout
+
+    out = tmp_path / "roll.mp4"
+    frames = render_rollout(
+        env,
+        gap_follower(env),
+        jax.random.PRNGKey(0),
+        6,
+        out,
+        width=160,
+        height=128,
+        show_lidar_of=0,
+        astar_of=1,
+    )
+    assert len(frames) == 7
+    f = frames[-1]
+    assert f.shape == (128, 160, 3) and f.dtype == np.uint8
+    # Not blank: floor, walls, two robot colours, goals and overlays give many distinct colours,
+    # dark walls and bright floor among them.
+    colours = np.unique(f.reshape(-1, 3) // 32, axis=0)
+    assert len(colours) > 10
+    assert f.min() < 60 and f.max() > 180
+    data = out.read_bytes()
+    assert data[4:8] == b"ftyp"
+    reader = imageio_ffmpeg.read_frames(str(out))
+    meta = next(reader)
+    n = sum(1 for _ in reader)
+    assert tuple(meta["size"]) == (160, 128) and n == 7
+
+
+@needs_gl
+def test_render_rejects_bad_robot(env):
+    from mjnav.errors import MjnavError
+    from mjnav.policies import gap_follower
+    from mjnav.render import render_rollout
+
+    with pytest.raises(MjnavError, match="robot 5"):
+        render_rollout(env, gap_follower(env), jax.random.PRNGKey(0), 2, None, show_lidar_of=5)
+
+
+def test_show_world_png(tmp_path):
+    from mjnav.render import show_world
+
+    out = show_world("swap", tmp_path / "swap.png", size=400)
+    img = Image.open(out)
+    assert img.size == (400, round(400 * 5 / 12))
+    arr = np.asarray(img.convert("RGB"))
+    assert len(np.unique(arr.reshape(-1, 3), axis=0)) > 5
