@@ -297,8 +297,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``mjnav`` console script."""
-    args = build_parser().parse_args(argv)
     _quiet_imports()
+    args = build_parser().parse_args(argv)
     try:
         args.func(args)
     except MjnavError as e:
