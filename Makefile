@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test lint install sysdeps
+.PHONY: demo test test-fast lint install sysdeps
 
 # Off-screen rendering on a CPU machine needs Mesa's OSMesa (Debian libosmesa6). Installed when running
 # as root with apt and missing; otherwise the render tests skip and `mjnav render` says what is missing.
@@ -29,6 +29,9 @@ demo: $(VENV)/.installed sysdeps
 
 test: $(VENV)/.installed sysdeps
 	$(BIN)/python -m pytest -q tests
+
+test-fast: $(VENV)/.installed sysdeps
+	$(BIN)/python -m pytest -q -m "not slow" tests
 
 lint: $(VENV)/.installed
 	$(BIN)/ruff check mjnav tests train && $(BIN)/ruff format --check mjnav tests train
