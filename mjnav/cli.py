@@ -55,10 +55,11 @@ def cmd_export(args: argparse.Namespace) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
-    """Run a short batched rollout with the scripted policy and print the outcome table."""
+    """Batched scripted-policy rollout with its outcome table, plus a world map and a video."""
     import jax
 
     from mjnav.env import make_env
+    from mjnav.errors import MjnavError
     from mjnav.policies import gap_follower
     from mjnav.rollout import outcome_table, rollout
 
@@ -66,16 +67,34 @@ def cmd_demo(args: argparse.Namespace) -> None:
     print(
         f"world {args.world}: {env.num_agents} agents x {args.worlds} worlds, {args.steps} steps "
         f"({args.steps * env.config.ctrl_dt:g} s simulated), scripted gap-follower policy, "
-        f"{env.lidar.num_beams} lidar beams, backend {jax.default_backend()}"
+        f"{env.lidar.num_beams} lidar beams, backend {jax.default_backend()}",
+        flush=True,
     )
     t0 = time.time()
-    out = rollout(env, gap_follower(env), jax.random.PRNGKey(args.seed), args.worlds, args.steps)
+    policy = gap_follower(env)
+    out = rollout(env, policy, jax.random.PRNGKey(args.seed), args.worlds, args.steps)
     dt = time.time() - t0
     print(outcome_table([(args.world, env.num_agents, out)]))
     steps = args.worlds * args.steps * env.num_agents
     print(
         f"{out.episodes} agent-episodes finished; {steps} agent-steps in {dt:.1f} s (compile included)"
     )
+    if not args.out:
+        return
+    from mjnav.render import render_rollout, show_world
+
+    folder = Path(args.out)
+    folder.mkdir(parents=True, exist_ok=True)
+    png = show_world(env.world, folder / f"{env.world.name}.png")
+    print(f"world map: {png}")
+    try:
+        video = folder / f"{env.world.name}_{env.num_agents}.mp4"
+        render_rollout(
+            env, policy, jax.random.PRNGKey(args.seed), args.video_steps, video, show_lidar_of=0
+        )
+        print(f"video: {video}")
+    except MjnavError as e:  # no GL backend: the table and the map are still useful
+        print(f"no video: {e}")
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
@@ -247,6 +266,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--worlds", type=_positive, default=8, help="parallel world instances")
     s.add_argument("--steps", type=_positive, default=400, help="control steps (0.25 s each)")
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument(
+        "--out", default="out/demo", help="folder for the world map and video ('' for none)"
+    )
+    s.add_argument("--video-steps", type=_positive, default=120, help="control steps in the video")
     s.set_defaults(func=cmd_demo)
 
     s = sub.add_parser("train", help="train a policy (PPO / A2C)", description=cmd_train.__doc__)

@@ -79,3 +79,23 @@ def test_train_refuses_a_directory_holding_a_run(tmp_path):
 def test_train_unknown_preset():
     p = run_cli("train", "--preset", "everything")
     assert p.returncode == 2 and "unknown preset" in p.stderr
+
+
+def test_demo_small(tmp_path):
+    p = run_cli(
+        "demo",
+        "--world",
+        "tube",
+        "--worlds",
+        "2",
+        "--steps",
+        "20",
+        "--video-steps",
+        "4",
+        "--out",
+        str(tmp_path),
+    )
+    assert p.returncode == 0, p.stderr
+    assert "| tube | 2 |" in p.stdout
+    assert (tmp_path / "tube.png").stat().st_size > 0
+    assert "video:" in p.stdout or "no video:" in p.stdout
