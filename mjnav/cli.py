@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+from mjnav.cliargs import positive_int
 from mjnav.errors import MjnavError
 
 
@@ -226,16 +227,6 @@ def _train_ddqn(cfg, out: Path) -> None:
     print(f"saved {out}: ddqn_params.msgpack ddqn.json config.json")
 
 
-def _positive(value: str) -> int:
-    try:
-        n = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}")
-    return n
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every ``mjnav`` command."""
     p = argparse.ArgumentParser(
@@ -250,8 +241,10 @@ def build_parser() -> argparse.ArgumentParser:
         "export", help="write a standalone MJCF of a world", description=cmd_export.__doc__
     )
     s.add_argument("world", help="world name or world file")
-    s.add_argument("--agents", type=_positive, default=None, help="robots (default: the world's)")
-    s.add_argument("--beams", type=_positive, default=1081, help="lidar beams per robot")
+    s.add_argument(
+        "--agents", type=positive_int, default=None, help="robots (default: the world's)"
+    )
+    s.add_argument("--beams", type=positive_int, default=1081, help="lidar beams per robot")
     s.add_argument(
         "--seed", type=int, default=0, help="seed of the start layout (keyframe 'start')"
     )
@@ -262,28 +255,30 @@ def build_parser() -> argparse.ArgumentParser:
         "demo", help="scripted-policy rollout and outcome table", description=cmd_demo.__doc__
     )
     s.add_argument("--world", default="swap", help="world name or file (default: swap)")
-    s.add_argument("--agents", type=_positive, default=None)
-    s.add_argument("--worlds", type=_positive, default=8, help="parallel world instances")
-    s.add_argument("--steps", type=_positive, default=400, help="control steps (0.25 s each)")
+    s.add_argument("--agents", type=positive_int, default=None)
+    s.add_argument("--worlds", type=positive_int, default=8, help="parallel world instances")
+    s.add_argument("--steps", type=positive_int, default=400, help="control steps (0.25 s each)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument(
         "--out", default="out/demo", help="folder for the world map and video ('' for none)"
     )
-    s.add_argument("--video-steps", type=_positive, default=120, help="control steps in the video")
+    s.add_argument(
+        "--video-steps", type=positive_int, default=120, help="control steps in the video"
+    )
     s.set_defaults(func=cmd_demo)
 
     s = sub.add_parser("train", help="train a policy (PPO / A2C)", description=cmd_train.__doc__)
     s.add_argument("--preset", default="smoke", help="smoke, compare, generalize or known")
     s.add_argument("--algo", default="ppo", help="ppo, a2c or ddqn")
     s.add_argument("--worlds", nargs="+", default=None, help="NAME[:AGENTS[:INSTANCES]] entries")
-    s.add_argument("--timesteps", type=_positive, default=None, help="agent-steps to train")
+    s.add_argument("--timesteps", type=positive_int, default=None, help="agent-steps to train")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", default=None, help="output directory (default runs/PRESET)")
     s.add_argument(
         "--resume", action="store_true", help="continue the run in --out from its latest checkpoint"
     )
     s.add_argument(
-        "--checkpoint-every", type=_positive, default=10, help="updates between checkpoints"
+        "--checkpoint-every", type=positive_int, default=10, help="updates between checkpoints"
     )
     s.add_argument(
         "--engine",
@@ -297,15 +292,15 @@ def build_parser() -> argparse.ArgumentParser:
         "bench", help="environment throughput benchmark", description=cmd_bench.__doc__
     )
     s.add_argument("--world", default="swap")
-    s.add_argument("--agents", type=_positive, default=None)
-    s.add_argument("--worlds", type=_positive, default=4096, help="parallel world instances")
-    s.add_argument("--steps", type=_positive, default=100, help="steps per timed run")
-    s.add_argument("--beams", type=_positive, default=1081)
+    s.add_argument("--agents", type=positive_int, default=None)
+    s.add_argument("--worlds", type=positive_int, default=4096, help="parallel world instances")
+    s.add_argument("--steps", type=positive_int, default=100, help="steps per timed run")
+    s.add_argument("--beams", type=positive_int, default=1081)
     s.add_argument("--lidar-backend", choices=("caster", "mjx"), default="caster")
     s.add_argument(
         "--peer", choices=("jaxnav",), default=None, help="also measure a peer simulator"
     )
-    s.add_argument("--repeats", type=_positive, default=3)
+    s.add_argument("--repeats", type=positive_int, default=3)
     s.set_defaults(func=cmd_bench)
 
     from mjnav.evaluate import register as register_eval  # eval, paper

@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjnav.cliargs import positive_int
 from mjnav.env import OUTCOME_NAMES, NavEnv
 from mjnav.errors import MjnavError
 from mjnav.world import World
@@ -607,16 +608,6 @@ def paper_tables(
 # Command line
 
 
-def _positive(value: str) -> int:
-    try:
-        n = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}")
-    return n
-
-
 def cmd_eval(args: argparse.Namespace) -> None:
     """Evaluate a policy: outcome rates with 95 % intervals, time to goal, path ratio and SPL."""
     from mjnav.env import make_env
@@ -676,14 +667,21 @@ def register(subparsers: Any) -> None:
     )
     s.add_argument("--policy", required=True, help="run directory, 'scripted' or 'random'")
     s.add_argument("--world", default="swap", help="world name or file (default: swap)")
-    s.add_argument("--agents", type=_positive, default=None, help="robots (default: the world's)")
     s.add_argument(
-        "--episodes", type=_positive, default=200, help="finish at least this many agent-episodes"
+        "--agents", type=positive_int, default=None, help="robots (default: the world's)"
     )
-    s.add_argument("--max-steps", type=_positive, default=500, help="steps before a timeout")
-    s.add_argument("--worlds", type=_positive, default=16, help="parallel world instances")
-    s.add_argument("--chunk", type=_positive, default=100, help="steps per compiled chunk")
-    s.add_argument("--beams", type=_positive, default=None, help="lidar beams (default: policy's)")
+    s.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=200,
+        help="finish at least this many agent-episodes",
+    )
+    s.add_argument("--max-steps", type=positive_int, default=500, help="steps before a timeout")
+    s.add_argument("--worlds", type=positive_int, default=16, help="parallel world instances")
+    s.add_argument("--chunk", type=positive_int, default=100, help="steps per compiled chunk")
+    s.add_argument(
+        "--beams", type=positive_int, default=None, help="lidar beams (default: policy's)"
+    )
     s.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--json", default=None, help="also write the summary as JSON here")
@@ -696,11 +694,13 @@ def register(subparsers: Any) -> None:
     s.add_argument("table", choices=tuple(PAPER_TABLES), help="known (3), unknown (4), multi (5)")
     s.add_argument("--policy", required=True, help="run directory, 'scripted' or 'random'")
     s.add_argument("--quick", action="store_true", help="4 worlds x 200 steps per row")
-    s.add_argument("--worlds", type=_positive, default=16, help="parallel worlds per row")
+    s.add_argument("--worlds", type=positive_int, default=16, help="parallel worlds per row")
     s.add_argument(
-        "--steps", type=_positive, default=None, help="steps per row (default 4 x timeout)"
+        "--steps", type=positive_int, default=None, help="steps per row (default 4 x timeout)"
     )
-    s.add_argument("--beams", type=_positive, default=None, help="lidar beams (default: policy's)")
+    s.add_argument(
+        "--beams", type=positive_int, default=None, help="lidar beams (default: policy's)"
+    )
     s.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("-o", "--output", default=None, help="also write the Markdown here")

@@ -37,7 +37,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 from mjnav.env import OUTCOME_NAMES, REWARD_TERMS
 from mjnav.errors import ConfigError, MjnavError
 from mjnav.networks import default_network_spec, network_factory_from_spec
-from mjnav.training import AgentBatchEnv, TrainConfig, build_batch_env
+from mjnav.training import AgentBatchEnv, TrainConfig, _ppo_kwargs, build_batch_env
 
 
 @flax.struct.dataclass
@@ -52,16 +52,14 @@ class TrainState:
 
 
 def _sizes(cfg: TrainConfig, num_envs: int) -> tuple[int, int, int, float]:
-    """(minibatches, epochs, sequences per minibatch, clip) for PPO or A2C on ``num_envs`` agents."""
-    if cfg.algo == "a2c":
-        # A2C through the same machinery: one gradient step on the whole batch, no clipping.
-        return 1, 1, num_envs, 1e9
-    per_mb = max(1, min(num_envs, cfg.minibatch_size // cfg.unroll_length))
-    if num_envs % per_mb:
-        raise ConfigError(
-            "minibatch_size", f"{num_envs} agents are not a multiple of {per_mb} sequences"
-        )
-    return num_envs // per_mb, cfg.num_updates_per_batch, per_mb, cfg.clipping_epsilon
+    """(minibatches, epochs, sequences per minibatch, clip), from the one Table 1 mapping."""
+    kw = _ppo_kwargs(cfg, num_envs)
+    return (
+        kw["num_minibatches"],
+        kw["num_updates_per_batch"],
+        kw["batch_size"],
+        kw["clipping_epsilon"],
+    )
 
 
 def make_trainer(cfg: TrainConfig, env: AgentBatchEnv | None = None):

@@ -31,6 +31,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from mjnav.cliargs import nonneg_int, positive_int
 from mjnav.errors import MjnavError
 
 Policy = Callable[[jax.Array, jax.Array], jax.Array]
@@ -438,23 +439,6 @@ def show_world(world: Any, out_png: str | Path, *, size: int = 800, dpi: int = 1
 # Command line
 
 
-def _nonneg(value: str) -> int:
-    try:
-        n = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value!r}") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value!r}")
-    return n
-
-
-def _positive(value: str) -> int:
-    n = _nonneg(value)
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}")
-    return n
-
-
 def cmd_render(args: argparse.Namespace) -> None:
     """Render a rollout of one world as an MP4 (trails, goals, outcome marks, lidar, A*)."""
     from mjnav.env import make_env
@@ -494,15 +478,21 @@ def register(subparsers: Any) -> None:
     )
     s.add_argument("--policy", default="scripted", help="run directory, 'scripted' or 'random'")
     s.add_argument("--world", default="swap", help="world name or file (default: swap)")
-    s.add_argument("--agents", type=_positive, default=None, help="robots (default: the world's)")
+    s.add_argument(
+        "--agents", type=positive_int, default=None, help="robots (default: the world's)"
+    )
     s.add_argument("-o", "--output", required=True, help="output .mp4 path")
-    s.add_argument("--steps", type=_positive, default=200, help="control steps (0.25 s each)")
-    s.add_argument("--max-steps", type=_positive, default=500, help="steps before a timeout")
-    s.add_argument("--lidar", type=_nonneg, default=None, metavar="ROBOT", help="draw its rays")
-    s.add_argument("--astar", type=_nonneg, default=None, metavar="ROBOT", help="draw its A* path")
-    s.add_argument("--beams", type=_positive, default=None, help="lidar beams (default: policy's)")
-    s.add_argument("--width", type=_positive, default=640)
-    s.add_argument("--height", type=_positive, default=640)
+    s.add_argument("--steps", type=positive_int, default=200, help="control steps (0.25 s each)")
+    s.add_argument("--max-steps", type=positive_int, default=500, help="steps before a timeout")
+    s.add_argument("--lidar", type=nonneg_int, default=None, metavar="ROBOT", help="draw its rays")
+    s.add_argument(
+        "--astar", type=nonneg_int, default=None, metavar="ROBOT", help="draw its A* path"
+    )
+    s.add_argument(
+        "--beams", type=positive_int, default=None, help="lidar beams (default: policy's)"
+    )
+    s.add_argument("--width", type=positive_int, default=640)
+    s.add_argument("--height", type=positive_int, default=640)
     s.add_argument("--fps", type=float, default=None, help="frame rate (default: real time)")
     s.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
     s.add_argument("--seed", type=int, default=0)
@@ -513,7 +503,7 @@ def register(subparsers: Any) -> None:
     )
     s.add_argument("world", help="world name or world file")
     s.add_argument("-o", "--output", required=True, help="output .png path")
-    s.add_argument("--size", type=_positive, default=800, help="pixels on the longer side")
+    s.add_argument("--size", type=positive_int, default=800, help="pixels on the longer side")
     s.set_defaults(func=cmd_show)
 
 
