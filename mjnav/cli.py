@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from mjnav.cliargs import positive_int
+from mjnav.cliargs import positive_float, positive_int
 from mjnav.errors import MjnavError
 
 
@@ -154,7 +154,12 @@ def cmd_train(args: argparse.Namespace) -> None:
     else:
         from mjnav.ppo import train
 
-        train(cfg, resume=args.resume, checkpoint_every=args.checkpoint_every)
+        train(
+            cfg,
+            resume=args.resume,
+            checkpoint_every=args.checkpoint_every,
+            time_limit_s=None if args.max_minutes is None else 60.0 * args.max_minutes,
+        )
     _, spec, params = load_run(out)
     name = cfg.worlds[0].split(":")[0]
     env = make_env(name, None, lidar__num_beams=cfg.num_beams, max_steps=cfg.max_steps)
@@ -279,6 +284,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--checkpoint-every", type=positive_int, default=10, help="updates between checkpoints"
+    )
+    s.add_argument(
+        "--max-minutes",
+        type=positive_float,
+        default=None,
+        help="stop (with a checkpoint) after this many minutes; --resume continues",
     )
     s.add_argument(
         "--engine",

@@ -572,6 +572,9 @@ class NavEnv(Env):
             "goal": jnp.where(reached, rw.goal, 0.0),
             "collision": collision_r,
         }
+        # Strong float32 (config constants make weak types), so the state's types never change
+        # between steps and a jitted training update is compiled once.
+        terms = {k: v.astype(jnp.float32) for k, v in terms.items()}
 
         obs = jnp.where(restart[:, None], self._obs_fresh(frame), self._push(state.obs, frame))
         new_dist = jnp.linalg.norm(new_goals - poses2[:, :2], axis=-1)

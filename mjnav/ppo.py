@@ -17,6 +17,7 @@ loop keeps Brax's parts (its PPO networks and loss ``compute_ppo_loss`` with tru
 
 from __future__ import annotations
 
+import collections
 import functools
 import json
 import time
@@ -150,6 +151,13 @@ def make_trainer(cfg: TrainConfig, env: AgentBatchEnv | None = None):
         for code, name in OUTCOME_NAMES.items():
             metrics[f"episode/{name}_rate"] = (outcome == code).sum() / ended
         metrics["episode/ended"] = (outcome > 0).sum().astype(jnp.float32)
+        # Per trained world: goals and ended agent-episodes (the loop pools them for the criterion).
+        start = 0
+        for slot in env.slots:
+            o = outcome[start : start + slot.num_agents]
+            start += slot.num_agents
+            metrics[f"world/{slot.label}/goals"] = (o == 1).sum().astype(jnp.float32)
+            metrics[f"world/{slot.label}/ended"] = (o > 0).sum().astype(jnp.float32)
         for k in REWARD_TERMS:
             metrics[f"reward/{k}"] = extras["terms"][k].mean()
         metrics["reward/total"] = data.reward.mean()
@@ -162,7 +170,9 @@ def make_trainer(cfg: TrainConfig, env: AgentBatchEnv | None = None):
         )
         return new_state, env_state, metrics
 
-    return env, spec, nets, init, jax.jit(update, donate_argnums=(1,))
+    # init is jitted too: its outputs are then arrays of the types update returns (the normaliser's
+    # python-float std_eps would otherwise become an array after the first update and recompile it).
+    return env, spec, nets, jax.jit(init), jax.jit(update, donate_argnums=(1,))
 
 
 def _checkpointer(directory: Path):
@@ -178,10 +188,15 @@ def train(
     *,
     resume: bool = False,
     checkpoint_every: int = 10,
+    time_limit_s: float | None = None,
     log: Callable[[str], None] = print,
     progress_bar: bool = True,
 ) -> tuple[TrainState, dict[str, Any], list[dict[str, float]]]:
     """Run (or resume) PPO/A2C for ``cfg.num_timesteps`` agent-steps; returns (state, spec, curve).
+
+    Stops early once ``cfg.success_target`` is met (see :class:`~mjnav.training.SuccessTracker`) or
+    after ``time_limit_s`` seconds of this process (a checkpoint is written either way, so
+    ``resume`` continues a time-limited run).
 
     Writes into ``cfg.out``: ``config.json``, ``network.json``, ``checkpoints/`` (Orbax, the last 3),
     ``progress.jsonl`` (one line per update, appended), ``tb/`` (TensorBoard scalars) and the final
@@ -237,14 +252,24 @@ def train(
         disable=not progress_bar,
         dynamic_ncols=True,
     )
-    t_last = time.time()
+    tracker = SuccessTracker([s.label for s in env.slots], cfg.success_window)
+    wall_before = 0.0
+    if done_updates:  # carry the curve's wall clock and the criterion's window over a resume
+        for rec in _read_curve(out / "progress.jsonl"):
+            wall_before = rec.get("time/wall_s", wall_before)
+            tracker.add(rec)
+    t_start = t_last = time.time()
+    stop_reason = "num_timesteps reached"
     with (out / "progress.jsonl").open("a") as curve:
         for u in range(done_updates, total_updates):
             state, env_state, metrics = update(state, env_state)
             metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
             now = time.time()
             metrics["perf/agent_steps_per_s"] = per_update / max(now - t_last, 1e-9)
+            metrics["time/wall_s"] = wall_before + now - t_start
             t_last = now
+            tracker.add(metrics)
+            metrics.update(tracker.metrics())
             steps = int(state.env_steps)
             rec = {"update": u + 1, "agent_steps": steps, **metrics}
             records.append(rec)
@@ -253,15 +278,84 @@ def train(
             for k, v in metrics.items():
                 writer.add_scalar(k, v, steps)
             bar.update(per_update)
-            bar.set_postfix(success=f"{metrics['episode/goal_rate']:.3f}")
-            if (u + 1) % checkpoint_every == 0 or u + 1 == total_updates:
+            bar.set_postfix(
+                success=f"{metrics['episode/goal_rate']:.3f}",
+                worlds=f"{metrics['success/mean_over_worlds']:.3f}",
+            )
+            stop = None
+            if cfg.success_target is not None and tracker.reached(cfg.success_target):
+                stop = f"success target {cfg.success_target} reached"
+            elif time_limit_s is not None and now - t_start >= time_limit_s:
+                stop = f"time limit of {time_limit_s:.0f} s reached"
+            if stop or (u + 1) % checkpoint_every == 0 or u + 1 == total_updates:
                 manager.save(u + 1, args=ocp.args.StandardSave(state))
                 manager.wait_until_finished()
+            if stop:
+                stop_reason = stop
+                break
     bar.close()
+    log(f"stopped after {int(state.env_steps):,} agent-steps: {stop_reason}")
     writer.close()
     params = (state.normalizer_params, state.params.policy, state.params.value)
     save_run(out, cfg, params, spec, None, env)
     return state, spec, records
+
+
+class SuccessTracker:
+    """The paper's stopping criterion: the mean over worlds of each world's success rate.
+
+    Each world's rate pools the goals and ended agent-episodes of its last ``window`` updates
+    (``world/<label>/goals`` and ``world/<label>/ended`` of the update metrics); a world with no
+    ended episode in the window counts as 0, so the criterion never passes on no evidence.
+    """
+
+    def __init__(self, labels: list[str], window: int) -> None:
+        if window < 1:
+            raise ConfigError("success_window", f"must be at least 1, got {window}")
+        self.labels = list(labels)
+        self._hist: dict[str, collections.deque] = {
+            k: collections.deque(maxlen=window) for k in self.labels
+        }
+
+    def add(self, metrics: dict[str, float]) -> None:
+        """Add one update's metrics (missing worlds add nothing)."""
+        for k in self.labels:
+            if f"world/{k}/ended" in metrics:
+                self._hist[k].append((metrics[f"world/{k}/goals"], metrics[f"world/{k}/ended"]))
+
+    def rates(self) -> dict[str, float]:
+        """Each world's success rate over the window (0 where nothing ended)."""
+        out = {}
+        for k, h in self._hist.items():
+            ended = sum(e for _, e in h)
+            out[k] = sum(g for g, _ in h) / ended if ended else 0.0
+        return out
+
+    def mean(self) -> float:
+        r = self.rates()
+        return float(np.mean(list(r.values()))) if r else 0.0
+
+    def reached(self, target: float) -> bool:
+        return self.mean() >= target
+
+    def metrics(self) -> dict[str, float]:
+        """``world/<label>/goal_rate`` (windowed) and ``success/mean_over_worlds``."""
+        m = {f"world/{k}/goal_rate": v for k, v in self.rates().items()}
+        m["success/mean_over_worlds"] = self.mean()
+        return m
+
+
+def _read_curve(path: Path) -> list[dict[str, Any]]:
+    """The records of a ``progress.jsonl`` (a line cut by a crash is skipped)."""
+    if not path.exists():
+        return []
+    recs = []
+    for line in path.read_text().splitlines():
+        try:
+            recs.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return recs
 
 
 def _truncate_curve(path: Path, last_update: int) -> None:

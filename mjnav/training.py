@@ -55,6 +55,11 @@ class WorldSlot:
     def num_agents(self) -> int:
         return self.env.num_agents * self.num_worlds
 
+    @property
+    def label(self) -> str:
+        """``<world>_<agents>``, the key of this world's metrics (e.g. ``intersection_16``)."""
+        return f"{self.env.world.name}_{self.env.num_agents}"
+
 
 class AgentBatchEnv(Env):
     """Several ``NavEnv`` worlds flattened into one batch of agents (``[N, ...]``, N = sum W_k A_k).
@@ -173,6 +178,10 @@ class TrainConfig:
       learning_rate, discounting, gae_lambda, clipping_epsilon, unroll_length, minibatch_size: Table 1.
       num_updates_per_batch: PPO epochs over each batch.
       entropy_cost: entropy bonus.
+      success_target: stop once the mean over the trained worlds of each world's success rate
+        (over the last ``success_window`` updates) reaches this; the paper stops ``known`` at 0.995.
+        ``None`` trains for ``num_timesteps``.
+      success_window: updates pooled for ``success_target``.
       seed: the run's seed.
       out: output directory.
     """
@@ -193,6 +202,8 @@ class TrainConfig:
     num_updates_per_batch: int = 4
     entropy_cost: float = 1e-3
     num_evals: int = 10
+    success_target: float | None = None
+    success_window: int = 10
     seed: int = 0
     out: str = "runs/custom"
 
@@ -236,6 +247,7 @@ PRESETS: dict[str, dict[str, Any]] = {
             "constriction:8:32",
         ),
         num_timesteps=2_000_000_000,
+        success_target=0.995,
     ),
 }
 ALGOS = ("ppo", "a2c", "ddqn")
@@ -250,6 +262,8 @@ def make_config(preset: str, **overrides: Any) -> TrainConfig:
     cfg = TrainConfig(**values)
     if cfg.algo not in ALGOS:
         raise ConfigError("algo", f"unknown algorithm {cfg.algo!r} (one of {', '.join(ALGOS)})")
+    if cfg.success_target is not None and not 0.0 < cfg.success_target <= 1.0:
+        raise ConfigError("success_target", f"must be in (0, 1], got {cfg.success_target}")
     return cfg
 
 
