@@ -63,11 +63,12 @@ def _sizes(cfg: TrainConfig, num_envs: int) -> tuple[int, int, int, float]:
     )
 
 
-def make_trainer(cfg: TrainConfig, env: AgentBatchEnv | None = None):
-    """Build (env, networks, init_fn, update_fn) for ``cfg``; ``update_fn`` is jitted."""
-    if cfg.algo not in ("ppo", "a2c"):
-        raise ConfigError("algo", f"{cfg.algo!r} is not trained by this loop (ppo, a2c)")
-    env = env or build_batch_env(cfg)
+def make_learner(cfg: TrainConfig, env: AgentBatchEnv):
+    """The learning half of ``cfg``: (network spec, PPO networks, optimizer, loss_fn, grad_step).
+
+    ``loss_fn(params, normalizer_params, data, key)`` is Brax's PPO loss with Table 1's settings (A2C:
+    clipping off); ``grad_step`` is one Adam step on it. Shared by the training update and the tests.
+    """
     spec = default_network_spec(cfg.num_beams, 4, "continuous")
     nets = network_factory_from_spec(spec)(
         env.observation_size,
@@ -75,7 +76,7 @@ def make_trainer(cfg: TrainConfig, env: AgentBatchEnv | None = None):
         preprocess_observations_fn=running_statistics.normalize,
     )
     optimizer = optax.adam(cfg.learning_rate)
-    n_mb, epochs, per_mb, clip = _sizes(cfg, env.num_envs)
+    _, _, _, clip = _sizes(cfg, env.num_envs)
     loss_fn = functools.partial(
         ppo_losses.compute_ppo_loss,
         ppo_network=nets,
@@ -86,6 +87,16 @@ def make_trainer(cfg: TrainConfig, env: AgentBatchEnv | None = None):
         normalize_advantage=True,
     )
     grad_step = gradients.gradient_update_fn(loss_fn, optimizer, pmap_axis_name=None, has_aux=True)
+    return spec, nets, optimizer, loss_fn, grad_step
+
+
+def make_trainer(cfg: TrainConfig, env: AgentBatchEnv | None = None):
+    """Build (env, networks, init_fn, update_fn) for ``cfg``; ``update_fn`` is jitted."""
+    if cfg.algo not in ("ppo", "a2c"):
+        raise ConfigError("algo", f"{cfg.algo!r} is not trained by this loop (ppo, a2c)")
+    env = env or build_batch_env(cfg)
+    spec, nets, optimizer, _, grad_step = make_learner(cfg, env)
+    n_mb, epochs, per_mb, _ = _sizes(cfg, env.num_envs)
     make_policy = ppo_networks.make_inference_fn(nets, compute_value=True)
 
     def init(rng: jax.Array) -> TrainState:

@@ -10,6 +10,7 @@ import sys
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -109,3 +110,79 @@ def test_a2c_runs_updates(tmp_path):
     state, _, rec = train(tiny(tmp_path / "a2c", 2, algo="a2c"), progress_bar=False)
     assert int(state.env_steps) == 2048
     assert all(np.isfinite(r["loss/total_loss"]) for r in rec)
+
+
+def test_a2c_loss_decreases_on_a_fixed_batch(tmp_path):
+    """A2C (PPO machinery, one whole-batch step, no clipping) descends its loss on one fixed batch."""
+    from brax.training import acting
+    from brax.training.acme import running_statistics
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    from mjnav.ppo import make_learner, make_trainer
+
+    cfg = tiny(tmp_path / "a2c", 1, algo="a2c")
+    env, _, nets, init, _ = make_trainer(cfg)
+    _, _, _, _, grad_step = make_learner(cfg, env)
+    state = init(jax.random.PRNGKey(0))
+    env_state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(1), env.num_envs))
+    policy = ppo_networks.make_inference_fn(nets, compute_value=True)(
+        (state.normalizer_params, state.params.policy, state.params.value)
+    )
+    _, data = jax.jit(
+        lambda s, k: acting.generate_unroll(
+            env, s, policy, k, cfg.unroll_length, extra_fields=("truncation", "time_out")
+        )
+    )(env_state, jax.random.PRNGKey(2))
+    data = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), data)
+    norm = running_statistics.update(state.normalizer_params, data.observation)
+    key = jax.random.PRNGKey(3)  # one loss key: the batch and its sampling stay fixed
+    step = jax.jit(lambda p, o: grad_step(p, norm, data, key, optimizer_state=o))
+    params, opt, losses = state.params, state.optimizer_state, []
+    for _ in range(25):
+        (loss, _), params, opt = step(params, opt)
+        losses.append(float(loss))
+    assert np.all(np.isfinite(losses))
+    assert np.mean(losses[-5:]) < losses[0] - 0.05 * abs(losses[0]), losses
+
+
+def test_success_tracker_pools_a_window_per_world():
+    from mjnav.ppo import SuccessTracker
+
+    t = SuccessTracker(["tube_2", "room_5"], window=2)
+    assert t.mean() == 0.0 and not t.reached(0.5)  # no evidence never passes
+    t.add({"world/tube_2/goals": 1.0, "world/tube_2/ended": 4.0})
+    assert t.rates() == {"tube_2": 0.25, "room_5": 0.0}
+    t.add(
+        {
+            "world/tube_2/goals": 3.0,
+            "world/tube_2/ended": 4.0,
+            "world/room_5/goals": 2.0,
+            "world/room_5/ended": 2.0,
+        }
+    )
+    assert t.rates() == {"tube_2": 0.5, "room_5": 1.0} and t.mean() == 0.75
+    t.add({"world/tube_2/goals": 4.0, "world/tube_2/ended": 4.0})  # first tube update leaves
+    assert t.rates()["tube_2"] == 7.0 / 8.0 and t.reached(0.9) and not t.reached(0.95)
+    m = t.metrics()
+    assert m["success/mean_over_worlds"] == pytest.approx(0.9375)
+    assert m["world/room_5/goal_rate"] == 1.0
+    with pytest.raises(ConfigError, match="success_window"):
+        SuccessTracker(["a"], window=0)
+
+
+def test_time_limit_stops_with_a_checkpoint_and_resume_continues(tmp_path):
+    out = tmp_path / "run"
+    msgs: list[str] = []
+    state, _, rec = train(
+        tiny(out, 50),
+        checkpoint_every=100,
+        time_limit_s=1e-6,
+        progress_bar=False,
+        log=msgs.append,
+    )
+    assert [r["update"] for r in rec] == [1] and "time limit" in msgs[-1]
+    assert (out / "checkpoints" / "1").is_dir() and (out / "params.msgpack").exists()
+    assert {"world/tube_2/goal_rate", "success/mean_over_worlds", "time/wall_s"} <= set(rec[0])
+    _, _, rec2 = train(tiny(out, 2), resume=True, progress_bar=False, log=msgs.append)
+    assert [r["update"] for r in rec2] == [2]
+    assert rec2[0]["time/wall_s"] > rec[0]["time/wall_s"]  # the wall clock carries over
