@@ -201,15 +201,27 @@ def _train_ddqn(cfg, out: Path) -> None:
         flush=True,
     )
 
+    out.mkdir(parents=True, exist_ok=True)
+    curve = (out / "progress.jsonl").open("w")
+
     def progress(steps: int, m: dict) -> None:
         print(
             f"  {steps:>12,} agent-steps  loss {m['loss']:.4f}  epsilon {m['epsilon']:.2f}  "
-            f"episodes {m['episodes']:.0f}",
+            f"episodes {m['episodes']:.0f}  success {m['goal_rate']:.3f}",
             flush=True,
         )
+        # The same curve keys as the PPO/A2C loop, so `mjnav plot` compares the three.
+        rec = {
+            "agent_steps": steps,
+            "episode/goal_rate": m["goal_rate"],
+            "loss/total_loss": m["loss"],
+        }
+        rec.update({f"ddqn/{k}": v for k, v in m.items()})
+        curve.write(json.dumps(rec) + "\n")
+        curve.flush()
 
     state, _ = ddqn.train(env, dcfg, jax.random.PRNGKey(cfg.seed), progress)
-    out.mkdir(parents=True, exist_ok=True)
+    curve.close()
     params = (state.normalizer_params, state.params)
     tmp = out / "ddqn_params.msgpack.tmp"
     tmp.write_bytes(serialization.to_bytes(jax.device_get(params)))
@@ -315,12 +327,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_bench)
 
     from mjnav.evaluate import register as register_eval  # eval, paper
+    from mjnav.plots import register as register_plot  # matplotlib imported on use
     from mjnav.policy_export import register as register_export_policy  # numpy-only import
     from mjnav.render import register as register_render  # render, show
 
     register_eval(sub)
     register_render(sub)
     register_export_policy(sub)
+    register_plot(sub)
     return p
 
 

@@ -515,6 +515,10 @@ def _make_chunk(env: Any, config: DDQNConfig) -> Callable[[_Carry], tuple[_Carry
             "episodes": jnp.sum(done),
             "episode_return_sum": jnp.sum(episode_return * done),
             "timeouts": jnp.sum(truncation),
+            # mjnav envs report each agent-episode's outcome (1 = goal): success for the curves.
+            "goals": jnp.sum(flat(next_env_state.info["outcome"]) == 1.0)
+            if "outcome" in next_env_state.info
+            else jnp.zeros(()),
         }
         carry = _Carry(
             state=state,
@@ -537,6 +541,7 @@ def _make_chunk(env: Any, config: DDQNConfig) -> Callable[[_Carry], tuple[_Carry
             episode_return=jnp.sum(m["episode_return_sum"])
             / jnp.maximum(jnp.sum(m["episodes"]), 1.0),
             timeouts=jnp.sum(m["timeouts"]),
+            goal_rate=jnp.sum(m["goals"]) / jnp.maximum(jnp.sum(m["episodes"]), 1.0),
             buffer_size=carry.state.buffer.size.astype(jnp.float32),
             grad_steps=carry.state.grad_steps.astype(jnp.float32),
         )
@@ -564,7 +569,8 @@ def train(
             ``target_mean``, ``td_abs``, ``grad_norm`` (means over the chunk's gradient steps;
             0 before learning starts), ``epsilon``, ``reward_per_step``, ``episodes``,
             ``episode_return`` (mean undiscounted return of episodes finished in the chunk),
-            ``timeouts``, ``buffer_size``, ``grad_steps``.
+            ``timeouts``, ``goal_rate`` (share of finished agent-episodes that reached the goal,
+            where the env reports ``info['outcome']``), ``buffer_size``, ``grad_steps``.
 
     Returns:
         ``(state, metrics)``: the final train state (online params in ``state.params``;

@@ -1,0 +1,183 @@
+"""Learning-curve plots from run directories (``progress.jsonl``), as PNG.
+
+* :func:`plot_algorithms`: the paper's Figure 3, success rate over agent-steps for PPO, A2C and DDQN,
+  each algorithm's seeds interpolated onto one step grid, mean line and min-max band.
+* :func:`plot_worlds`: one run's per-world success rate over training (``world/<label>/goal_rate``).
+
+Matplotlib runs with the non-interactive Agg backend, so plotting works headless.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mjnav.errors import MjnavError
+
+ALGO_COLORS = {"a2c": "tab:red", "ppo": "tab:blue", "ddqn": "tab:green"}  # as the paper's Figure 3
+
+
+def read_curve(run: str | Path) -> tuple[dict[str, Any], list[dict[str, float]]]:
+    """(config, records) of a run directory; a clear error names a missing or empty file."""
+    run = Path(run)
+    cfg_file, curve_file = run / "config.json", run / "progress.jsonl"
+    for f in (cfg_file, curve_file):
+        if not f.is_file():
+            raise MjnavError(f"{f}: not found (is {run} a training run directory?)")
+    try:
+        cfg = json.loads(cfg_file.read_text())
+    except json.JSONDecodeError as e:
+        raise MjnavError(f"{cfg_file}: not valid JSON ({e})") from None
+    recs = []
+    for line in curve_file.read_text().splitlines():
+        try:
+            recs.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue  # a line cut by a crash
+    if not recs:
+        raise MjnavError(f"{curve_file}: no records")
+    return cfg, recs
+
+
+def series(
+    records: Sequence[dict[str, float]], key: str, smooth: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """(agent-steps, values) of ``key``, with a trailing moving average over ``smooth`` records."""
+    pts = [(r["agent_steps"], r[key]) for r in records if key in r and "agent_steps" in r]
+    if not pts:
+        raise MjnavError(f"no {key!r} in the curve")
+    x, y = (np.asarray(v, dtype=float) for v in zip(*pts, strict=True))
+    if smooth > 1:
+        c = np.cumsum(np.insert(y, 0, 0.0))
+        n = np.minimum(np.arange(1, len(y) + 1), smooth)
+        y = (c[1:] - c[np.arange(1, len(y) + 1) - n]) / n
+    return x, y
+
+
+def band(
+    curves: Sequence[tuple[np.ndarray, np.ndarray]], points: int = 200
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Seeds on a common grid up to the shortest run: (x, mean, min, max)."""
+    end = min(float(x[-1]) for x, _ in curves)
+    start = max(float(x[0]) for x, _ in curves)
+    grid = np.linspace(start, end, points) if end > start else np.asarray([end])
+    ys = np.stack([np.interp(grid, x, y) for x, y in curves])
+    return grid, ys.mean(0), ys.min(0), ys.max(0)
+
+
+def _figure():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_algorithms(
+    runs: Sequence[str | Path],
+    out: str | Path,
+    key: str = "episode/goal_rate",
+    smooth: int = 5,
+    title: str | None = None,
+) -> dict[str, int]:
+    """Figure 3: ``key`` over agent-steps per algorithm (mean and min-max over the runs' seeds).
+
+    Returns the number of runs per algorithm.
+    """
+    groups: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    for run in runs:
+        cfg, recs = read_curve(run)
+        groups.setdefault(str(cfg.get("algo", "ppo")), []).append(series(recs, key, smooth))
+    plt = _figure()
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
+    for algo, curves in sorted(groups.items()):
+        x, mean, lo, hi = band(curves)
+        color = ALGO_COLORS.get(algo)
+        ax.plot(x, mean, color=color, label=f"{algo.upper()} ({len(curves)} seeds)")
+        if len(curves) > 1:
+            ax.fill_between(x, lo, hi, color=color, alpha=0.2, linewidth=0)
+    ax.set_xlabel("agent-steps")
+    ax.set_ylabel(key.split("/")[-1].replace("_", " "))
+    if key.endswith("_rate"):
+        ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title(title or "Training algorithms (mean, min-max over seeds)")
+    fig.tight_layout()
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return {k: len(v) for k, v in groups.items()}
+
+
+def plot_worlds(run: str | Path, out: str | Path, smooth: int = 1) -> list[str]:
+    """Success per trained world over training (the windowed ``world/<label>/goal_rate``).
+
+    Also draws ``success/mean_over_worlds`` (the stopping criterion) and the run's target if set.
+    Returns the world labels drawn.
+    """
+    cfg, recs = read_curve(run)
+    labels = sorted(
+        {k.split("/")[1] for r in recs for k in r if k.startswith("world/") and k.endswith("_rate")}
+    )
+    if not labels:
+        raise MjnavError(f"{run}: the curve has no per-world success (world/<name>/goal_rate)")
+    plt = _figure()
+    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
+    cmap = plt.get_cmap("tab20")
+    for i, label in enumerate(labels):
+        x, y = series(recs, f"world/{label}/goal_rate", smooth)
+        ax.plot(x, y, color=cmap(i % 20), label=label, linewidth=1.2)
+    if any("success/mean_over_worlds" in r for r in recs):
+        x, y = series(recs, "success/mean_over_worlds", smooth)
+        ax.plot(x, y, color="black", linewidth=2.2, label="mean over worlds")
+    if cfg.get("success_target"):
+        ax.axhline(cfg["success_target"], color="black", linestyle="--", linewidth=0.8)
+    ax.set_xlabel("agent-steps")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2, loc="lower right")
+    ax.set_title(f"Success per world: {Path(run).name} ({cfg.get('algo', 'ppo').upper()})")
+    fig.tight_layout()
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return labels
+
+
+def cmd_plot(args: Any) -> None:
+    """Learning curves as PNG: ``algos`` (Figure 3: PPO vs A2C vs DDQN over seeds) or ``worlds``."""
+    if args.kind == "worlds":
+        if len(args.runs) != 1:
+            raise MjnavError("plot worlds takes one run directory")
+        labels = plot_worlds(args.runs[0], args.out, smooth=args.smooth)
+        print(f"wrote {args.out} ({len(labels)} worlds)")
+    else:
+        counts = plot_algorithms(args.runs, args.out, key=args.metric, smooth=args.smooth)
+        print(
+            f"wrote {args.out} ({', '.join(f'{k}: {v} runs' for k, v in sorted(counts.items()))})"
+        )
+
+
+def register(sub: Any) -> None:
+    """Add ``mjnav plot`` to the CLI's subparsers."""
+    from mjnav.cliargs import positive_int
+
+    s = sub.add_parser(
+        "plot", help="learning-curve PNGs from run directories", description=cmd_plot.__doc__
+    )
+    s.add_argument("kind", choices=("algos", "worlds"))
+    s.add_argument("runs", nargs="+", help="run directories (with progress.jsonl)")
+    s.add_argument("-o", "--out", required=True, help="output PNG")
+    s.add_argument("--metric", default="episode/goal_rate", help="curve key for `algos`")
+    s.add_argument("--smooth", type=positive_int, default=5, help="moving average over updates")
+    s.set_defaults(func=cmd_plot)
+
+
+__all__ = ["band", "cmd_plot", "plot_algorithms", "plot_worlds", "read_curve", "register", "series"]
