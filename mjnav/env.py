@@ -448,6 +448,7 @@ class NavEnv(Env):
             "truncation": zeros,
             "outcome": jnp.zeros(A, jnp.int32),
             "terms": {k: zeros for k in REWARD_TERMS},
+            "end_xy": poses[:, :2],
         }
         metrics = self._metrics(
             info["terms"],
@@ -593,6 +594,9 @@ class NavEnv(Env):
             "truncation": timeout.astype(jnp.float32),
             "outcome": outcome,
             "terms": terms,
+            # Where each agent stood at the end of this step's physics, before a finished agent
+            # is moved to its next start: exact path lengths for evaluation.
+            "end_xy": centers,
         }
         done = (terminal | timeout).astype(jnp.float32)
         metrics = self._metrics(terms, reward, outcome, new_parked)
@@ -631,6 +635,7 @@ class NavEnv(Env):
             prev_f=jnp.zeros(A, jnp.int32),
             wig=jnp.zeros_like(state.info["wig"]),
             parked=jnp.zeros(A, bool),
+            end_xy=poses[:, :2],
         )
         return state.replace(pipeline_state=data, obs=self._obs_fresh(frame), info=info)
 

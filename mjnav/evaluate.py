@@ -307,24 +307,6 @@ def markdown_table(rows: list[tuple[str, EvalResult]]) -> str:
 # The batched rollout
 
 
-def _last_step_distance(env: NavEnv, cmd: jax.Array, action: jax.Array) -> jax.Array:
-    """Distance ``[A]`` driven in one control step from the commanded ramp (for restarted agents).
-
-    A finished agent is teleported to its next start inside ``env.step``, so its position at the end
-    of its last step is never observed. The env ramps the command under the acceleration limit every
-    substep and the stiff velocity actuators track it within one substep, so integrating the ramp
-    gives the last step's distance to within millimetres.
-    """
-    cfg = env.config
-    target = env.action_to_command(action)[:, 0]
-    dv = cfg.robot.accel_lin * cfg.sim_dt
-    v, dist = cmd[:, 0], jnp.zeros_like(cmd[:, 0])
-    for _ in range(env.n_substeps):
-        v = jnp.clip(target, v - dv, v + dv)
-        dist = dist + jnp.abs(v) * cfg.sim_dt
-    return dist
-
-
 def _make_runner(env: NavEnv, policy: Policy, num_worlds: int, num_steps: int):
     """A jitted ``(carry, key) -> (carry, records)`` running ``num_steps`` steps of ``num_worlds``."""
 
@@ -344,9 +326,8 @@ def _make_runner(env: NavEnv, policy: Policy, num_worlds: int, num_steps: int):
             pos = jax.vmap(env.poses)(state.pipeline_state)[..., :2]
             out = state.info["outcome"]
             finished = out > 0
-            moved = jnp.linalg.norm(pos - prev_pos, axis=-1)
-            last = jax.vmap(lambda c, a: _last_step_distance(env, c, a))(prev_info["cmd"], action)
-            step_dist = jnp.where(finished, last, moved)
+            # end_xy is the pose before a finished agent is moved to its next start: exact.
+            step_dist = jnp.linalg.norm(state.info["end_xy"] - prev_pos, axis=-1)
             total = travelled + jnp.where(prev_info["parked"], 0.0, step_dist)
             rec = {
                 "outcome": out,

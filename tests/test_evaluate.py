@@ -170,3 +170,28 @@ def test_paper_tables_tiny():
 def test_paper_tables_unknown_kind():
     with pytest.raises(MjnavError, match="unknown table"):
         paper_tables("bogus", "scripted")
+
+
+def test_end_xy_is_the_pose_before_the_restart(tiny_env):
+    """info['end_xy'] (exact last-step distances) is where a goal-reaching agent ended, at its goal."""
+    env = tiny_env
+    policy = policy_from_arg("scripted", env)
+    state = jax.jit(env.reset)(jax.random.PRNGKey(3))
+    step = jax.jit(env.step)
+    seen = 0
+    for i in range(120):
+        goal = state.info["goal"]
+        state = step(state, policy(state.obs, jax.random.PRNGKey(i)))
+        hit = np.asarray(state.info["outcome"]) == 1
+        if hit.any():
+            end = np.asarray(state.info["end_xy"])[hit]
+            np.testing.assert_array_less(
+                np.linalg.norm(end - np.asarray(goal)[hit], axis=-1), env.config.goal_tolerance
+            )
+            seen += 1
+        running = np.asarray(state.info["outcome"]) == 0
+        now = np.asarray(env.poses(state.pipeline_state))[:, :2]
+        np.testing.assert_allclose(
+            np.asarray(state.info["end_xy"])[running], now[running], atol=1e-6
+        )
+    assert seen > 0
