@@ -98,6 +98,16 @@ def cmd_demo(args: argparse.Namespace) -> None:
         print(f"no video: {e}")
 
 
+def cmd_ship_policy(args: argparse.Namespace) -> None:
+    """Copy a trained run's policy (no value network, no checkpoints) into a folder to ship."""
+    from mjnav.training import ship_policy
+
+    card = {"note": args.note} if args.note else None
+    dest = ship_policy(args.run, args.out, card)
+    size = sum(f.stat().st_size for f in dest.iterdir())
+    print(f"shipped {args.run} -> {dest} ({size / 1e6:.1f} MB)")
+
+
 def cmd_bench(args: argparse.Namespace) -> None:
     """Measure environment throughput with random actions."""
     from mjnav.bench import format_report, run_bench
@@ -310,6 +320,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="mjnav: resumable loop on Brax's PPO parts (default); brax: brax ppo.train",
     )
     s.set_defaults(func=cmd_train)
+
+    s = sub.add_parser(
+        "ship-policy", help="copy a run's policy into a folder", description=cmd_ship_policy.__doc__
+    )
+    s.add_argument("run", help="training run directory")
+    s.add_argument("-o", "--out", required=True, help="destination folder (e.g. assets/policies/X)")
+    s.add_argument("--note", default=None, help="provenance note stored in card.json")
+    s.set_defaults(func=cmd_ship_policy)
 
     s = sub.add_parser(
         "bench", help="environment throughput benchmark", description=cmd_bench.__doc__

@@ -416,11 +416,15 @@ def load_run(path: str | Path) -> tuple[TrainConfig, dict[str, Any], Any]:
     if not path.is_dir():
         raise MjnavError(f"{path}: policy directory not found")
     files = {}
-    for name in ("config.json", "network.json", "params.msgpack"):
+    # A training run holds params.msgpack (normalizer, policy, value); a shipped policy
+    # (ship_policy) only policy.msgpack (normalizer, policy), which is all acting needs.
+    weights = "params.msgpack" if (path / "params.msgpack").is_file() else "policy.msgpack"
+    for name in ("config.json", "network.json", weights):
         f = path / name
         if not f.is_file():
             raise MjnavError(
-                f"{f}: missing (a policy directory holds config.json, network.json, params.msgpack)"
+                f"{f}: missing (a policy directory holds config.json, network.json and "
+                "params.msgpack or policy.msgpack)"
             )
         files[name] = f
     try:
@@ -433,13 +437,46 @@ def load_run(path: str | Path) -> tuple[TrainConfig, dict[str, Any], Any]:
     factory = network_factory_from_spec(spec)
     obs_size = spec.get("frames", 4) * (spec.get("num_beams", cfg.num_beams) + 5)
     template = _param_template(factory, obs_size)
+    if weights == "policy.msgpack":
+        template = template[:2]
     try:
-        params = serialization.from_bytes(template, files["params.msgpack"].read_bytes())
+        params = serialization.from_bytes(template, files[weights].read_bytes())
     except Exception as e:  # msgpack raises several types for corrupt or mismatched data
         raise MjnavError(
-            f"{files['params.msgpack']}: cannot be read as this network's params: {e}"
+            f"{files[weights]}: cannot be read as this network's params: {e}"
         ) from None
     return cfg, spec, params
+
+
+def ship_policy(run: str | Path, dest: str | Path, card: dict[str, Any] | None = None) -> Path:
+    """Copy a run's acting part into ``dest``: config, network spec, ``policy.msgpack`` (normalizer
+    and policy, no value network: half the size) and ``card.json`` (where it came from).
+
+    The card holds ``card`` plus the run's last curve record (agent-steps, wall time, success).
+    """
+    from flax import serialization
+
+    run, dest = Path(run), Path(dest)
+    cfg, spec, params = load_run(run)
+    dest.mkdir(parents=True, exist_ok=True)
+    tmp = dest / "policy.msgpack.tmp"
+    tmp.write_bytes(serialization.to_bytes(jax.device_get(tuple(params[:2]))))
+    tmp.replace(dest / "policy.msgpack")
+    (dest / "network.json").write_text(json.dumps(spec, indent=1))
+    (dest / "config.json").write_text(cfg.to_json())
+    info: dict[str, Any] = {"source_run": str(run)}
+    curve = run / "progress.jsonl"
+    if curve.is_file():
+        lines = [ln for ln in curve.read_text().splitlines() if ln.strip()]
+        if lines:
+            last = json.loads(lines[-1])
+            keep = ("update", "agent_steps", "time/wall_s", "episode/goal_rate")
+            info["last_update"] = {
+                k: v for k, v in last.items() if k in keep or k.startswith(("world/", "success/"))
+            }
+    info.update(card or {})
+    (dest / "card.json").write_text(json.dumps(info, indent=1))
+    return dest
 
 
 def _param_template(factory: Callable[..., Any], obs_size: int) -> Any:
@@ -462,5 +499,6 @@ __all__ = [
     "load_run",
     "make_policy",
     "save_run",
+    "ship_policy",
     "train_ppo",
 ]

@@ -186,3 +186,22 @@ def test_time_limit_stops_with_a_checkpoint_and_resume_continues(tmp_path):
     _, _, rec2 = train(tiny(out, 2), resume=True, progress_bar=False, log=msgs.append)
     assert [r["update"] for r in rec2] == [2]
     assert rec2[0]["time/wall_s"] > rec[0]["time/wall_s"]  # the wall clock carries over
+
+
+def test_shipped_policy_acts_like_the_run(tmp_path):
+    from mjnav.training import ship_policy
+
+    out = tmp_path / "run"
+    train(tiny(out, 1), progress_bar=False, log=lambda s: None)
+    dest = ship_policy(out, tmp_path / "ship", {"note": "t"})
+    assert not (dest / "params.msgpack").exists() and (dest / "policy.msgpack").exists()
+    card = json.loads((dest / "card.json").read_text())
+    assert card["note"] == "t" and card["last_update"]["agent_steps"] == 1024
+    _, spec, full = load_run(out)
+    _, spec2, shipped = load_run(dest)
+    obs_size = 4 * (64 + 5)
+    obs = jax.random.normal(jax.random.PRNGKey(0), (3, obs_size))
+    a = make_policy(spec, full, obs_size)(obs, jax.random.PRNGKey(1))
+    b = make_policy(spec2, shipped, obs_size)(obs, jax.random.PRNGKey(1))
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert (dest / "policy.msgpack").stat().st_size < 0.6 * (out / "params.msgpack").stat().st_size
