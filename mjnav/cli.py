@@ -55,31 +55,40 @@ def cmd_export(args: argparse.Namespace) -> None:
     )
 
 
+# The policy the demo runs: shipped in assets/policies (see its card.json for where it came from).
+DEFAULT_POLICY = Path(__file__).resolve().parent.parent / "assets" / "policies" / "default"
+
+
 def cmd_demo(args: argparse.Namespace) -> None:
-    """Batched scripted-policy rollout with its outcome table, plus a world map and a video."""
+    """Run the shipped trained policy (and the scripted baseline) in a paper world, batched: the
+    outcome table, the world map (PNG) and a video (MP4)."""
     import jax
 
     from mjnav.env import make_env
     from mjnav.errors import MjnavError
-    from mjnav.policies import gap_follower
-    from mjnav.rollout import outcome_table, rollout
+    from mjnav.evaluate import evaluate, markdown_table, policy_beams, policy_from_arg
 
-    env = make_env(args.world, args.agents)
+    beams = policy_beams(args.policy) or 1081
+    env = make_env(args.world, args.agents, lidar__num_beams=beams)
     print(
-        f"world {args.world}: {env.num_agents} agents x {args.worlds} worlds, {args.steps} steps "
-        f"({args.steps * env.config.ctrl_dt:g} s simulated), scripted gap-follower policy, "
-        f"{env.lidar.num_beams} lidar beams, backend {jax.default_backend()}",
+        f"world {args.world}: {env.num_agents} agents x {args.worlds} worlds, policy {args.policy} "
+        f"({beams} lidar beams), backend {jax.default_backend()}",
         flush=True,
     )
-    t0 = time.time()
-    policy = gap_follower(env)
-    out = rollout(env, policy, jax.random.PRNGKey(args.seed), args.worlds, args.steps)
-    dt = time.time() - t0
-    print(outcome_table([(args.world, env.num_agents, out)]))
-    steps = args.worlds * args.steps * env.num_agents
-    print(
-        f"{out.episodes} agent-episodes finished; {steps} agent-steps in {dt:.1f} s (compile included)"
-    )
+    rows = []
+    for label, arg in (
+        (f"{env.world.name} (trained)", args.policy),
+        (f"{env.world.name} (scripted)", "scripted"),
+    ):
+        t0 = time.time()
+        policy = policy_from_arg(arg, env)
+        r = evaluate(env, policy, jax.random.PRNGKey(args.seed), args.worlds, args.episodes)
+        print(
+            f"  {label}: {r.episodes} agent-episodes in {time.time() - t0:.1f} s (compile included)",
+            flush=True,
+        )
+        rows.append((label, r))
+    print(markdown_table(rows))
     if not args.out:
         return
     from mjnav.render import render_rollout, show_world
@@ -91,7 +100,12 @@ def cmd_demo(args: argparse.Namespace) -> None:
     try:
         video = folder / f"{env.world.name}_{env.num_agents}.mp4"
         render_rollout(
-            env, policy, jax.random.PRNGKey(args.seed), args.video_steps, video, show_lidar_of=0
+            env,
+            policy_from_arg(args.policy, env),
+            jax.random.PRNGKey(args.seed),
+            args.video_steps,
+            video,
+            show_lidar_of=0,
         )
         print(f"video: {video}")
     except MjnavError as e:  # no GL backend: the table and the map are still useful
@@ -279,12 +293,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_export)
 
     s = sub.add_parser(
-        "demo", help="scripted-policy rollout and outcome table", description=cmd_demo.__doc__
+        "demo",
+        help="shipped policy in a paper world: table, map, video",
+        description=cmd_demo.__doc__,
     )
     s.add_argument("--world", default="swap", help="world name or file (default: swap)")
     s.add_argument("--agents", type=positive_int, default=None)
     s.add_argument("--worlds", type=positive_int, default=8, help="parallel world instances")
-    s.add_argument("--steps", type=positive_int, default=400, help="control steps (0.25 s each)")
+    s.add_argument(
+        "--policy", default=str(DEFAULT_POLICY), help="run/policy directory, scripted or random"
+    )
+    s.add_argument(
+        "--episodes", type=positive_int, default=200, help="agent-episodes per table row"
+    )
     s.add_argument("--seed", type=int, default=0)
     s.add_argument(
         "--out", default="out/demo", help="folder for the world map and video ('' for none)"

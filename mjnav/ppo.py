@@ -389,3 +389,37 @@ def final_success(records: list[dict[str, float]], last: int = 5) -> float:
     """Mean success rate over the last ``last`` updates of a curve."""
     vals = [r["episode/goal_rate"] for r in records[-last:] if r.get("episode/ended", 0) > 0]
     return float(np.mean(vals)) if vals else float("nan")
+
+
+def params_from_checkpoint(run: str | Path, step: int | None = None) -> tuple[Any, Any, Any]:
+    """``(normalizer, policy, value)`` params of a run's Orbax checkpoint (default: the latest).
+
+    For runs still training or stopped before their final ``params.msgpack``; the checkpoint is
+    read without building the environment (the network spec gives the structure).
+    """
+    import orbax.checkpoint as ocp
+    from flax import serialization
+
+    from mjnav.training import _param_template
+
+    run = Path(run)
+    try:
+        spec = json.loads((run / "network.json").read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise MjnavError(f"{run}/network.json: cannot be read ({e})") from None
+    manager = _checkpointer(run / "checkpoints")
+    step = manager.latest_step() if step is None else step
+    if step is None:
+        raise MjnavError(f"{run}/checkpoints: no checkpoint")
+    try:
+        raw = manager.restore(step, args=ocp.args.StandardRestore())
+        template = _param_template(
+            network_factory_from_spec(spec), spec.get("frames", 4) * (spec["num_beams"] + 5)
+        )
+        return (
+            serialization.from_state_dict(template[0], raw["normalizer_params"]),
+            serialization.from_state_dict(template[1], raw["params"]["policy"]),
+            serialization.from_state_dict(template[2], raw["params"]["value"]),
+        )
+    except Exception as e:  # corrupt or foreign checkpoint: one line naming it
+        raise MjnavError(f"{run}/checkpoints/{step}: cannot be read as this network: {e}") from None

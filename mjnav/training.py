@@ -24,7 +24,7 @@ import numpy as np
 from brax.envs.base import Env, State
 
 from mjnav.env import REWARD_TERMS, NavEnv, make_env
-from mjnav.errors import ConfigError
+from mjnav.errors import ConfigError, MjnavError
 
 
 def _brax_compat() -> None:
@@ -409,7 +409,6 @@ def load_run(path: str | Path) -> tuple[TrainConfig, dict[str, Any], Any]:
     """
     from flax import serialization
 
-    from mjnav.errors import MjnavError
     from mjnav.networks import network_factory_from_spec
 
     path = Path(path)
@@ -448,6 +447,16 @@ def load_run(path: str | Path) -> tuple[TrainConfig, dict[str, Any], Any]:
     return cfg, spec, params
 
 
+def _load_config(run: Path) -> TrainConfig:
+    d = json.loads((run / "config.json").read_text())
+    d["worlds"] = tuple(d.get("worlds", ()))
+    return TrainConfig(**d)
+
+
+def _load_spec(run: Path) -> dict[str, Any]:
+    return json.loads((run / "network.json").read_text())
+
+
 def ship_policy(run: str | Path, dest: str | Path, card: dict[str, Any] | None = None) -> Path:
     """Copy a run's acting part into ``dest``: config, network spec, ``policy.msgpack`` (normalizer
     and policy, no value network: half the size) and ``card.json`` (where it came from).
@@ -457,7 +466,21 @@ def ship_policy(run: str | Path, dest: str | Path, card: dict[str, Any] | None =
     from flax import serialization
 
     run, dest = Path(run), Path(dest)
-    cfg, spec, params = load_run(run)
+    if not (run / "params.msgpack").is_file() and (run / "checkpoints").is_dir():
+        # A run still training (or stopped early): its latest checkpoint (the run is not touched).
+        from mjnav.ppo import params_from_checkpoint
+
+        try:
+            cfg, spec = _load_config(run), _load_spec(run)
+        except (OSError, json.JSONDecodeError, TypeError) as e:
+            raise MjnavError(f"{run}: corrupt run files: {e}") from None
+        from mjnav.ppo import _checkpointer
+
+        upto = _checkpointer(run / "checkpoints").latest_step()
+        params = params_from_checkpoint(run, upto)
+    else:
+        cfg, spec, params = load_run(run)
+        upto = None
     dest.mkdir(parents=True, exist_ok=True)
     tmp = dest / "policy.msgpack.tmp"
     tmp.write_bytes(serialization.to_bytes(jax.device_get(tuple(params[:2]))))
@@ -467,9 +490,12 @@ def ship_policy(run: str | Path, dest: str | Path, card: dict[str, Any] | None =
     info: dict[str, Any] = {"source_run": str(run)}
     curve = run / "progress.jsonl"
     if curve.is_file():
-        lines = [ln for ln in curve.read_text().splitlines() if ln.strip()]
-        if lines:
-            last = json.loads(lines[-1])
+        recs = [json.loads(ln) for ln in curve.read_text().splitlines() if ln.strip()]
+        if upto is not None:  # the record of the checkpoint shipped
+            recs = [r for r in recs if r.get("update", 0) <= upto]
+            info["checkpoint"] = upto
+        if recs:
+            last = recs[-1]
             keep = ("update", "agent_steps", "time/wall_s", "episode/goal_rate")
             info["last_update"] = {
                 k: v for k, v in last.items() if k in keep or k.startswith(("world/", "success/"))
