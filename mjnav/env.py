@@ -23,6 +23,7 @@ Every term is reported in ``metrics["reward/<term>"]`` (mean over agents).
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,7 @@ from mjnav.reward import (
     wiggle_reward,
 )
 from mjnav.robot import KOBUKI_WHEEL_RADIUS, KOBUKI_WHEEL_SEPARATION, LIDAR_HEIGHT, LidarSpec
-from mjnav.scene import SceneIndex, build_spec
+from mjnav.scene import DYNAMICS, SceneIndex, WheeledParams, build_spec, set_poses
 from mjnav.world import World, get_world
 
 # The ten discrete actions (v m/s, omega rad/s) used for the DDQN/A2C/PPO comparison. The paper does not
@@ -103,8 +104,13 @@ def default_config() -> config_dict.ConfigDict:
             # degrees of freedom per robot (renders and exports keep the joints).
             wheel_joints=False,
             jacobian="sparse",  # MuJoCo opt.jacobian; sparse was faster in MJX for these chains
+            # Physics timestep of the wheeled model (s): wheel-floor contacts need a short step
+            # (sim_dt above is the planar model's).
+            wheeled_sim_dt=0.0025,
         )
     )
+    # The wheeled Kobuki (dynamics="wheeled"): see mjnav.scene.WheeledParams.
+    c.wheeled = config_dict.ConfigDict(dataclasses.asdict(WheeledParams()))
     c.lidar = config_dict.ConfigDict(
         dict(
             num_beams=1081,
@@ -166,10 +172,22 @@ def _apply_overrides(cfg: config_dict.ConfigDict, overrides: dict[str, Any]) -> 
             raise ConfigError(key, f"invalid value {value!r}: {e}") from None
 
 
+def physics_dt(cfg: config_dict.ConfigDict) -> float:
+    """The physics timestep of ``cfg``'s dynamics model."""
+    return cfg.physics.wheeled_sim_dt if cfg.dynamics == "wheeled" else cfg.sim_dt
+
+
 def _check_config(cfg: config_dict.ConfigDict) -> None:
-    n_sub = cfg.ctrl_dt / cfg.sim_dt
-    if cfg.sim_dt <= 0 or cfg.ctrl_dt <= 0 or abs(n_sub - round(n_sub)) > 1e-6:
-        raise ConfigError("ctrl_dt", f"must be a positive multiple of sim_dt ({cfg.sim_dt})")
+    if cfg.dynamics not in DYNAMICS:
+        raise ConfigError(
+            "dynamics", f"unknown dynamics {cfg.dynamics!r} (one of {', '.join(DYNAMICS)})"
+        )
+    dt = physics_dt(cfg)
+    key = "physics.wheeled_sim_dt" if cfg.dynamics == "wheeled" else "sim_dt"
+    n_sub = cfg.ctrl_dt / dt if dt > 0 else 0.0
+    if dt <= 0 or cfg.ctrl_dt <= 0 or abs(n_sub - round(n_sub)) > 1e-6:
+        raise ConfigError("ctrl_dt", f"must be a positive multiple of {key} ({dt})")
+    WheeledParams(**cfg.wheeled)  # raises ConfigError naming a bad wheeled.* value
     if cfg.max_steps < 1:
         raise ConfigError("max_steps", f"must be positive, got {cfg.max_steps}")
     if cfg.frames < 1:
@@ -226,14 +244,16 @@ class NavEnv(Env):
             dynamics=cfg.dynamics,
             lidar=self.lidar,
             lidar_sensors=cfg.lidar.backend == "mjx",
-            timestep=cfg.sim_dt,
+            timestep=physics_dt(cfg),
             wheel_joints=cfg.physics.wheel_joints,
             jacobian=cfg.physics.jacobian,
+            wheeled=WheeledParams(**cfg.wheeled),
         )
         self.mj_model = self.spec.compile()
         self.mjx_model = mjx.put_model(self.mj_model)
         self.index = SceneIndex.from_model(self.mj_model, self.num_agents, self.lidar.num_beams)
-        self.n_substeps = int(round(cfg.ctrl_dt / cfg.sim_dt))
+        self.sim_dt = physics_dt(cfg)
+        self.n_substeps = int(round(cfg.ctrl_dt / self.sim_dt))
 
         # Static geometry and nodes, as device arrays closed over by the jitted functions.
         self._boxes = jnp.asarray(self.world.box_array(), jnp.float32)
@@ -291,14 +311,31 @@ class NavEnv(Env):
 
     def poses(self, data: mjx.Data) -> jax.Array:
         """``[A, 3]`` robot poses (x, y, yaw) from MJX (or C) data."""
-        q = data.qpos
-        return jnp.stack([q[self.index.qpos_x], q[self.index.qpos_y], q[self.index.qpos_yaw]], -1)
+        q, ix = data.qpos, self.index
+        if ix.wheeled:  # free joint: position, then quaternion (w, x, y, z)
+            r = jnp.asarray(ix.qpos_root)
+            w, x, y, z = (q[r + 3 + k] for k in range(4))
+            yaw = jnp.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+            return jnp.stack([q[r], q[r + 1], yaw], -1)
+        return jnp.stack([q[ix.qpos_x], q[ix.qpos_y], q[ix.qpos_yaw]], -1)
 
     def velocities(self, data: mjx.Data, yaw: jax.Array) -> jax.Array:
         """``[A, 2]`` measured (v, omega): forward speed in the robot frame and yaw rate."""
-        v = data.qvel
-        vx, vy = v[self.index.dof_x], v[self.index.dof_y]
-        return jnp.stack([vx * jnp.cos(yaw) + vy * jnp.sin(yaw), v[self.index.dof_yaw]], -1)
+        v, ix = data.qvel, self.index
+        if ix.wheeled:  # free joint: world-frame linear velocity, body-frame angular velocity
+            d = jnp.asarray(ix.dof_root)
+            vx, vy, wz = v[d], v[d + 1], v[d + 5]
+        else:
+            vx, vy, wz = v[ix.dof_x], v[ix.dof_y], v[ix.dof_yaw]
+        return jnp.stack([vx * jnp.cos(yaw) + vy * jnp.sin(yaw), wz], -1)
+
+    def wheel_speeds(self, cmd: jax.Array) -> jax.Array:
+        """Differential-drive inverse kinematics: (v, omega) ``[A, 2]`` -> (left, right) rad/s."""
+        half = 0.5 * KOBUKI_WHEEL_SEPARATION
+        wl = (cmd[:, 0] - half * cmd[:, 1]) / KOBUKI_WHEEL_RADIUS
+        wr = (cmd[:, 0] + half * cmd[:, 1]) / KOBUKI_WHEEL_RADIUS
+        lim = self.config.wheeled.max_wheel_speed
+        return jnp.clip(jnp.stack([wl, wr], -1), -lim, lim)
 
     def action_to_command(self, action: jax.Array) -> jax.Array:
         """Map the policy's action to target (v, omega) ``[A, 2]`` within the robot's limits."""
@@ -409,6 +446,19 @@ class NavEnv(Env):
         """Teleport the restarted agents (``mask``) and move the goal markers."""
         ix = self.index
         q, v = data.qpos, data.qvel
+        if ix.wheeled:
+            r, d = jnp.asarray(ix.qpos_root), jnp.asarray(ix.dof_root)
+            vals = [pos[:, 0], pos[:, 1], jnp.zeros_like(yaw), jnp.cos(yaw / 2)]
+            vals += [jnp.zeros_like(yaw), jnp.zeros_like(yaw), jnp.sin(yaw / 2)]
+            for k, val in enumerate(vals):
+                q = q.at[r + k].set(jnp.where(mask, val, q[r + k]))
+            for adr in [d + k for k in range(6)] + [ix.dof_wheel_l, ix.dof_wheel_r]:
+                v = v.at[adr].set(jnp.where(mask, 0.0, v[adr]))
+            act = data.act
+            for adr in (ix.actadr_wheel_l, ix.actadr_wheel_r):
+                act = act.at[adr].set(jnp.where(mask, 0.0, act[adr]))
+            mocap = data.mocap_pos.at[ix.mocap_goal, :2].set(goals)
+            return data.replace(qpos=q, qvel=v, act=act, mocap_pos=mocap)
         q = q.at[ix.qpos_x].set(jnp.where(mask, pos[:, 0], q[ix.qpos_x]))
         q = q.at[ix.qpos_y].set(jnp.where(mask, pos[:, 1], q[ix.qpos_y]))
         q = q.at[ix.qpos_yaw].set(jnp.where(mask, yaw, q[ix.qpos_yaw]))
@@ -476,8 +526,8 @@ class NavEnv(Env):
         target = jnp.where(parked[:, None], 0.0, target)
 
         # Physics: ramp the command under the acceleration limits and track it with the actuators.
-        dv = cfg.robot.accel_lin * cfg.sim_dt
-        dw = cfg.robot.accel_ang * cfg.sim_dt
+        dv = cfg.robot.accel_lin * self.sim_dt
+        dw = cfg.robot.accel_ang * self.sim_dt
 
         def substep(_, carry):
             data, cmd = carry
@@ -488,10 +538,14 @@ class NavEnv(Env):
                 ],
                 -1,
             )
-            yaw = data.qpos[ix.qpos_yaw]
-            ctrl = data.ctrl.at[ix.act_x].set(cmd[:, 0] * jnp.cos(yaw))
-            ctrl = ctrl.at[ix.act_y].set(cmd[:, 0] * jnp.sin(yaw))
-            ctrl = ctrl.at[ix.act_yaw].set(cmd[:, 1])
+            if ix.wheeled:  # wheel motors track the inverse kinematics of the ramped command
+                w = self.wheel_speeds(cmd)
+                ctrl = data.ctrl.at[ix.act_wheel_l].set(w[:, 0]).at[ix.act_wheel_r].set(w[:, 1])
+            else:  # planar: velocity actuators on the chassis joints
+                yaw = data.qpos[ix.qpos_yaw]
+                ctrl = data.ctrl.at[ix.act_x].set(cmd[:, 0] * jnp.cos(yaw))
+                ctrl = ctrl.at[ix.act_y].set(cmd[:, 0] * jnp.sin(yaw))
+                ctrl = ctrl.at[ix.act_yaw].set(cmd[:, 1])
             return mjx.step(self.mjx_model, data.replace(ctrl=ctrl)), cmd
 
         data, cmd = jax.lax.fori_loop(
@@ -504,7 +558,7 @@ class NavEnv(Env):
         wheel = info["wheel"] + cfg.ctrl_dt / KOBUKI_WHEEL_RADIUS * jnp.stack(
             [vel[:, 0] - half * vel[:, 1], vel[:, 0] + half * vel[:, 1]], -1
         )
-        if len(ix.qpos_wheel_l):
+        if len(ix.qpos_wheel_l) and not ix.wheeled:
             q = data.qpos.at[ix.qpos_wheel_l].set(wheel[:, 0]).at[ix.qpos_wheel_r].set(wheel[:, 1])
             data = data.replace(qpos=q)
 
@@ -652,18 +706,15 @@ class NavEnv(Env):
             dynamics=self.config.dynamics,
             lidar=self.lidar,
             lidar_sensors=True,
-            timestep=self.config.sim_dt,
+            timestep=self.sim_dt,
+            wheeled=WheeledParams(**self.config.wheeled),
         )
         if poses is not None:
             model = spec.compile()
-            qpos = model.qpos0.copy()
+            data = mujoco.MjData(model)
             ix = SceneIndex.from_model(model, self.num_agents, self.lidar.num_beams)
-            qpos[ix.qpos_x], qpos[ix.qpos_y], qpos[ix.qpos_yaw] = (
-                poses[:, 0],
-                poses[:, 1],
-                poses[:, 2],
-            )
-            spec.add_key(name="start", qpos=qpos.tolist())
+            set_poses(model, data, ix, np.asarray(poses, np.float64))
+            spec.add_key(name="start", qpos=data.qpos.tolist())
         return spec
 
     def lidar_height(self) -> float:

@@ -17,10 +17,41 @@ import mujoco
 import numpy as np
 
 from mjnav.errors import ConfigError
-from mjnav.robot import KOBUKI_RADIUS, LIDAR_HEIGHT, ROBOT_XML, LidarSpec
+from mjnav.robot import KOBUKI_RADIUS, KOBUKI_WHEEL_RADIUS, LIDAR_HEIGHT, ROBOT_XML, LidarSpec
 from mjnav.world import World
 
-DYNAMICS = ("planar",)
+DYNAMICS = ("planar", "wheeled")
+
+
+@dataclasses.dataclass(frozen=True)
+class WheeledParams:
+    """Motor and contact parameters of the wheeled Kobuki model (nominal; randomisable per world).
+
+    Kobuki facts: 0.7 m/s and pi rad/s hardware maxima (wheel speed 0.7 / 0.035 = 20 rad/s). The
+    motor is a velocity servo ``tau = kv (a - qdot)`` on each wheel whose set-point ``a`` follows the
+    command with a first-order lag ``lag`` (MuJoCo's exact filter dynamics), its torque clipped to
+    ``max_torque``. Torque limit and gain are not in the datasheet: 0.25 N m per wheel accelerates
+    2.35 kg at up to ~6 m/s^2 (the policy's command ramp asks for 2 m/s^2) and stays below the
+    torque that would lift the front caster (m g x 0.115 m ~ 2.5 N m for both wheels).
+    """
+
+    max_wheel_speed: float = 0.7 / 0.035  # rad/s
+    max_torque: float = 0.25  # N m per wheel
+    kv: float = 0.6  # N m s / rad
+    lag: float = 0.04  # s, first-order time constant of the motor set-point
+    wheel_friction: float = 1.0  # sliding friction of the wheel-floor contacts
+    hull_contacts: str = "all"  # "all" (walls, pillars, robots), "robots" or "none"
+
+    def __post_init__(self) -> None:
+        for k in ("max_wheel_speed", "max_torque", "kv", "lag", "wheel_friction"):
+            if not getattr(self, k) > 0:
+                raise ConfigError(f"wheeled.{k}", f"must be positive, got {getattr(self, k)!r}")
+        if self.hull_contacts not in ("all", "robots", "none"):
+            raise ConfigError(
+                "wheeled.hull_contacts",
+                f"unknown {self.hull_contacts!r} (one of all, robots, none)",
+            )
+
 
 # Velocity-actuator gains of the planar model. With the implicitfast integrator a velocity actuator is
 # integrated implicitly, so large gains stay stable; these reach ~95% of the command in one 0.05 s substep.
@@ -57,13 +88,18 @@ def build_spec(
     timestep: float = 0.05,
     wheel_joints: bool = True,
     jacobian: str = "auto",
+    wheeled: WheeledParams | None = None,
 ) -> mujoco.MjSpec:
     """Build the MjSpec of ``world`` with ``num_agents`` robots.
 
     Args:
       world: the world description.
       num_agents: robots to attach.
-      dynamics: the dynamics model that decides the robots' joints and actuators (``planar``).
+      dynamics: the dynamics model that decides the robots' joints and actuators. ``planar``: slide
+        x, slide y and hinge yaw driven by velocity actuators, no contacts (collisions are decided in
+        2D). ``wheeled``: a free chassis under gravity on two motor-driven wheels and two casters, with
+        wheel-floor friction contacts and hull contacts, all as explicit contact pairs (no broadphase
+        over every geom, so MJX stays fast).
       lidar: beam layout for the rangefinder sites.
       lidar_sensors: add one site and one rangefinder sensor per beam and robot. Needed for MuJoCo's own
         rangefinder (export, MJX sensor backend); the fast caster does not need them, and leaving them out
@@ -74,6 +110,7 @@ def build_spec(
         model may weld them (the exported and rendered models keep them).
       jacobian: MuJoCo's ``opt.jacobian`` ("auto", "dense" or "sparse"); decides MJX's mass-matrix
         factorisation.
+      wheeled: motor and contact parameters of the ``wheeled`` model (default :class:`WheeledParams`).
     """
     if dynamics not in DYNAMICS:
         raise ConfigError(
@@ -84,6 +121,11 @@ def build_spec(
     spec.modelname = f"mjnav_{world.name}_{num_agents}"
     spec.option.timestep = timestep
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    if dynamics == "wheeled":
+        # Measured (1 s ramp to 0.4 m/s, reference: Euler at 1 ms): implicitfast at 10 ms and 5 ms
+        # overshoots the wheel speed up to 2x in the transient; Euler at 2.5 ms with contact time
+        # constants of 2 timesteps stays within 1 mm of the reference, in MuJoCo C and MJX alike.
+        spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
     jac = {
         "auto": mujoco.mjtJacobian.mjJAC_AUTO,
         "dense": mujoco.mjtJacobian.mjJAC_DENSE,
@@ -165,7 +207,7 @@ def build_spec(
         robot = mujoco.MjSpec.from_file(str(ROBOT_XML))
         color = robot_color(i, num_agents)
         robot.geom("deck").rgba = color
-        if not wheel_joints:
+        if not wheel_joints and dynamics == "planar":
             for side in ("left_wheel", "right_wheel"):
                 robot.delete(robot.joint(side))
         # The base sits at the world origin so the planar joints' qpos are world coordinates.
@@ -182,6 +224,8 @@ def build_spec(
                 act = spec.add_actuator(name=f"robot{i}/{name}", target=f"robot{i}/{name}")
                 act.trntype = mujoco.mjtTrn.mjTRN_JOINT
                 act.set_to_velocity(kv=PLANAR_KV_YAW if name == "yaw" else PLANAR_KV_LINEAR)
+        else:  # wheeled
+            _add_wheeled(spec, i, wheeled or WheeledParams())
         if lidar_sensors:
             for k, ang in enumerate(angles):
                 base.add_site(
@@ -208,7 +252,73 @@ def build_spec(
             pos=[0, 0, 0.005],
             rgba=[color[0], color[1], color[2], 0.6],
         )
+    if dynamics == "wheeled":
+        _add_hull_pairs(spec, world, num_agents, wheeled or WheeledParams())
     return spec
+
+
+def _add_wheeled(spec: mujoco.MjSpec, i: int, p: WheeledParams) -> None:
+    """Free joint, wheel motors and wheel/caster-floor contact pairs of robot ``i``."""
+    base = spec.body(f"robot{i}/base")
+    base.add_freejoint(name=f"robot{i}/root")
+    for side in ("left_wheel", "right_wheel"):
+        # The wheel touches the floor as a sphere of the wheel's radius (same rolling kinematics;
+        # sphere-plane is MJX's cheapest contact). Transparent: rays skip it.
+        spec.body(f"robot{i}/{side}").add_geom(
+            name=f"robot{i}/{side}_contact",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[KOBUKI_WHEEL_RADIUS, 0, 0],
+            contype=0,
+            conaffinity=0,
+            density=0,
+            group=4,
+            rgba=[0, 0, 0, 0],
+        )
+        act = spec.add_actuator(name=f"robot{i}/{side}", target=f"robot{i}/{side}")
+        solref = [2.0 * spec.option.timestep, 1.0]  # the stiffest contact the step resolves
+        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        act.set_to_velocity(kv=p.kv)
+        # First-order lag of the set-point: act' = (ctrl - act) / lag, integrated exactly.
+        act.dyntype = mujoco.mjtDyn.mjDYN_FILTEREXACT
+        act.dynprm = [p.lag] + [0.0] * 9
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.ctrlrange = [-p.max_wheel_speed, p.max_wheel_speed]
+        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.forcerange = [-p.max_torque, p.max_torque]
+        spec.add_pair(
+            name=f"robot{i}/{side}_floor",
+            geomname1=f"robot{i}/{side}_contact",
+            geomname2="floor",
+            condim=3,
+            friction=[p.wheel_friction, p.wheel_friction, 0.005, 0.0001, 0.0001],
+            solref=solref,
+        )
+    for caster in ("caster_front", "caster_back"):
+        # Casters roll freely: frictionless (condim 1) normal contacts.
+        spec.add_pair(
+            name=f"robot{i}/{caster}_floor",
+            geomname1=f"robot{i}/{caster}",
+            geomname2="floor",
+            condim=1,
+            solref=[2.0 * spec.option.timestep, 1.0],
+        )
+
+
+def _add_hull_pairs(spec: mujoco.MjSpec, world: World, num_agents: int, p: WheeledParams) -> None:
+    """Hull contact pairs: robot-robot and (``all``) robot-wall/pillar, frictionless bumps."""
+    if p.hull_contacts == "none":
+        return
+    solref = [2.0 * spec.option.timestep, 1.0]
+    for i in range(num_agents):
+        for j in range(i + 1, num_agents):
+            spec.add_pair(
+                geomname1=f"robot{i}/hull", geomname2=f"robot{j}/hull", condim=1, solref=solref
+            )
+        if p.hull_contacts == "all":
+            others = [f"box{k}" for k in range(len(world.boxes))]
+            others += [f"circle{k}" for k in range(len(world.circles))]
+            for g in others:
+                spec.add_pair(geomname1=f"robot{i}/hull", geomname2=g, condim=1, solref=solref)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -230,6 +340,21 @@ class SceneIndex:
     sensor_adr: (
         np.ndarray
     )  # [A, B] sensordata address of each beam, or shape [A, 0] without sensors
+    # The wheeled model (empty arrays for the planar one): free joint and wheel motors.
+    qpos_root: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int32))
+    dof_root: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int32))
+    dof_wheel_l: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int32))
+    dof_wheel_r: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int32))
+    act_wheel_l: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int32))
+    act_wheel_r: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int32))
+    actadr_wheel_l: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int32))
+    actadr_wheel_r: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int32))
+    body_base: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int32))
+    pair_wheel: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int32))
+
+    @property
+    def wheeled(self) -> bool:
+        return len(self.qpos_root) > 0
 
     @staticmethod
     def from_model(model: mujoco.MjModel, num_agents: int, num_beams: int) -> SceneIndex:
@@ -264,6 +389,55 @@ class SceneIndex:
             )
         else:
             sens = np.zeros((num_agents, 0), np.int32)
+
+        def opt(fmt: str, obj: mujoco.mjtObj, attr) -> np.ndarray:
+            # Per-robot ids of objects one dynamics model has and the other lacks (empty if absent).
+            found = [mujoco.mj_name2id(model, obj, fmt.format(i=i)) for i in range(num_agents)]
+            if min(found) < 0:
+                return np.zeros(0, np.int32)
+            return np.array([attr(j) for j in found], np.int32)
+
+        J, A_, B_, P_ = (
+            mujoco.mjtObj.mjOBJ_JOINT,
+            mujoco.mjtObj.mjOBJ_ACTUATOR,
+            mujoco.mjtObj.mjOBJ_BODY,
+            mujoco.mjtObj.mjOBJ_PAIR,
+        )
+        planar = mujoco.mj_name2id(model, J, "robot0/x") >= 0
+        common = dict(
+            qpos_wheel_l=opt_qpos("robot{i}/left_wheel"),
+            qpos_wheel_r=opt_qpos("robot{i}/right_wheel"),
+            mocap_goal=mocap,
+            sensor_adr=sens,
+            body_base=opt("robot{i}/base", B_, lambda j: j),
+        )
+        if not planar:
+            pairs = [
+                opt("robot{i}/" + side + "_floor", P_, lambda j: j)
+                for side in ("left_wheel", "right_wheel")
+            ]
+            empty = np.zeros(0, np.int32)
+            return SceneIndex(
+                qpos_x=empty,
+                qpos_y=empty,
+                qpos_yaw=empty,
+                dof_x=empty,
+                dof_y=empty,
+                dof_yaw=empty,
+                act_x=empty,
+                act_y=empty,
+                act_yaw=empty,
+                qpos_root=opt("robot{i}/root", J, lambda j: model.jnt_qposadr[j]),
+                dof_root=opt("robot{i}/root", J, lambda j: model.jnt_dofadr[j]),
+                dof_wheel_l=opt("robot{i}/left_wheel", J, lambda j: model.jnt_dofadr[j]),
+                dof_wheel_r=opt("robot{i}/right_wheel", J, lambda j: model.jnt_dofadr[j]),
+                act_wheel_l=opt("robot{i}/left_wheel", A_, lambda j: j),
+                act_wheel_r=opt("robot{i}/right_wheel", A_, lambda j: j),
+                actadr_wheel_l=opt("robot{i}/left_wheel", A_, lambda j: model.actuator_actadr[j]),
+                actadr_wheel_r=opt("robot{i}/right_wheel", A_, lambda j: model.actuator_actadr[j]),
+                pair_wheel=np.concatenate(pairs),
+                **common,
+            )
         return SceneIndex(
             qpos_x=qpos("robot{i}/x"),
             qpos_y=qpos("robot{i}/y"),
@@ -271,13 +445,10 @@ class SceneIndex:
             dof_x=dof("robot{i}/x"),
             dof_y=dof("robot{i}/y"),
             dof_yaw=dof("robot{i}/yaw"),
-            qpos_wheel_l=opt_qpos("robot{i}/left_wheel"),
-            qpos_wheel_r=opt_qpos("robot{i}/right_wheel"),
             act_x=act("robot{i}/x"),
             act_y=act("robot{i}/y"),
             act_yaw=act("robot{i}/yaw"),
-            mocap_goal=mocap,
-            sensor_adr=sens,
+            **common,
         )
 
 
@@ -285,9 +456,13 @@ def set_poses(
     model: mujoco.MjModel, data: mujoco.MjData, index: SceneIndex, poses: np.ndarray
 ) -> None:
     """Write robot poses ``[A, 3]`` (x, y, yaw) into a MuJoCo C ``data`` and run forward kinematics."""
-    data.qpos[index.qpos_x] = poses[:, 0]
-    data.qpos[index.qpos_y] = poses[:, 1]
-    data.qpos[index.qpos_yaw] = poses[:, 2]
+    if index.wheeled:
+        for k, adr in enumerate(index.qpos_root):
+            data.qpos[adr : adr + 7] = [poses[k, 0], poses[k, 1], 0.0, *_yaw_quat(poses[k, 2])]
+    else:
+        data.qpos[index.qpos_x] = poses[:, 0]
+        data.qpos[index.qpos_y] = poses[:, 1]
+        data.qpos[index.qpos_yaw] = poses[:, 2]
     mujoco.mj_forward(model, data)
 
 
