@@ -107,6 +107,10 @@ def default_config() -> config_dict.ConfigDict:
             # Physics timestep of the wheeled model (s): wheel-floor contacts need a short step
             # (sim_dt above is the planar model's).
             wheeled_sim_dt=0.0025,
+            # "mjx" steps physics batched on the accelerator; "c" steps MuJoCo's C engine on the CPU
+            # (mj_step through a host callback, one world at a time): the same env logic on the
+            # reference engine, for transfer checks.
+            engine="mjx",
         )
     )
     # The wheeled Kobuki (dynamics="wheeled"): see mjnav.scene.WheeledParams.
@@ -188,6 +192,8 @@ def _check_config(cfg: config_dict.ConfigDict) -> None:
     if dt <= 0 or cfg.ctrl_dt <= 0 or abs(n_sub - round(n_sub)) > 1e-6:
         raise ConfigError("ctrl_dt", f"must be a positive multiple of {key} ({dt})")
     WheeledParams(**cfg.wheeled)  # raises ConfigError naming a bad wheeled.* value
+    if cfg.physics.engine not in ("mjx", "c"):
+        raise ConfigError("physics.engine", f"unknown {cfg.physics.engine!r} (one of mjx, c)")
     if cfg.max_steps < 1:
         raise ConfigError("max_steps", f"must be positive, got {cfg.max_steps}")
     if cfg.frames < 1:
@@ -467,6 +473,42 @@ class NavEnv(Env):
         mocap = data.mocap_pos.at[ix.mocap_goal, :2].set(goals)
         return data.replace(qpos=q, qvel=v, mocap_pos=mocap)
 
+    def _physics_step(self, data: mjx.Data) -> mjx.Data:
+        """One physics step on the configured engine (MJX, or MuJoCo C through a host callback)."""
+        if self.config.physics.engine == "mjx":
+            return mjx.step(self.mjx_model, data)
+        c_model, c_data = self.mj_model, mujoco.MjData(self.mj_model)
+
+        def c_step(qpos, qvel, act, ctrl, mocap_pos):
+            # Unbatched: vmap calls this once per world (vmap_method="sequential").
+            c_data.qpos[:], c_data.qvel[:], c_data.ctrl[:] = qpos, qvel, ctrl
+            if c_model.na:
+                c_data.act[:] = act
+            c_data.mocap_pos[:] = mocap_pos
+            mujoco.mj_step(c_model, c_data)
+            return (
+                c_data.qpos.astype(np.float32),
+                c_data.qvel.astype(np.float32),
+                c_data.act.astype(np.float32),
+            )
+
+        shapes = (
+            jax.ShapeDtypeStruct(data.qpos.shape, jnp.float32),
+            jax.ShapeDtypeStruct(data.qvel.shape, jnp.float32),
+            jax.ShapeDtypeStruct(data.act.shape, jnp.float32),
+        )
+        qpos, qvel, act = jax.pure_callback(
+            c_step,
+            shapes,
+            data.qpos,
+            data.qvel,
+            data.act,
+            data.ctrl,
+            data.mocap_pos,
+            vmap_method="sequential",
+        )
+        return data.replace(qpos=qpos, qvel=qvel, act=act, time=data.time + self.sim_dt)
+
     # ------------------------------------------------------------------------------------------
 
     def reset(self, rng: jax.Array) -> State:
@@ -546,7 +588,7 @@ class NavEnv(Env):
                 ctrl = data.ctrl.at[ix.act_x].set(cmd[:, 0] * jnp.cos(yaw))
                 ctrl = ctrl.at[ix.act_y].set(cmd[:, 0] * jnp.sin(yaw))
                 ctrl = ctrl.at[ix.act_yaw].set(cmd[:, 1])
-            return mjx.step(self.mjx_model, data.replace(ctrl=ctrl)), cmd
+            return self._physics_step(data.replace(ctrl=ctrl)), cmd
 
         data, cmd = jax.lax.fori_loop(
             0, self.n_substeps, substep, (state.pipeline_state, info["cmd"])
