@@ -34,6 +34,7 @@ import numpy as np
 from brax.envs.base import Env, State
 from ml_collections import config_dict
 
+from mjnav import randomize
 from mjnav._mjx import mjx
 from mjnav.collision import robot_collisions, world_collisions
 from mjnav.errors import ConfigError
@@ -115,6 +116,8 @@ def default_config() -> config_dict.ConfigDict:
     )
     # The wheeled Kobuki (dynamics="wheeled"): see mjnav.scene.WheeledParams.
     c.wheeled = config_dict.ConfigDict(dataclasses.asdict(WheeledParams()))
+    # Domain randomization, one draw per world instance (mjnav.randomize; off by default).
+    c.randomize = randomize.default_config()
     c.lidar = config_dict.ConfigDict(
         dict(
             num_beams=1081,
@@ -124,6 +127,12 @@ def default_config() -> config_dict.ConfigDict:
             noise=0.04,  # uniform additive noise amplitude (m); 0 turns it off
             backend="caster",  # "caster" (fused 2D caster) or "mjx" (MJX rangefinder sensors)
             unroll=8,  # primitives fused per loop iteration of the caster
+            # Sensor timing (section "sensor timing" of docs/dynamics.md). The UST-20LX sweeps at
+            # 40 Hz while the policy acts at 4 Hz: scan_age is how old the latest complete scan is
+            # when the policy reads it (s), sweep_time how long one sweep takes (s; 0.025 at 40 Hz,
+            # 0 for an instantaneous scan). Beams are cast from the pose at their own time.
+            scan_age=0.0,
+            sweep_time=0.0,
         )
     )
     c.robot = config_dict.ConfigDict(
@@ -192,6 +201,9 @@ def _check_config(cfg: config_dict.ConfigDict) -> None:
     if dt <= 0 or cfg.ctrl_dt <= 0 or abs(n_sub - round(n_sub)) > 1e-6:
         raise ConfigError("ctrl_dt", f"must be a positive multiple of {key} ({dt})")
     WheeledParams(**cfg.wheeled)  # raises ConfigError naming a bad wheeled.* value
+    randomize.check(cfg)
+    if cfg.lidar.scan_age < 0 or cfg.lidar.sweep_time < 0:
+        raise ConfigError("lidar.scan_age", "scan_age and sweep_time must not be negative")
     if cfg.physics.engine not in ("mjx", "c"):
         raise ConfigError("physics.engine", f"unknown {cfg.physics.engine!r} (one of mjx, c)")
     if cfg.max_steps < 1:
@@ -356,11 +368,35 @@ class NavEnv(Env):
         """Inverse of the continuous mapping: a (v, omega) command as a ``[-1, 1]`` action."""
         return jnp.stack([2.0 * v / v_max - 1.0, w / w_max], -1)
 
-    def scan(self, data: mjx.Data, poses: jax.Array) -> jax.Array:
-        """``[A, B]`` ranges with MuJoCo rangefinder semantics (``-1`` no hit, cutoff clamp)."""
-        if self.config.lidar.backend == "mjx":
+    def scan(self, data: mjx.Data, poses: jax.Array, vel: jax.Array | None = None) -> jax.Array:
+        """``[A, B]`` ranges with MuJoCo rangefinder semantics (``-1`` no hit, cutoff clamp).
+
+        With ``lidar.scan_age`` / ``lidar.sweep_time`` and the measured velocities ``vel [A, 2]``,
+        beam ``k`` is cast from the pose the robot had when the sweep passed it (moving back along
+        its current (v, omega)); other robots are where they are now.
+        """
+        lc = self.config.lidar
+        if lc.backend == "mjx":
             data = mjx.forward(self.mjx_model, data)
             return data.sensordata[self.index.sensor_adr]
+        if vel is not None and (lc.scan_age > 0 or lc.sweep_time > 0):
+            B = self.lidar.num_beams
+            frac = jnp.linspace(1.0, 0.0, B) if B > 1 else jnp.zeros(1)  # sweep right -> left
+            age = lc.scan_age + frac * lc.sweep_time  # [B] seconds before now
+            yaw = poses[:, 2:3] - vel[:, 1:2] * age[None]  # [A, B]
+            mid = 0.5 * (yaw + poses[:, 2:3])
+            x = poses[:, 0:1] - vel[:, 0:1] * jnp.cos(mid) * age[None]
+            y = poses[:, 1:2] - vel[:, 0:1] * jnp.sin(mid) * age[None]
+            return cast(
+                jnp.stack([x, y, yaw], -1),
+                self._beams,
+                self._boxes,
+                self._circles,
+                self.config.robot.radius,
+                self.lidar.range_max,
+                unroll=lc.unroll,
+                centers=poses[:, :2],
+            )
         return cast(
             poses,
             self._beams,
@@ -371,21 +407,35 @@ class NavEnv(Env):
             unroll=self.config.lidar.unroll,
         )
 
-    def _frame(self, rng, raw, poses, vel, goals):
-        """One observation frame ``[A, B + 5]`` and the lidar ranges it holds."""
+    def _frame(self, rng, raw, poses, vel, goals, dr):
+        """One observation frame ``[A, B + 5]`` and the lidar ranges it holds.
+
+        ``dr`` (the world's randomization draw) sets the range noise, beam dropout, range bias and
+        the noise on the observed goal distance and direction.
+        """
         lid = self.lidar
+        k_noise, k_drop, k_goal = jax.random.split(rng, 3)
         ranges = jnp.where(raw < 0, lid.range_max, raw)
-        if lid.noise > 0:
-            ranges = ranges + jax.random.uniform(
-                rng, ranges.shape, minval=-lid.noise, maxval=lid.noise
-            )
+        if lid.noise > 0 or self.config.randomize.enabled:
+            amp = dr["lidar_noise"]
+            ranges = ranges + amp * jax.random.uniform(k_noise, ranges.shape, minval=-1, maxval=1)
+        if self.config.randomize.enabled:
+            dropped = jax.random.uniform(k_drop, ranges.shape) < dr["beam_dropout"]
+            ranges = jnp.where(dropped, lid.range_max, ranges + dr["range_bias"])
         ranges = jnp.clip(ranges, lid.range_min, lid.range_max)
         gvec = goals - poses[:, :2]
         dist = jnp.linalg.norm(gvec, axis=-1)
         c, s = jnp.cos(poses[:, 2]), jnp.sin(poses[:, 2])
         gx, gy = c * gvec[:, 0] + s * gvec[:, 1], -s * gvec[:, 0] + c * gvec[:, 1]
         safe = jnp.maximum(dist, 1e-6)
-        frame = jnp.concatenate([ranges, jnp.stack([gx / safe, gy / safe, dist], -1), vel], axis=-1)
+        ux, uy = gx / safe, gy / safe
+        if self.config.randomize.enabled:  # localisation noise on the goal in the robot frame
+            kd, ka = jax.random.split(k_goal)
+            A = dist.shape[0]
+            dist = jnp.maximum(dist + dr["goal_dist_noise"] * jax.random.normal(kd, (A,)), 0.0)
+            da = dr["goal_dir_noise"] * jax.random.normal(ka, (A,))
+            ux, uy = ux * jnp.cos(da) - uy * jnp.sin(da), ux * jnp.sin(da) + uy * jnp.cos(da)
+        frame = jnp.concatenate([ranges, jnp.stack([ux, uy, dist], -1), vel], axis=-1)
         return frame, ranges
 
     def _obs_fresh(self, frame: jax.Array) -> jax.Array:
@@ -473,10 +523,13 @@ class NavEnv(Env):
         mocap = data.mocap_pos.at[ix.mocap_goal, :2].set(goals)
         return data.replace(qpos=q, qvel=v, mocap_pos=mocap)
 
-    def _physics_step(self, data: mjx.Data) -> mjx.Data:
-        """One physics step on the configured engine (MJX, or MuJoCo C through a host callback)."""
+    def _physics_step(self, data: mjx.Data, model: Any = None) -> mjx.Data:
+        """One physics step on the configured engine (MJX, or MuJoCo C through a host callback).
+
+        ``model`` is this world's (randomized) MJX model; the C engine steps the nominal model.
+        """
         if self.config.physics.engine == "mjx":
-            return mjx.step(self.mjx_model, data)
+            return mjx.step(self.mjx_model if model is None else model, data)
         c_model, c_data = self.mj_model, mujoco.MjData(self.mj_model)
 
         def c_step(qpos, qvel, act, ctrl, mocap_pos):
@@ -514,14 +567,15 @@ class NavEnv(Env):
     def reset(self, rng: jax.Array) -> State:
         """Place every agent on a free start node with a goal; all agent-episodes begin."""
         A = self.num_agents
-        rng, k_place, k_noise = jax.random.split(rng, 3)
+        rng, k_place, k_noise, k_dr = jax.random.split(rng, 4)
+        dr = randomize.sample(k_dr, self.config)
         data = mjx.make_data(self.mjx_model)
         mask = jnp.ones(A, bool)
         pos, yaw, goals, parked = self._place(k_place, self._park, jnp.full((A, 2), jnp.inf), mask)
         data = self._write_poses(data, pos, yaw, mask, goals)
         poses = self.poses(data)
         raw = self.scan(data, poses)
-        frame, _ = self._frame(k_noise, raw, poses, jnp.zeros((A, 2)), goals)
+        frame, _ = self._frame(k_noise, raw, poses, jnp.zeros((A, 2)), goals, dr)
         obs = self._obs_fresh(frame)
         dist = jnp.linalg.norm(goals - poses[:, :2], axis=-1)
         zeros = jnp.zeros(A)
@@ -541,6 +595,9 @@ class NavEnv(Env):
             "outcome": jnp.zeros(A, jnp.int32),
             "terms": {k: zeros for k in REWARD_TERMS},
             "end_xy": poses[:, :2],
+            "dr": dr,
+            # Commands waiting out the control latency: queue[:, k] was asked k steps ago.
+            "queue": jnp.zeros((A, randomize.max_latency(self.config) + 1, 2)),
         }
         metrics = self._metrics(
             info["terms"],
@@ -566,6 +623,10 @@ class NavEnv(Env):
         parked = info["parked"]
         target = self.action_to_command(action)
         target = jnp.where(parked[:, None], 0.0, target)
+        # Control latency: the robot executes the command given latency_steps steps ago.
+        queue = jnp.concatenate([target[:, None], info["queue"][:, :-1]], axis=1)
+        applied = jnp.take(queue, jnp.minimum(info["dr"]["latency_steps"], queue.shape[1] - 1), 1)
+        model = randomize.apply_to_model(self.mjx_model, ix, info["dr"], cfg.wheeled.kv)
 
         # Physics: ramp the command under the acceleration limits and track it with the actuators.
         dv = cfg.robot.accel_lin * self.sim_dt
@@ -575,8 +636,8 @@ class NavEnv(Env):
             data, cmd = carry
             cmd = jnp.stack(
                 [
-                    jnp.clip(target[:, 0], cmd[:, 0] - dv, cmd[:, 0] + dv),
-                    jnp.clip(target[:, 1], cmd[:, 1] - dw, cmd[:, 1] + dw),
+                    jnp.clip(applied[:, 0], cmd[:, 0] - dv, cmd[:, 0] + dv),
+                    jnp.clip(applied[:, 1], cmd[:, 1] - dw, cmd[:, 1] + dw),
                 ],
                 -1,
             )
@@ -588,7 +649,7 @@ class NavEnv(Env):
                 ctrl = data.ctrl.at[ix.act_x].set(cmd[:, 0] * jnp.cos(yaw))
                 ctrl = ctrl.at[ix.act_y].set(cmd[:, 0] * jnp.sin(yaw))
                 ctrl = ctrl.at[ix.act_yaw].set(cmd[:, 1])
-            return self._physics_step(data.replace(ctrl=ctrl)), cmd
+            return self._physics_step(data.replace(ctrl=ctrl), model), cmd
 
         data, cmd = jax.lax.fori_loop(
             0, self.n_substeps, substep, (state.pipeline_state, info["cmd"])
@@ -644,8 +705,8 @@ class NavEnv(Env):
         poses2 = self.poses(data)
         vel2 = jnp.where(restart[:, None], 0.0, vel)
         cmd = jnp.where(restart[:, None], 0.0, cmd)
-        raw = self.scan(data, poses2)
-        frame, ranges = self._frame(k_noise, raw, poses2, vel2, new_goals)
+        raw = self.scan(data, poses2, vel2)
+        frame, ranges = self._frame(k_noise, raw, poses2, vel2, new_goals, info["dr"])
 
         # Minimum laser distance, from the scan the agent observes (before its own restart).
         r_mld = min_laser_reward(ranges.min(-1), cfg.robot.radius, rw.l_laser, rw.l_neg)
@@ -693,6 +754,8 @@ class NavEnv(Env):
             # Where each agent stood at the end of this step's physics, before a finished agent
             # is moved to its next start: exact path lengths for evaluation.
             "end_xy": centers,
+            "dr": info["dr"],
+            "queue": jnp.where(restart[:, None, None], 0.0, queue),
         }
         done = (terminal | timeout).astype(jnp.float32)
         metrics = self._metrics(terms, reward, outcome, new_parked)
@@ -717,7 +780,7 @@ class NavEnv(Env):
         data = self._write_poses(state.pipeline_state, poses[:, :2], poses[:, 2], mask, goals)
         rng, k_noise = jax.random.split(state.info["rng"])
         raw = self.scan(data, poses)
-        frame, _ = self._frame(k_noise, raw, poses, jnp.zeros((A, 2)), goals)
+        frame, _ = self._frame(k_noise, raw, poses, jnp.zeros((A, 2)), goals, state.info["dr"])
         dist = jnp.linalg.norm(goals - poses[:, :2], axis=-1)
         info = dict(state.info)
         info.update(
@@ -732,6 +795,7 @@ class NavEnv(Env):
             wig=jnp.zeros_like(state.info["wig"]),
             parked=jnp.zeros(A, bool),
             end_xy=poses[:, :2],
+            queue=jnp.zeros_like(state.info["queue"]),
         )
         return state.replace(pipeline_state=data, obs=self._obs_fresh(frame), info=info)
 

@@ -68,11 +68,13 @@ def cast(
     cutoff: float,
     *,
     unroll: int = 4,
+    centers: jax.Array | None = None,
 ) -> jax.Array:
     """Cast every robot's scan.
 
     Args:
-      poses: ``[A, 3]`` lidar poses (x, y, yaw) in the world frame; one robot each.
+      poses: ``[A, 3]`` lidar poses (x, y, yaw) in the world frame, one robot each; or ``[A, B, 3]``,
+        one pose per beam (a scan swept while the robot moves).
       beam_angles: ``[B]`` beam directions in the robot frame (rad).
       boxes: ``[nb, 5]`` static rectangles (cx, cy, hx, hy, yaw).
       circles: ``[nc, 3]`` static discs (cx, cy, r).
@@ -83,10 +85,16 @@ def cast(
     Returns:
       ``[A, B]`` ranges with MuJoCo rangefinder semantics (``-1`` for no hit, clamped at ``cutoff``).
     """
-    ang = poses[:, 2:3] + beam_angles[None, :]
+    if poses.ndim == 3:  # one pose per beam
+        ang = poses[..., 2] + beam_angles[None, :]
+        ox, oy = poses[..., 0], poses[..., 1]
+        centers = poses[:, -1, :2] if centers is None else centers
+    else:
+        ang = poses[:, 2:3] + beam_angles[None, :]
+        ox = jnp.broadcast_to(poses[:, 0:1], ang.shape)
+        oy = jnp.broadcast_to(poses[:, 1:2], ang.shape)
+        centers = poses[:, :2] if centers is None else centers
     dx, dy = jnp.cos(ang), jnp.sin(ang)
-    ox = jnp.broadcast_to(poses[:, 0:1], dx.shape)
-    oy = jnp.broadcast_to(poses[:, 1:2], dx.shape)
     best = jnp.full(dx.shape, jnp.inf, dx.dtype)
 
     if boxes.shape[0]:
@@ -101,12 +109,12 @@ def cast(
             return jnp.minimum(acc, _ray_disc(ox, oy, dx, dy, c[0], c[1], c[2])), None
 
         best, _ = jax.lax.scan(circle_step, best, circles.astype(dx.dtype), unroll=unroll)
-    num_agents = poses.shape[0]
+    num_agents = centers.shape[0]
     if num_agents > 1:
         own = jnp.arange(num_agents)[:, None]
 
         def robot_step(acc, j):
-            d = _ray_disc(ox, oy, dx, dy, poses[j, 0], poses[j, 1], robot_radius)
+            d = _ray_disc(ox, oy, dx, dy, centers[j, 0], centers[j, 1], robot_radius)
             return jnp.minimum(acc, jnp.where(own == j, jnp.inf, d)), None
 
         best, _ = jax.lax.scan(robot_step, best, jnp.arange(num_agents), unroll=unroll)
