@@ -369,11 +369,13 @@ def build_parser() -> argparse.ArgumentParser:
     from mjnav.plots import register as register_plot  # matplotlib imported on use
     from mjnav.policy_export import register as register_export_policy  # numpy-only import
     from mjnav.render import register as register_render  # render, show
+    from mjnav.transfer import register as register_transfer
 
     register_eval(sub)
     register_render(sub)
     register_export_policy(sub)
     register_plot(sub)
+    register_transfer(sub)
     return p
 
 

@@ -594,7 +594,15 @@ def cmd_eval(args: argparse.Namespace) -> None:
     from mjnav.env import make_env
 
     beams = args.beams or policy_beams(args.policy) or 1081
-    env = make_env(args.world, args.agents, lidar__num_beams=beams, max_steps=args.max_steps)
+    env = make_env(
+        args.world,
+        args.agents,
+        lidar__num_beams=beams,
+        max_steps=args.max_steps,
+        dynamics=args.dynamics,
+        physics__engine=args.engine,
+        randomize__enabled=args.randomize,
+    )
     policy = policy_from_arg(args.policy, env, deterministic=not args.stochastic)
     t0 = time.time()
     r = evaluate_episodes(
@@ -609,7 +617,8 @@ def cmd_eval(args: argparse.Namespace) -> None:
     mode = "stochastic" if args.stochastic else "deterministic"
     print(
         f"world {env.world.name}: {env.num_agents} agents x {args.worlds} worlds, policy "
-        f"{args.policy} ({mode}), {beams} beams, timeout {env.config.max_steps} steps"
+        f"{args.policy} ({mode}), {beams} beams, timeout {env.config.max_steps} steps, "
+        f"{args.dynamics} dynamics on {args.engine}{', randomized' if args.randomize else ''}"
     )
     print(r.markdown())
     print(f"{r.episodes} agent-episodes in {r.steps} steps, {dt:.1f} s (compile included)")
@@ -660,6 +669,9 @@ def register(subparsers: Any) -> None:
     s.add_argument("--max-steps", type=positive_int, default=500, help="steps before a timeout")
     s.add_argument("--worlds", type=positive_int, default=16, help="parallel world instances")
     s.add_argument("--chunk", type=positive_int, default=100, help="steps per compiled chunk")
+    s.add_argument("--dynamics", default="planar", help="planar or wheeled")
+    s.add_argument("--engine", default="mjx", help="physics engine: mjx (batched) or c (MuJoCo C)")
+    s.add_argument("--randomize", action="store_true", help="domain randomization (per world)")
     s.add_argument(
         "--beams", type=positive_int, default=None, help="lidar beams (default: policy's)"
     )

@@ -186,6 +186,39 @@ def make_trainer(cfg: TrainConfig, env: AgentBatchEnv | None = None):
     return env, spec, nets, jax.jit(init), jax.jit(update, donate_argnums=(1,))
 
 
+def shard_over_devices(state: TrainState, env_state: Any, env: AgentBatchEnv, devices=None):
+    """Spread the agent batch over every local device (data parallel); replicate the train state.
+
+    The environment state is sharded along its leading axis (agents, or world instances inside each
+    world slot) and the jitted update is partitioned by XLA accordingly, so one program runs on 1 or
+    k devices and a checkpoint (replicated state) resumes on any count. Returns
+    ``(state, env_state, k)``.
+
+    Raises:
+      ConfigError: the agents, or some world's instance count, do not divide by the device count.
+    """
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    devices = list(devices or jax.local_devices())
+    k = len(devices)
+    if k == 1:
+        return state, env_state, 1
+    if env.num_envs % k:
+        raise ConfigError("worlds", f"{env.num_envs} agents do not divide over {k} devices")
+    for slot in env.slots:
+        if slot.num_worlds % k:
+            raise ConfigError(
+                "worlds",
+                f"{slot.label}: {slot.num_worlds} instances do not divide over {k} devices",
+            )
+    mesh = Mesh(np.asarray(devices), ("batch",))
+    split, whole = NamedSharding(mesh, PartitionSpec("batch")), NamedSharding(mesh, PartitionSpec())
+    env_state = jax.tree.map(
+        lambda x: jax.device_put(x, split if x.ndim and x.shape[0] % k == 0 else whole), env_state
+    )
+    return jax.device_put(state, whole), env_state, k
+
+
 def _checkpointer(directory: Path):
     import orbax.checkpoint as ocp
 
@@ -247,12 +280,22 @@ def train(
             ) from None
         log(f"resumed from update {step} at {int(state.env_steps):,} agent-steps")
         _truncate_curve(out / "progress.jsonl", step)
+    per_update = cfg.unroll_length * env.num_envs
+    done_updates = int(state.env_steps) // per_update
     rng_env = jax.random.fold_in(state.rng, 7)
     env_state = jax.jit(env.reset)(jax.random.split(rng_env, env.num_envs))
+    state, env_state, n_dev = shard_over_devices(state, env_state, env)
+    if n_dev > 1:
+        log(f"data-parallel over {n_dev} devices: {env.num_envs // n_dev} agents each")
+    # How this session split the batch (a resumed run may use another device count).
+    with (out / "devices.jsonl").open("a") as f:
+        split = {s.label: s.num_worlds // n_dev for s in env.slots}
+        rec = {"devices": n_dev, "platform": jax.default_backend(), "from_update": done_updates}
+        f.write(
+            json.dumps({**rec, "agents_per_device": env.num_envs // n_dev, "worlds": split}) + "\n"
+        )
 
-    per_update = cfg.unroll_length * env.num_envs
     total_updates = max(1, -(-cfg.num_timesteps // per_update))
-    done_updates = int(state.env_steps) // per_update
     writer = SummaryWriter(str(out / "tb"))
     records: list[dict[str, float]] = []
     bar = tqdm(
