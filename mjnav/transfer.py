@@ -42,6 +42,7 @@ def transfer_study(
     max_steps: int = 500,
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
+    num_beams: int | None = None,
 ) -> list[dict[str, Any]]:
     """Evaluate ``policy_arg`` in every ``NAME[:AGENTS]`` of ``worlds`` under every setting.
 
@@ -55,7 +56,7 @@ def transfer_study(
     unknown = [s for s in settings if s not in SETTINGS]
     if unknown:
         raise MjnavError(f"unknown setting {unknown[0]!r} (one of {', '.join(SETTINGS)})")
-    beams = policy_beams(policy_arg) or 1081
+    beams = num_beams or policy_beams(policy_arg) or 1081
     rows = []
     for w_i, spec in enumerate(worlds):
         name, agents, _ = parse_world_spec(spec, 1)
