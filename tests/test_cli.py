@@ -82,20 +82,21 @@ def test_train_unknown_preset():
 
 
 def test_demo_small(tmp_path):
+    """The README's main command, small: the shipped policy and the scripted baseline in tube."""
     p = run_cli(
         "demo",
         "--world",
         "tube",
         "--worlds",
         "2",
-        "--steps",
-        "20",
+        "--episodes",
+        "4",
         "--video-steps",
         "4",
         "--out",
         str(tmp_path),
     )
     assert p.returncode == 0, p.stderr
-    assert "| tube | 2 |" in p.stdout
+    assert "| tube (trained) | 2 |" in p.stdout and "| tube (scripted) | 2 |" in p.stdout
     assert (tmp_path / "tube.png").stat().st_size > 0
     assert "video:" in p.stdout or "no video:" in p.stdout
