@@ -147,8 +147,9 @@ def cmd_train(args: argparse.Namespace) -> None:
     from mjnav.errors import ConfigError
     from mjnav.policies import random_policy
     from mjnav.rollout import outcome_table, rollout
-    from mjnav.training import load_run, make_config, make_policy, train_ppo
+    from mjnav.training import load_run, make_config, make_policy, parse_env_override, train_ppo
 
+    env_overrides = dict(parse_env_override(t) for t in args.env) if args.env else None
     cfg = make_config(
         args.preset,
         algo=args.algo,
@@ -156,6 +157,7 @@ def cmd_train(args: argparse.Namespace) -> None:
         num_timesteps=args.timesteps,
         seed=args.seed,
         out=args.out,
+        env_overrides=env_overrides,
     )
     out = Path(cfg.out)
     if cfg.algo == "ddqn":
@@ -186,7 +188,13 @@ def cmd_train(args: argparse.Namespace) -> None:
         )
     _, spec, params = load_run(out)
     name = cfg.worlds[0].split(":")[0]
-    env = make_env(name, None, lidar__num_beams=cfg.num_beams, max_steps=cfg.max_steps)
+    env = make_env(
+        name,
+        None,
+        config_overrides=dict(cfg.env_overrides),
+        lidar__num_beams=cfg.num_beams,
+        max_steps=cfg.max_steps,
+    )
     key = jax.random.PRNGKey(cfg.seed + 1)
     trained = rollout(env, make_policy(spec, params, env.observation_size), key, 16, cfg.max_steps)
     rand = rollout(env, random_policy(env), key, 16, cfg.max_steps)
@@ -320,6 +328,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--algo", default="ppo", help="ppo, a2c or ddqn")
     s.add_argument("--worlds", nargs="+", default=None, help="NAME[:AGENTS[:INSTANCES]] entries")
     s.add_argument("--timesteps", type=positive_int, default=None, help="agent-steps to train")
+    s.add_argument(
+        "--env",
+        action="append",
+        default=None,
+        metavar="KEY=VALUE",
+        help="environment override for every world, repeatable (dynamics=wheeled, "
+        "randomize.enabled=true, lidar.noise=0.02)",
+    )
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", default=None, help="output directory (default runs/PRESET)")
     s.add_argument(

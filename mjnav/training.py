@@ -182,6 +182,8 @@ class TrainConfig:
         (over the last ``success_window`` updates) reaches this; the paper stops ``known`` at 0.995.
         ``None`` trains for ``num_timesteps``.
       success_window: updates pooled for ``success_target``.
+      env_overrides: environment config overrides for every trained world, dotted keys (e.g.
+        ``{"dynamics": "wheeled", "randomize.enabled": true}``: training under domain randomization).
       seed: the run's seed.
       out: output directory.
     """
@@ -204,6 +206,7 @@ class TrainConfig:
     num_evals: int = 10
     success_target: float | None = None
     success_window: int = 10
+    env_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
     seed: int = 0
     out: str = "runs/custom"
 
@@ -267,6 +270,23 @@ def make_config(preset: str, **overrides: Any) -> TrainConfig:
     return cfg
 
 
+def _as_config_value(v: Any) -> Any:
+    # JSON turns tuples (the randomization ranges) into lists; the env config holds tuples.
+    return tuple(v) if isinstance(v, list) else v
+
+
+def parse_env_override(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` from the command line; VALUE is read as JSON when it parses (numbers, booleans,
+    lists), else kept as a string (``dynamics=wheeled``)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise ConfigError("env", f"expected KEY=VALUE, got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
 def build_batch_env(cfg: TrainConfig, action_space: str = "continuous") -> AgentBatchEnv:
     """The training batch of ``cfg.worlds``."""
     slots = []
@@ -275,9 +295,12 @@ def build_batch_env(cfg: TrainConfig, action_space: str = "continuous") -> Agent
         env = make_env(
             name,
             agents,
-            lidar__num_beams=cfg.num_beams,
-            max_steps=cfg.max_steps,
-            action_space=action_space,
+            config_overrides={
+                "lidar.num_beams": cfg.num_beams,
+                "max_steps": cfg.max_steps,
+                "action_space": action_space,
+                **{k: _as_config_value(v) for k, v in cfg.env_overrides.items()},
+            },
         )
         slots.append(WorldSlot(env, worlds))
     return AgentBatchEnv(slots)

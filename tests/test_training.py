@@ -71,3 +71,27 @@ def test_smoke_training_beats_random_on_tube():
     rand = rollout(env, random_policy(env), key, 16, 200)
     assert trained.metrics["reward/total"] > rand.metrics["reward/total"] + 0.01
     assert trained.rates()["goal"] > rand.rates()["goal"]
+
+
+def test_env_overrides_reach_every_trained_world():
+    from mjnav.training import build_batch_env, parse_env_override
+
+    assert parse_env_override("randomize.enabled=true") == ("randomize.enabled", True)
+    assert parse_env_override("dynamics=wheeled") == ("dynamics", "wheeled")
+    assert parse_env_override("randomize.latency_steps=[0, 2]") == (
+        "randomize.latency_steps",
+        [0, 2],
+    )
+    with pytest.raises(ConfigError, match="KEY=VALUE"):
+        parse_env_override("oops")
+    cfg = make_config(
+        "smoke",
+        worlds=("tube:2:4", "room:5:2"),
+        env_overrides={"randomize.enabled": True, "randomize.latency_steps": [0, 2]},
+    )
+    env = build_batch_env(cfg)
+    for slot in env.slots:
+        assert slot.env.config.randomize.enabled
+        assert tuple(slot.env.config.randomize.latency_steps) == (0, 2)
+    with pytest.raises(ConfigError, match="unknown configuration key"):
+        build_batch_env(make_config("smoke", env_overrides={"lidar.beams": 3}))
