@@ -32,14 +32,23 @@ def env():
     return wheeled()
 
 
+_JIT: dict[int, tuple] = {}  # one compilation per env object across the tests
+
+
 def run(env, commands, key=0):
-    """Drive every agent with ``commands [T, 2]`` (v, omega); poses [T, A, 3] and velocities."""
-    state = jax.jit(env.reset)(jax.random.PRNGKey(key))
-    step = jax.jit(env.step)
+    """Drive the agents with ``commands [T, 2]`` (all agents) or ``[T, A, 2]`` (v, omega each);
+    returns poses [T, A, 3], velocities [T, A, 2] and the final state."""
+    if id(env) not in _JIT:
+        _JIT[id(env)] = (env, jax.jit(env.reset), jax.jit(env.step))
+    _, reset, step = _JIT[id(env)]
+    state = reset(jax.random.PRNGKey(key))
     A = env.num_agents
+    cmds = np.broadcast_to(
+        np.asarray(commands, np.float32).reshape(len(commands), -1, 2), (len(commands), A, 2)
+    )
     poses, vels = [], []
-    for v, w in commands:
-        action = env.command_to_action(jnp.full(A, v), jnp.full(A, w))
+    for c in cmds:
+        action = env.command_to_action(jnp.asarray(c[:, 0]), jnp.asarray(c[:, 1]))
         state = step(state, action)
         p = env.poses(state.pipeline_state)
         poses.append(np.asarray(p))
@@ -48,12 +57,17 @@ def run(env, commands, key=0):
 
 
 # Steady-state tracking tolerance: 2 % of the command plus 0.01 (m/s or rad/s).
-@pytest.mark.parametrize("v,w", [(0.3, 0.0), (0.5, 1.0), (0.2, -1.5), (0.0, 0.8)])
-def test_steady_state_tracks_the_command(env, v, w):
-    _, vel, _ = run(env, [(v, w)] * 8)
+@pytest.mark.parametrize("pair", [((0.3, 0.0), (0.5, 1.0)), ((0.2, -1.5), (0.0, 0.8))])
+def test_steady_state_tracks_the_command(env, pair):
+    cmd = np.asarray(pair)  # one command per agent
+    _, vel, _ = run(env, [cmd] * 8)
     measured = vel[-2:].mean(0)  # [A, 2] after 1.5 s
-    np.testing.assert_allclose(measured[:, 0], v, atol=0.01 + 0.02 * abs(v))
-    np.testing.assert_allclose(measured[:, 1], w, atol=0.01 + 0.02 * abs(w))
+    np.testing.assert_allclose(
+        measured[:, 0], cmd[:, 0], atol=0.01 + 0.02 * np.abs(cmd[:, 0]).max()
+    )
+    np.testing.assert_allclose(
+        measured[:, 1], cmd[:, 1], atol=0.01 + 0.02 * np.abs(cmd[:, 1]).max()
+    )
 
 
 def test_wheel_speed_limit_caps_the_turn_rate(env):

@@ -25,17 +25,25 @@ def tiny(out, updates: int, **kw):
 
 
 def test_resume_continues_steps_and_curve(tmp_path):
+    """A time-limited run stops after one update with a checkpoint; resume continues the step
+    count, the curve and its wall clock; the saved and shipped policies act like the live state."""
+    from mjnav.training import ship_policy
+
     out = tmp_path / "run"
+    msgs: list[str] = []
     state, spec, rec = train(
-        tiny(out, 2), checkpoint_every=1, progress_bar=False, log=lambda s: None
+        tiny(out, 3), checkpoint_every=100, time_limit_s=1e-6, progress_bar=False, log=msgs.append
     )
-    assert int(state.env_steps) == 2048 and [r["update"] for r in rec] == [1, 2]
+    assert int(state.env_steps) == 1024 and [r["update"] for r in rec] == [1]
+    assert "time limit" in msgs[-1] and (out / "checkpoints" / "1").is_dir()
+    assert {"world/tube_2/goal_rate", "success/mean_over_worlds", "time/wall_s"} <= set(rec[0])
     with pytest.raises(ConfigError, match="already holds a run"):
         train(tiny(out, 3), progress_bar=False)
     state2, _, rec2 = train(
         tiny(out, 3), resume=True, checkpoint_every=1, progress_bar=False, log=lambda s: None
     )
-    assert int(state2.env_steps) == 3072 and [r["update"] for r in rec2] == [3]
+    assert int(state2.env_steps) == 3072 and [r["update"] for r in rec2] == [2, 3]
+    assert rec2[0]["time/wall_s"] > rec[0]["time/wall_s"]  # the wall clock carries over
     curve = [json.loads(line) for line in (out / "progress.jsonl").read_text().splitlines()]
     assert [r["update"] for r in curve] == [1, 2, 3]
     assert {"episode/goal_rate", "reward/dist", "loss/total_loss", "perf/agent_steps_per_s"} <= set(
@@ -43,7 +51,7 @@ def test_resume_continues_steps_and_curve(tmp_path):
     )
     assert any((out / "tb").iterdir())  # TensorBoard event file written
 
-    # The saved policy file reproduces the trained state's actions exactly.
+    # The saved policy file and the shipped policy reproduce the trained state's actions exactly.
     cfg, spec, params = load_run(out)
     obs_size = 4 * (cfg.num_beams + 5)
     obs = jax.random.normal(jax.random.PRNGKey(0), (5, obs_size)) * 3
@@ -51,6 +59,14 @@ def test_resume_continues_steps_and_curve(tmp_path):
     live = (state2.normalizer_params, state2.params.policy, state2.params.value)
     a_live = make_policy(spec, live, obs_size)(obs, jax.random.PRNGKey(1))
     np.testing.assert_array_equal(np.asarray(a_saved), np.asarray(a_live))
+    dest = ship_policy(out, tmp_path / "ship", {"note": "t"})
+    assert not (dest / "params.msgpack").exists() and (dest / "policy.msgpack").exists()
+    card = json.loads((dest / "card.json").read_text())
+    assert card["note"] == "t" and card["last_update"]["agent_steps"] == 3072
+    _, spec2, shipped = load_run(dest)
+    a_ship = make_policy(spec2, shipped, obs_size)(obs, jax.random.PRNGKey(1))
+    np.testing.assert_array_equal(np.asarray(a_ship), np.asarray(a_live))
+    assert (dest / "policy.msgpack").stat().st_size < 0.6 * (out / "params.msgpack").stat().st_size
 
 
 def test_resume_without_run_is_refused(tmp_path):
@@ -106,12 +122,6 @@ def test_resume_with_another_network_is_refused(tmp_path):
         train(tiny(out, 2, num_beams=32), resume=True, progress_bar=False, log=lambda s: None)
 
 
-def test_a2c_runs_updates(tmp_path):
-    state, _, rec = train(tiny(tmp_path / "a2c", 2, algo="a2c"), progress_bar=False)
-    assert int(state.env_steps) == 2048
-    assert all(np.isfinite(r["loss/total_loss"]) for r in rec)
-
-
 def test_a2c_loss_decreases_on_a_fixed_batch(tmp_path):
     """A2C (PPO machinery, one whole-batch step, no clipping) descends its loss on one fixed batch."""
     from brax.training import acting
@@ -143,6 +153,9 @@ def test_a2c_loss_decreases_on_a_fixed_batch(tmp_path):
         losses.append(float(loss))
     assert np.all(np.isfinite(losses))
     assert np.mean(losses[-5:]) < losses[0] - 0.05 * abs(losses[0]), losses
+    # And the A2C loop runs its updates end to end.
+    state, _, rec = train(cfg, progress_bar=False, log=lambda s: None)
+    assert int(state.env_steps) == 1024 and np.isfinite(rec[-1]["loss/total_loss"])
 
 
 def test_success_tracker_pools_a_window_per_world():
@@ -168,40 +181,3 @@ def test_success_tracker_pools_a_window_per_world():
     assert m["world/room_5/goal_rate"] == 1.0
     with pytest.raises(ConfigError, match="success_window"):
         SuccessTracker(["a"], window=0)
-
-
-def test_time_limit_stops_with_a_checkpoint_and_resume_continues(tmp_path):
-    out = tmp_path / "run"
-    msgs: list[str] = []
-    state, _, rec = train(
-        tiny(out, 50),
-        checkpoint_every=100,
-        time_limit_s=1e-6,
-        progress_bar=False,
-        log=msgs.append,
-    )
-    assert [r["update"] for r in rec] == [1] and "time limit" in msgs[-1]
-    assert (out / "checkpoints" / "1").is_dir() and (out / "params.msgpack").exists()
-    assert {"world/tube_2/goal_rate", "success/mean_over_worlds", "time/wall_s"} <= set(rec[0])
-    _, _, rec2 = train(tiny(out, 2), resume=True, progress_bar=False, log=msgs.append)
-    assert [r["update"] for r in rec2] == [2]
-    assert rec2[0]["time/wall_s"] > rec[0]["time/wall_s"]  # the wall clock carries over
-
-
-def test_shipped_policy_acts_like_the_run(tmp_path):
-    from mjnav.training import ship_policy
-
-    out = tmp_path / "run"
-    train(tiny(out, 1), progress_bar=False, log=lambda s: None)
-    dest = ship_policy(out, tmp_path / "ship", {"note": "t"})
-    assert not (dest / "params.msgpack").exists() and (dest / "policy.msgpack").exists()
-    card = json.loads((dest / "card.json").read_text())
-    assert card["note"] == "t" and card["last_update"]["agent_steps"] == 1024
-    _, spec, full = load_run(out)
-    _, spec2, shipped = load_run(dest)
-    obs_size = 4 * (64 + 5)
-    obs = jax.random.normal(jax.random.PRNGKey(0), (3, obs_size))
-    a = make_policy(spec, full, obs_size)(obs, jax.random.PRNGKey(1))
-    b = make_policy(spec2, shipped, obs_size)(obs, jax.random.PRNGKey(1))
-    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    assert (dest / "policy.msgpack").stat().st_size < 0.6 * (out / "params.msgpack").stat().st_size
