@@ -626,7 +626,12 @@ class NavEnv(Env):
         # Control latency: the robot executes the command given latency_steps steps ago.
         queue = jnp.concatenate([target[:, None], info["queue"][:, :-1]], axis=1)
         applied = jnp.take(queue, jnp.minimum(info["dr"]["latency_steps"], queue.shape[1] - 1), 1)
-        model = randomize.apply_to_model(self.mjx_model, ix, info["dr"], cfg.wheeled.kv)
+        # Only a randomized world needs its own model; the nominal draw equals the built model.
+        model = (
+            randomize.apply_to_model(self.mjx_model, ix, info["dr"], cfg.wheeled.kv)
+            if cfg.randomize.enabled
+            else self.mjx_model
+        )
 
         # Physics: ramp the command under the acceleration limits and track it with the actuators.
         dv = cfg.robot.accel_lin * self.sim_dt

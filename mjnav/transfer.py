@@ -88,12 +88,10 @@ def transfer_study(
     return rows
 
 
-def _pct(rates: dict[str, float], cis: dict[str, list[float]], k: str) -> str:
-    return f"{100 * rates[k]:.1f} % [{100 * cis[k][0]:.1f}, {100 * cis[k][1]:.1f}]"
-
-
 def markdown(rows: list[dict[str, Any]], policy_arg: str) -> str:
     """The study as a Markdown table with the drop against ``planar/mjx`` per world."""
+    from mjnav.evaluate import _pct  # the rate-with-interval cell of every mjnav table
+
     ref = {
         (r["world"], r["agents"]): r["rates"]["goal"] for r in rows if r["setting"] == "planar/mjx"
     }
@@ -113,7 +111,8 @@ def markdown(rows: list[dict[str, Any]], policy_arg: str) -> str:
         )
 
         cells = [r["world"], str(r["agents"]), r["setting"], str(r["episodes"])]
-        cells += [_pct(rt, ci, "goal"), drop, _pct(rt, ci, "collision"), _pct(rt, ci, "timeout")]
+        cells += [_pct(rt["goal"], ci["goal"]), drop]
+        cells += [_pct(rt["collision"], ci["collision"]), _pct(rt["timeout"], ci["timeout"])]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
