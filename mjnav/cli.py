@@ -158,6 +158,8 @@ def cmd_train(args: argparse.Namespace) -> None:
         seed=args.seed,
         out=args.out,
         env_overrides=env_overrides,
+        compute_dtype=args.compute_dtype,
+        init_from=args.init_from,
     )
     out = Path(cfg.out)
     if cfg.algo == "ddqn":
@@ -335,6 +337,17 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="environment override for every world, repeatable (dynamics=wheeled, "
         "randomize.enabled=true, lidar.noise=0.02)",
+    )
+    s.add_argument(
+        "--init-from",
+        default=None,
+        metavar="DIR",
+        help="start from this run's or shipped policy's weights (fine-tuning)",
+    )
+    s.add_argument(
+        "--compute-dtype",
+        default=None,
+        help="float32 (default, the paper) or bfloat16 arithmetic in the networks' torsos",
     )
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", default=None, help="output directory (default runs/PRESET)")

@@ -59,6 +59,8 @@ from mjnav.errors import ConfigError
 ActionSpace = Literal["continuous", "discrete"]
 StdType = Literal["param", "head"]
 KernelInit = Literal["orthogonal", "lecun_uniform"]
+ComputeDtype = Literal["float32", "bfloat16"]
+COMPUTE_DTYPES: dict[str, Any] = {"float32": jnp.float32, "bfloat16": jnp.bfloat16}
 
 # Size of the non-lidar part of one frame: goal_dir (2) + goal_dist (1) + vel (2).
 NON_LIDAR_PER_FRAME = 5
@@ -90,11 +92,14 @@ class LidarTorso(nn.Module):
         num_beams: lidar beams per frame.
         frames: number of stacked frames (the paper uses 4).
         kernel_init: ``"orthogonal"`` (gain sqrt 2, baselines) or ``"lecun_uniform"`` (brax).
+        compute_dtype: dtype of the layers' arithmetic; parameters stay float32 either way and the
+            feature is returned as float32 (``"bfloat16"`` halves the SGD cost on a GPU).
     """
 
     num_beams: int
     frames: int
     kernel_init: KernelInit = "orthogonal"
+    compute_dtype: ComputeDtype = "float32"
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
@@ -108,6 +113,14 @@ class LidarTorso(nn.Module):
                 f"need {expected}",
             )
         init = _kernel_init(self.kernel_init, math.sqrt(2.0))
+        if self.compute_dtype not in COMPUTE_DTYPES:
+            raise ConfigError(
+                "network.compute_dtype",
+                f"unknown dtype {self.compute_dtype!r} (one of {', '.join(COMPUTE_DTYPES)})",
+            )
+        dt = COMPUTE_DTYPES[self.compute_dtype]
+        conv = functools.partial(nn.Conv, padding="VALID", kernel_init=init, dtype=dt)
+        dense = functools.partial(nn.Dense, kernel_init=init, dtype=dt)
         batch_shape = obs.shape[:-1]
         lidar_end = f * n
         lidar = obs[..., :lidar_end]
@@ -119,17 +132,18 @@ class LidarTorso(nn.Module):
         # [N, F]; flattening the batch dims first keeps the conv independent of how many
         # leading axes (time, env, agent) the caller has.
         x = lidar.reshape((-1, f, n)).transpose((0, 2, 1))
-        x = nn.relu(nn.Conv(16, (7,), (3,), "VALID", kernel_init=init, name="lidar_conv1")(x))
-        x = nn.relu(nn.Conv(32, (5,), (2,), "VALID", kernel_init=init, name="lidar_conv2")(x))
+        x = nn.relu(conv(16, (7,), (3,), name="lidar_conv1")(x))
+        x = nn.relu(conv(32, (5,), (2,), name="lidar_conv2")(x))
         x = x.reshape(batch_shape + (x.shape[-2] * x.shape[-1],))
-        lidar_feat = nn.relu(nn.Dense(256, kernel_init=init, name="lidar_dense")(x))
+        lidar_feat = nn.relu(dense(256, name="lidar_dense")(x))
 
-        goal_dir_feat = nn.relu(nn.Dense(32, kernel_init=init, name="goal_dir_dense")(goal_dir))
-        goal_dist_feat = nn.relu(nn.Dense(16, kernel_init=init, name="goal_dist_dense")(goal_dist))
-        vel_feat = nn.relu(nn.Dense(32, kernel_init=init, name="vel_dense")(vel))
+        goal_dir_feat = nn.relu(dense(32, name="goal_dir_dense")(goal_dir))
+        goal_dist_feat = nn.relu(dense(16, name="goal_dist_dense")(goal_dist))
+        vel_feat = nn.relu(dense(32, name="vel_dense")(vel))
 
         merged = jnp.concatenate([lidar_feat, goal_dir_feat, goal_dist_feat, vel_feat], axis=-1)
-        return nn.relu(nn.Dense(384, kernel_init=init, name="merge_dense")(merged))
+        # The heads (and so log-probs, values and losses) stay float32.
+        return nn.relu(dense(384, name="merge_dense")(merged)).astype(jnp.float32)
 
 
 def _inverse_softplus(y: float) -> float:
@@ -150,6 +164,7 @@ class PolicyModule(nn.Module):
         init_noise_std: continuous only; std of the pre-tanh Gaussian at initialisation.
         min_std: continuous only; the ``min_std`` the distribution adds after softplus.
         kernel_init: initialiser family, see :class:`LidarTorso`.
+        compute_dtype: the torso's arithmetic dtype, see :class:`LidarTorso`.
     """
 
     num_beams: int
@@ -160,11 +175,14 @@ class PolicyModule(nn.Module):
     init_noise_std: float = 1.0
     min_std: float = 1e-3
     kernel_init: KernelInit = "orthogonal"
+    compute_dtype: ComputeDtype = "float32"
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         """Returns ``[..., param_size]`` distribution parameters."""
-        h = LidarTorso(self.num_beams, self.frames, self.kernel_init, name="torso")(obs)
+        h = LidarTorso(
+            self.num_beams, self.frames, self.kernel_init, self.compute_dtype, name="torso"
+        )(obs)
         # A small output gain starts the policy near uniform / zero mean (baselines: 0.01).
         head_init = _kernel_init(self.kernel_init, 0.01)
         if self.action_space == "discrete":
@@ -192,16 +210,20 @@ class ValueModule(nn.Module):
         num_beams: lidar beams per frame.
         frames: stacked frames.
         kernel_init: initialiser family, see :class:`LidarTorso`.
+        compute_dtype: the torso's arithmetic dtype, see :class:`LidarTorso`.
     """
 
     num_beams: int
     frames: int
     kernel_init: KernelInit = "orthogonal"
+    compute_dtype: ComputeDtype = "float32"
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         """Returns the state value with a trailing axis of 1."""
-        h = LidarTorso(self.num_beams, self.frames, self.kernel_init, name="torso")(obs)
+        h = LidarTorso(
+            self.num_beams, self.frames, self.kernel_init, self.compute_dtype, name="torso"
+        )(obs)
         return nn.Dense(1, kernel_init=_kernel_init(self.kernel_init, 1.0), name="value")(h)
 
 
@@ -355,6 +377,7 @@ def make_ppo_networks(
     init_noise_std: float = 1.0,
     min_std: float = 1e-3,
     kernel_init: KernelInit = "orthogonal",
+    compute_dtype: ComputeDtype = "float32",
     obs_key: str = "state",
 ) -> ppo_networks.PPONetworks:
     """Builds the paper's policy and value networks for ``brax...ppo.train.train``.
@@ -378,6 +401,7 @@ def make_ppo_networks(
         init_noise_std: initial std of the pre-tanh Gaussian.
         min_std: lower bound added to the softplus std (brax ``NormalTanhDistribution``).
         kernel_init: ``"orthogonal"`` (baselines gains) or ``"lecun_uniform"``.
+        compute_dtype: ``"float32"`` or ``"bfloat16"`` arithmetic in the torsos (params float32).
         obs_key: key of the flat vector when observations are dicts.
 
     Returns:
@@ -418,8 +442,11 @@ def make_ppo_networks(
         init_noise_std=init_noise_std,
         min_std=min_std,
         kernel_init=kernel_init,
+        compute_dtype=compute_dtype,
     )
-    value_module = ValueModule(num_beams=num_beams, frames=frames, kernel_init=kernel_init)
+    value_module = ValueModule(
+        num_beams=num_beams, frames=frames, kernel_init=kernel_init, compute_dtype=compute_dtype
+    )
     return ppo_networks.PPONetworks(
         policy_network=_feed_forward(policy_module, obs_size, preprocess_observations_fn, obs_key),
         value_network=_feed_forward(
@@ -490,12 +517,16 @@ _SPEC_KWARGS: dict[str, type | tuple[type, ...]] = {
     "init_noise_std": (int, float),
     "min_std": (int, float),
     "kernel_init": str,
+    "compute_dtype": str,
     "obs_key": str,
 }
 
 
 def default_network_spec(
-    num_beams: int = 1081, frames: int = 4, action_space: ActionSpace = "continuous"
+    num_beams: int = 1081,
+    frames: int = 4,
+    action_space: ActionSpace = "continuous",
+    compute_dtype: ComputeDtype = "float32",
 ) -> dict[str, Any]:
     """The JSON-able description of the paper's networks, to store in a checkpoint.
 
@@ -505,7 +536,9 @@ def default_network_spec(
     defaults = make_ppo_networks.__kwdefaults__
     spec: dict[str, Any] = {"name": SPEC_NAME, "version": SPEC_VERSION}
     spec.update({k: defaults[k] for k in _SPEC_KWARGS})
-    spec.update(num_beams=num_beams, frames=frames, action_space=action_space)
+    spec.update(
+        num_beams=num_beams, frames=frames, action_space=action_space, compute_dtype=compute_dtype
+    )
     return spec
 
 

@@ -69,7 +69,7 @@ def make_learner(cfg: TrainConfig, env: AgentBatchEnv):
     ``loss_fn(params, normalizer_params, data, key)`` is Brax's PPO loss with Table 1's settings (A2C:
     clipping off); ``grad_step`` is one Adam step on it. Shared by the training update and the tests.
     """
-    spec = default_network_spec(cfg.num_beams, 4, "continuous")
+    spec = default_network_spec(cfg.num_beams, 4, "continuous", cfg.compute_dtype)
     nets = network_factory_from_spec(spec)(
         env.observation_size,
         env.action_size,
@@ -186,6 +186,41 @@ def make_trainer(cfg: TrainConfig, env: AgentBatchEnv | None = None):
     return env, spec, nets, jax.jit(init), jax.jit(update, donate_argnums=(1,))
 
 
+def start_from_policy(state: TrainState, spec: dict[str, Any], source: str | Path) -> TrainState:
+    """``state`` with the normaliser and policy (and value, if saved) of the run or policy ``source``.
+
+    The optimizer state is kept as initialised (Adam's moments are zero whatever the weights).
+    Leaves are cast to the dtypes of ``state`` so the jitted update does not recompile.
+
+    Raises:
+      ConfigError: ``source``'s network differs from ``spec`` (beams, frames, action space, ...).
+      MjnavError: ``source`` is not a readable run or policy directory.
+    """
+    from mjnav.training import load_run
+
+    _, source_spec, loaded = load_run(source)
+    # Keys an older spec lacks take today's defaults; the arithmetic dtype is not part of the
+    # weights (a float32 policy may fine-tune in bfloat16).
+    base = default_network_spec()
+    source_spec, spec = {**base, **source_spec}, {**base, **spec}
+    differ = {
+        k: (source_spec.get(k), spec.get(k))
+        for k in set(spec) | set(source_spec)
+        if k != "compute_dtype" and source_spec.get(k) != spec.get(k)
+    }
+    if differ:
+        detail = ", ".join(f"{k}: {a!r} there, {b!r} here" for k, (a, b) in sorted(differ.items()))
+        raise ConfigError("init_from", f"{source}: network differs from this run's ({detail})")
+
+    def like(ref: Any, new: Any) -> Any:
+        return jax.tree.map(lambda r, x: jnp.asarray(x, r.dtype).reshape(r.shape), ref, new)
+
+    params = state.params.replace(policy=like(state.params.policy, loaded[1]))
+    if len(loaded) > 2:
+        params = params.replace(value=like(state.params.value, loaded[2]))
+    return state.replace(params=params, normalizer_params=like(state.normalizer_params, loaded[0]))
+
+
 def shard_over_devices(state: TrainState, env_state: Any, env: AgentBatchEnv, devices=None):
     """Spread the agent batch over every local device (data parallel); replicate the train state.
 
@@ -280,6 +315,9 @@ def train(
             ) from None
         log(f"resumed from update {step} at {int(state.env_steps):,} agent-steps")
         _truncate_curve(out / "progress.jsonl", step)
+    elif cfg.init_from:
+        state = start_from_policy(state, spec, cfg.init_from)
+        log(f"policy and normaliser start from {cfg.init_from}")
     per_update = cfg.unroll_length * env.num_envs
     done_updates = int(state.env_steps) // per_update
     rng_env = jax.random.fold_in(state.rng, 7)

@@ -178,12 +178,18 @@ class TrainConfig:
       learning_rate, discounting, gae_lambda, clipping_epsilon, unroll_length, minibatch_size: Table 1.
       num_updates_per_batch: PPO epochs over each batch.
       entropy_cost: entropy bonus.
+      compute_dtype: arithmetic of the networks' torsos, ``float32`` (the paper) or ``bfloat16``
+        (parameters, heads and losses stay float32; about half the SGD time on a GPU).
       success_target: stop once the mean over the trained worlds of each world's success rate
         (over the last ``success_window`` updates) reaches this; the paper stops ``known`` at 0.995.
         ``None`` trains for ``num_timesteps``.
       success_window: updates pooled for ``success_target``.
       env_overrides: environment config overrides for every trained world, dotted keys (e.g.
         ``{"dynamics": "wheeled", "randomize.enabled": true}``: training under domain randomization).
+      init_from: a run or shipped-policy directory whose observation normaliser and policy (and
+        value network, when it has one) start this run instead of fresh weights: fine-tuning, e.g.
+        on more worlds or under wheeled dynamics. The optimizer starts fresh; a resumed run
+        continues its own checkpoint and ignores this.
       seed: the run's seed.
       out: output directory.
     """
@@ -203,10 +209,12 @@ class TrainConfig:
     minibatch_size: int = 4096
     num_updates_per_batch: int = 4
     entropy_cost: float = 1e-3
+    compute_dtype: str = "float32"
     num_evals: int = 10
     success_target: float | None = None
     success_window: int = 10
     env_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
+    init_from: str | None = None
     seed: int = 0
     out: str = "runs/custom"
 
@@ -265,6 +273,13 @@ def make_config(preset: str, **overrides: Any) -> TrainConfig:
     cfg = TrainConfig(**values)
     if cfg.algo not in ALGOS:
         raise ConfigError("algo", f"unknown algorithm {cfg.algo!r} (one of {', '.join(ALGOS)})")
+    from mjnav.networks import COMPUTE_DTYPES
+
+    if cfg.compute_dtype not in COMPUTE_DTYPES:
+        raise ConfigError(
+            "compute_dtype",
+            f"unknown dtype {cfg.compute_dtype!r} (one of {', '.join(COMPUTE_DTYPES)})",
+        )
     if cfg.success_target is not None and not 0.0 < cfg.success_target <= 1.0:
         raise ConfigError("success_target", f"must be in (0, 1], got {cfg.success_target}")
     return cfg
@@ -346,7 +361,7 @@ def train_ppo(
     from mjnav.networks import default_network_spec, network_factory_from_spec
 
     env = build_batch_env(cfg)
-    spec = default_network_spec(cfg.num_beams, 4, "continuous")
+    spec = default_network_spec(cfg.num_beams, 4, "continuous", cfg.compute_dtype)
     records: list[dict[str, float]] = []
     t0 = time.time()
 

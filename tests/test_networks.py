@@ -17,6 +17,7 @@ from brax.training.agents.ppo import train as ppo
 
 from mjnav import networks
 from mjnav.errors import ConfigError
+from mjnav.training import make_config as make_config
 
 BEAMS, FRAMES = 64, 4
 OBS = networks.observation_size_for(BEAMS, FRAMES)
@@ -300,3 +301,32 @@ def test_factory_is_partial_of_make_ppo_networks() -> None:
     factory = networks.network_factory_from_spec(networks.default_network_spec(BEAMS, FRAMES))
     assert isinstance(factory, functools.partial)
     assert factory.func is networks.make_ppo_networks
+
+
+def test_bfloat16_torso_matches_float32_with_float32_outputs() -> None:
+    """bfloat16 arithmetic keeps the parameter tree, returns float32 and stays near float32."""
+    n = 64
+    size = networks.observation_size_for(n, 4)
+    nets = {
+        dt: networks.network_factory_from_spec(
+            networks.default_network_spec(n, 4, "continuous", dt)
+        )(size, 2, preprocess_observations_fn=running_statistics.normalize)
+        for dt in ("float32", "bfloat16")
+    }
+    params = nets["float32"].policy_network.init(jax.random.PRNGKey(0))
+    norm = running_statistics.init_state(jax.ShapeDtypeStruct((size,), jnp.float32))
+    obs = jax.random.uniform(jax.random.PRNGKey(1), (8, size), minval=0.0, maxval=5.0)
+    ref = nets["float32"].policy_network.apply(norm, params, obs)
+    low = nets["bfloat16"].policy_network.apply(norm, params, obs)
+    assert low.dtype == jnp.float32
+    assert jax.tree_util.tree_structure(
+        nets["bfloat16"].policy_network.init(jax.random.PRNGKey(0))
+    ) == jax.tree_util.tree_structure(params)
+    np.testing.assert_allclose(
+        np.asarray(low), np.asarray(ref), atol=2e-2 * float(jnp.abs(ref).max()) + 1e-3
+    )
+
+
+def test_unknown_compute_dtype_is_refused() -> None:
+    with pytest.raises(ConfigError, match="compute_dtype"):
+        make_config("smoke", compute_dtype="float8")

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -181,3 +182,36 @@ def test_success_tracker_pools_a_window_per_world():
     assert m["world/room_5/goal_rate"] == 1.0
     with pytest.raises(ConfigError, match="success_window"):
         SuccessTracker(["a"], window=0)
+
+
+def test_init_from_policy_loads_its_weights_and_refuses_another_network():
+    """Fine-tuning starts from the shipped policy's normaliser and policy; other beams are refused."""
+    from mjnav.ppo import make_trainer, start_from_policy
+
+    source = Path(__file__).resolve().parents[1] / "assets" / "policies" / "default"
+    _, _, loaded = load_run(source)
+    beams = len(loaded[0].mean) // 4 - 5
+    cfg = make_config("smoke", worlds=("tube:2:2",), num_beams=beams, unroll_length=4)
+    _, spec, _, init, _ = make_trainer(cfg)
+    fresh = init(jax.random.PRNGKey(0))
+    state = start_from_policy(fresh, spec, source)
+    for got, want in zip(
+        jax.tree_util.tree_leaves(state.params.policy),
+        jax.tree_util.tree_leaves(loaded[1]),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+    np.testing.assert_array_equal(np.asarray(state.normalizer_params.mean), loaded[0].mean)
+    # The value network has no saved weights in a shipped policy: it stays as initialised.
+    for got, want in zip(
+        jax.tree_util.tree_leaves(state.params.value),
+        jax.tree_util.tree_leaves(fresh.params.value),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+    assert jax.tree.map(lambda x: x.dtype, state) == jax.tree.map(lambda x: x.dtype, fresh)
+
+    other = make_config("smoke", worlds=("tube:2:2",), num_beams=beams + 8, unroll_length=4)
+    _, other_spec, _, other_init, _ = make_trainer(other)
+    with pytest.raises(ConfigError, match="num_beams"):
+        start_from_policy(other_init(jax.random.PRNGKey(0)), other_spec, source)
