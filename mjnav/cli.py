@@ -147,9 +147,17 @@ def cmd_train(args: argparse.Namespace) -> None:
     from mjnav.errors import ConfigError
     from mjnav.policies import random_policy
     from mjnav.rollout import outcome_table, rollout
-    from mjnav.training import load_run, make_config, make_policy, parse_env_override, train_ppo
+    from mjnav.training import (
+        load_run,
+        make_config,
+        make_policy,
+        parse_config_override,
+        parse_env_override,
+        train_ppo,
+    )
 
     env_overrides = dict(parse_env_override(t) for t in args.env) if args.env else None
+    settings = dict(parse_config_override(t) for t in args.set) if args.set else {}
     cfg = make_config(
         args.preset,
         algo=args.algo,
@@ -160,6 +168,7 @@ def cmd_train(args: argparse.Namespace) -> None:
         env_overrides=env_overrides,
         compute_dtype=args.compute_dtype,
         init_from=args.init_from,
+        **settings,
     )
     out = Path(cfg.out)
     if cfg.algo == "ddqn":
@@ -337,6 +346,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="environment override for every world, repeatable (dynamics=wheeled, "
         "randomize.enabled=true, lidar.noise=0.02)",
+    )
+    s.add_argument(
+        "--set",
+        action="append",
+        default=None,
+        metavar="FIELD=VALUE",
+        help="training hyperparameter override, repeatable (learning_rate=1e-4, minibatch_size=1024)",
     )
     s.add_argument(
         "--init-from",

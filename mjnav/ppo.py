@@ -18,6 +18,7 @@ loop keeps Brax's parts (its PPO networks and loss ``compute_ppo_loss`` with tru
 from __future__ import annotations
 
 import collections
+import dataclasses
 import functools
 import json
 import time
@@ -90,11 +91,45 @@ def make_learner(cfg: TrainConfig, env: AgentBatchEnv):
     return spec, nets, optimizer, loss_fn, grad_step
 
 
+# Fields of TrainConfig that do not enter the compiled programs: runs that differ only in these
+# (seeds, budgets, output folders, resumes in one process) share one trainer and its compilations.
+_NOT_COMPILED = (
+    "preset",
+    "out",
+    "seed",
+    "num_timesteps",
+    "num_evals",
+    "success_target",
+    "success_window",
+    "init_from",
+)
+_TRAINERS: collections.OrderedDict[str, tuple] = collections.OrderedDict()
+_TRAINER_CACHE_SIZE = 4
+
+
 def make_trainer(cfg: TrainConfig, env: AgentBatchEnv | None = None):
-    """Build (env, networks, init_fn, update_fn) for ``cfg``; ``update_fn`` is jitted."""
+    """Build (env, spec, networks, init_fn, update_fn) for ``cfg``; both functions are jitted.
+
+    Without ``env`` the result is cached per compiled configuration (see ``_NOT_COMPILED``), so a
+    second run in the same process (another seed, a resume) does not compile again.
+    """
     if cfg.algo not in ("ppo", "a2c"):
         raise ConfigError("algo", f"{cfg.algo!r} is not trained by this loop (ppo, a2c)")
-    env = env or build_batch_env(cfg)
+    if env is None:
+        fields = dataclasses.asdict(cfg)
+        key = json.dumps(
+            {k: v for k, v in fields.items() if k not in _NOT_COMPILED}, sort_keys=True
+        )
+        if key not in _TRAINERS:
+            _TRAINERS[key] = _build_trainer(cfg, build_batch_env(cfg))
+            while len(_TRAINERS) > _TRAINER_CACHE_SIZE:
+                _TRAINERS.popitem(last=False)
+        _TRAINERS.move_to_end(key)
+        return _TRAINERS[key]
+    return _build_trainer(cfg, env)
+
+
+def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
     spec, nets, optimizer, _, grad_step = make_learner(cfg, env)
     n_mb, epochs, per_mb, _ = _sizes(cfg, env.num_envs)
     make_policy = ppo_networks.make_inference_fn(nets, compute_value=True)
@@ -298,6 +333,14 @@ def train(
             raise ConfigError(
                 "worlds", f"the run in {out} trained on {saved['worlds']}, not {cfg.worlds}"
             )
+        # A resume continues the same optimisation: only the budget and the stopping rule may
+        # change (a silently different learning rate would make the curve a different run).
+        now = json.loads(cfg.to_json())
+        free = ("out", "num_timesteps", "num_evals", "success_target", "success_window")
+        changed = sorted(k for k in now if k not in free and k in saved and saved[k] != now[k])
+        if changed:
+            detail = ", ".join(f"{k}: {saved[k]!r} there, {now[k]!r} now" for k in changed)
+            raise ConfigError("resume", f"{out}/config.json differs ({detail})")
     env, spec, _, init, update = make_trainer(cfg)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(cfg.to_json())

@@ -290,6 +290,47 @@ def _as_config_value(v: Any) -> Any:
     return tuple(v) if isinstance(v, list) else v
 
 
+# TrainConfig fields that ``--set`` may change (the others have their own options or are derived).
+_SETTABLE = (
+    "worlds_per_entry",
+    "num_beams",
+    "max_steps",
+    "learning_rate",
+    "discounting",
+    "gae_lambda",
+    "clipping_epsilon",
+    "unroll_length",
+    "minibatch_size",
+    "num_updates_per_batch",
+    "entropy_cost",
+    "success_target",
+    "success_window",
+)
+
+
+def parse_config_override(text: str) -> tuple[str, Any]:
+    """``FIELD=VALUE`` for a :class:`TrainConfig` hyperparameter (``learning_rate=1e-4``), typed
+    like the field's default; a wrong field or value raises ConfigError naming it."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise ConfigError("set", f"expected FIELD=VALUE, got {text!r}")
+    if key not in _SETTABLE:
+        raise ConfigError(
+            "set", f"unknown or fixed field {key!r} (settable: {', '.join(_SETTABLE)})"
+        )
+    default = getattr(TrainConfig(), key)
+    want = int if isinstance(default, int) else float
+    if key == "success_target" and value.lower() in ("none", "null"):
+        return key, None
+    try:
+        number = float(value)
+        if want is int and number != int(number):
+            raise ValueError
+        return key, want(number)
+    except ValueError:
+        raise ConfigError(f"set.{key}", f"expected {want.__name__}, got {value!r}") from None
+
+
 def parse_env_override(text: str) -> tuple[str, Any]:
     """``KEY=VALUE`` from the command line; VALUE is read as JSON when it parses (numbers, booleans,
     lists), else kept as a string (``dynamics=wheeled``)."""

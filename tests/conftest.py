@@ -6,6 +6,15 @@ import os
 
 # Tests run on the CPU, and must see the same float32 numerics as a GPU run would.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# One persistent XLA cache for this pytest session (fresh each session, so every program still
+# compiles once per run): tests and the CLI subprocesses they start compile many identical programs
+# (the same small env's step, the smoke trainer), which then load instead of compiling again.
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    import tempfile
+
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="mjnav-xla-cache-")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 import pytest  # noqa: E402
 

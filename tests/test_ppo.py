@@ -119,8 +119,15 @@ def test_resume_with_another_network_is_refused(tmp_path):
 
     out = tmp_path / "run"
     train(tiny(out, 1), checkpoint_every=1, progress_bar=False)
+    with pytest.raises(ConfigError, match="num_beams: 64 there, 32 now"):
+        train(tiny(out, 2, num_beams=32), resume=True, progress_bar=False, log=lambda s: None)
+    # A checkpoint that does not fit the network its config.json names (files mixed by hand).
+    saved = json.loads((out / "config.json").read_text())
+    (out / "config.json").write_text(json.dumps({**saved, "num_beams": 32}))
     with pytest.raises(MjnavError, match="cannot restore"):
         train(tiny(out, 2, num_beams=32), resume=True, progress_bar=False, log=lambda s: None)
+    with pytest.raises(ConfigError, match="learning_rate"):
+        train(tiny(out, 2, num_beams=32, learning_rate=1e-4), resume=True, progress_bar=False)
 
 
 def test_a2c_loss_decreases_on_a_fixed_batch(tmp_path):

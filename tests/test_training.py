@@ -15,6 +15,7 @@ from mjnav.training import (
     AgentBatchEnv,
     WorldSlot,
     _ppo_kwargs,
+    load_run,
     make_config,
     make_policy,
     parse_world_spec,
@@ -61,16 +62,31 @@ def test_unknown_preset_and_algo():
 
 
 @pytest.mark.slow
-def test_smoke_training_beats_random_on_tube():
-    cfg = make_config("smoke")
-    params, spec, records, _ = train_ppo(cfg)
-    assert records and records[-1]["step"] >= cfg.num_timesteps
+def test_smoke_training_beats_random_on_tube(tmp_path):
+    """The default loop (``mjnav train``'s engine) learns tube within the smoke budget."""
+    from mjnav.ppo import train
+
+    cfg = make_config("smoke", out=str(tmp_path / "smoke"))
+    state, _, records = train(cfg, progress_bar=False, log=lambda s: None)
+    assert int(state.env_steps) >= cfg.num_timesteps and len(records) == 48
+    _, spec, params = load_run(tmp_path / "smoke")
     env = make_env("tube", 2, lidar__num_beams=cfg.num_beams, max_steps=cfg.max_steps)
     key = jax.random.PRNGKey(7)
     trained = rollout(env, make_policy(spec, params, env.observation_size), key, 16, 200)
     rand = rollout(env, random_policy(env), key, 16, 200)
     assert trained.metrics["reward/total"] > rand.metrics["reward/total"] + 0.01
     assert trained.rates()["goal"] > rand.rates()["goal"]
+
+
+def test_brax_engine_trains_the_agent_batch():
+    """``--engine brax``: Brax's own ``ppo.train`` runs on the per-agent batch (one short run)."""
+    cfg = make_config("smoke", num_timesteps=64 * 16 * 4, num_evals=1)
+    params, spec, records, _ = train_ppo(cfg)
+    assert records and records[-1]["step"] >= cfg.num_timesteps
+    assert len(records[-1]) > 2 and all(np.isfinite(v) for v in records[-1].values())
+    obs = jnp.zeros((3, 4 * (cfg.num_beams + 5)))
+    act = make_policy(spec, params, obs.shape[-1])(obs, jax.random.PRNGKey(0))
+    assert act.shape == (3, 2) and np.all(np.abs(np.asarray(act)) <= 1.0)
 
 
 def test_env_overrides_reach_every_trained_world():
@@ -95,3 +111,17 @@ def test_env_overrides_reach_every_trained_world():
         assert tuple(slot.env.config.randomize.latency_steps) == (0, 2)
     with pytest.raises(ConfigError, match="unknown configuration key"):
         build_batch_env(make_config("smoke", env_overrides={"lidar.beams": 3}))
+
+
+def test_config_overrides_are_typed_and_checked():
+    from mjnav.training import parse_config_override
+
+    assert parse_config_override("learning_rate=1e-4") == ("learning_rate", 1e-4)
+    assert parse_config_override("minibatch_size=1024") == ("minibatch_size", 1024)
+    assert parse_config_override("success_target=none") == ("success_target", None)
+    with pytest.raises(ConfigError, match="unknown or fixed field 'lr'"):
+        parse_config_override("lr=1e-4")
+    with pytest.raises(ConfigError, match="set.minibatch_size"):
+        parse_config_override("minibatch_size=10.5")
+    with pytest.raises(ConfigError, match="FIELD=VALUE"):
+        parse_config_override("learning_rate")
