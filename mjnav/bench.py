@@ -394,4 +394,91 @@ def format_report(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["PEERS", "format_report", "run_bench"]
+def _environment() -> dict[str, Any]:
+    dev = jax.devices()[0]
+    return {
+        "device_kind": dev.device_kind,
+        "platform": dev.platform,
+        "device_count": jax.device_count(),
+        "jax_version": jax.__version__,
+        "jaxlib_version": _version("jaxlib"),
+        "mujoco_version": _version("mujoco"),
+        "mujoco_mjx_version": _version("mujoco-mjx"),
+        "brax_version": _version("brax"),
+        "python_version": platform.python_version(),
+    }
+
+
+def run_train_bench(cfg: Any, updates: int = 10, seed: int = 0) -> dict[str, Any]:
+    """Training throughput with learning: agent-steps/s of the jitted PPO/A2C update of ``cfg``.
+
+    Compiles the update (its first call, timed apart as ``compile_s``), then times ``updates``
+    further updates one by one (each blocks on its metrics, as the training loop does). Nothing is
+    written to disk. The agent-steps of an update are ``unroll_length x agents``; each update also
+    runs ``num_updates_per_batch`` epochs of SGD over them, so this is the number a training run
+    shows as ``perf/agent_steps_per_s``.
+    """
+    from mjnav.ppo import make_trainer, shard_over_devices
+
+    if updates < 1:
+        raise ConfigError("updates", f"must be >= 1, got {updates}")
+    env, _, _, init, update = make_trainer(cfg)
+    t0 = time.perf_counter()
+    state = init(jax.random.PRNGKey(seed))
+    env_state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(seed + 1), env.num_envs))
+    state, env_state, n_dev = shard_over_devices(state, env_state, env)
+    jax.block_until_ready(env_state)
+    reset_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    state, env_state, metrics = update(state, env_state)
+    jax.block_until_ready(metrics)
+    compile_s = time.perf_counter() - t0
+    times = []
+    for _ in range(updates):
+        t0 = time.perf_counter()
+        state, env_state, metrics = update(state, env_state)
+        jax.block_until_ready(metrics)
+        times.append(time.perf_counter() - t0)
+    per_update = cfg.unroll_length * env.num_envs
+    median = statistics.median(times)
+    return {
+        "kind": "train",
+        "algo": cfg.algo,
+        "worlds": list(cfg.worlds),
+        "agents": int(env.num_envs),
+        "num_beams": int(cfg.num_beams),
+        "unroll_length": int(cfg.unroll_length),
+        "minibatch_size": int(cfg.minibatch_size),
+        "num_updates_per_batch": int(cfg.num_updates_per_batch),
+        "compute_dtype": cfg.compute_dtype,
+        "devices_used": int(n_dev),
+        "agent_steps_per_update": int(per_update),
+        "reset_s": reset_s,
+        "compile_s": compile_s,
+        "times_s": times,
+        "time_s": median,
+        "agent_steps_per_s": per_update / median,
+        "goal_rate_last": float(metrics["episode/goal_rate"]),
+        **_environment(),
+    }
+
+
+def format_train_report(r: dict[str, Any]) -> str:
+    """Human-readable lines for a :func:`run_train_bench` result, ending with it as one JSON line."""
+    lines = [
+        f"device: {r['device_kind']} ({r['platform']}, {r['devices_used']} of "
+        f"{r['device_count']} device(s)); jax {r['jax_version']}, mujoco {r['mujoco_version']}, "
+        f"brax {r['brax_version']}, python {r['python_version']}",
+        f"{r['algo']} on {', '.join(r['worlds'])}: {r['agents']} agents, {r['num_beams']} beams, "
+        f"unroll {r['unroll_length']}, minibatch {r['minibatch_size']}, "
+        f"{r['num_updates_per_batch']} epochs, {r['compute_dtype']}",
+        f"training: {r['agent_steps_per_s']:,.0f} agent-steps/s with learning "
+        f"({r['time_s']:.3f} s per update of {r['agent_steps_per_update']:,} agent-steps, "
+        f"median of {len(r['times_s'])})",
+        f"  compile + first update {r['compile_s']:.1f} s, init + reset {r['reset_s']:.1f} s",
+        json.dumps(r),
+    ]
+    return "\n".join(lines)
+
+
+__all__ = ["PEERS", "format_report", "format_train_report", "run_bench", "run_train_bench"]

@@ -139,6 +139,26 @@ def cmd_bench(args: argparse.Namespace) -> None:
     print(format_report(result))
 
 
+def cmd_bench_train(args: argparse.Namespace) -> None:
+    """Measure training throughput with learning (agent-steps/s of the jitted update)."""
+    from mjnav.bench import format_train_report, run_train_bench
+    from mjnav.training import make_config, parse_config_override
+
+    settings = dict(parse_config_override(t) for t in args.set) if args.set else {}
+    cfg = make_config(
+        args.preset,
+        algo=args.algo,
+        worlds=tuple(args.worlds) if args.worlds else None,
+        compute_dtype=args.compute_dtype,
+        out="",
+        **settings,
+    )
+    report = format_train_report(run_train_bench(cfg, args.updates, args.seed))
+    print(report)
+    if args.json:
+        Path(args.json).write_text(report.splitlines()[-1] + "\n")
+
+
 def cmd_train(args: argparse.Namespace) -> None:
     """Train a shared policy with PPO or A2C (resumable, Orbax checkpoints, TensorBoard)."""
     import jax
@@ -409,6 +429,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--repeats", type=positive_int, default=3)
     s.set_defaults(func=cmd_bench)
+
+    s = sub.add_parser(
+        "bench-train",
+        help="training throughput benchmark (agent-steps/s with learning)",
+        description=cmd_bench_train.__doc__,
+    )
+    s.add_argument("--preset", default="known", help="smoke, compare, generalize or known")
+    s.add_argument("--algo", default="ppo", help="ppo or a2c")
+    s.add_argument("--worlds", nargs="+", default=None, help="NAME[:AGENTS[:INSTANCES]] entries")
+    s.add_argument("--set", action="append", default=None, metavar="FIELD=VALUE")
+    s.add_argument("--compute-dtype", default=None, help="float32 (default) or bfloat16")
+    s.add_argument("--updates", type=positive_int, default=10, help="timed updates after compile")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--json", default=None, help="also write the result as one JSON line here")
+    s.set_defaults(func=cmd_bench_train)
 
     from mjnav.evaluate import register as register_eval  # eval, paper
     from mjnav.plots import register as register_plot  # matplotlib imported on use

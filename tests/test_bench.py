@@ -130,3 +130,18 @@ def test_peer_jaxnav(world_file: Path) -> None:
     assert peer["ratio"] == pytest.approx(r["agent_steps_per_s"] / peer["agent_steps_per_s"])
     text = format_report(r)
     assert "jaxnav" in text and json.loads(text.splitlines()[-1])["peer"]["name"] == "jaxnav"
+
+
+def test_train_bench_times_the_update_with_learning():
+    from mjnav.bench import format_train_report, run_train_bench
+    from mjnav.training import make_config
+
+    cfg = make_config("smoke", out="")
+    r = run_train_bench(cfg, updates=2)
+    assert r["agent_steps_per_update"] == cfg.unroll_length * 64 and len(r["times_s"]) == 2
+    assert r["agent_steps_per_s"] == pytest.approx(r["agent_steps_per_update"] / r["time_s"])
+    assert r["compile_s"] > r["time_s"] > 0  # the first call compiles; it is not in the rate
+    text = format_train_report(r)
+    assert "agent-steps/s with learning" in text and json.loads(text.splitlines()[-1]) == r
+    with pytest.raises(ConfigError, match="updates"):
+        run_train_bench(cfg, updates=0)
