@@ -30,7 +30,7 @@ def test_shapes_and_finite(small_env):
     env = small_env
     A, D = env.num_agents, env.observation_size
     assert D == 4 * (SMALL_BEAMS + 5)
-    states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), 2))
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 2))
     assert states.obs.shape == (2, A, D)
     actions = jnp.zeros((2, A, 2))
     states = jax.jit(jax.vmap(env.step))(states, actions)
@@ -171,10 +171,9 @@ def test_restarts_never_overlap(small_world):
         s2 = env.step(s, pol(s.obs, k))
         return s2, (env.poses(s2.pipeline_state), s2.done, s2.info["parked"])
 
-    s = env.reset(jax.random.PRNGKey(0))
     _, (poses, done, parked) = jax.jit(
-        lambda s: jax.lax.scan(body, s, jax.random.split(jax.random.PRNGKey(1), 300))
-    )(s)
+        lambda k: jax.lax.scan(body, env.reset(k), jax.random.split(jax.random.PRNGKey(1), 300))
+    )(jax.random.PRNGKey(0))
     poses, done, parked = np.asarray(poses), np.asarray(done) > 0, np.asarray(parked)
     assert done.sum() > 50  # many restarts happened
     d = np.linalg.norm(poses[:, :, None, :2] - poses[:, None, :, :2], axis=-1)

@@ -48,8 +48,8 @@ def test_world_compiles_for_agent_count(world_name, agents):
 def test_registered_world_resets_and_steps_under_jit(world_name):
     env = make_env(world_name, lidar__num_beams=16)
     A = env.num_agents
-    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
-    s = jax.jit(env.step)(s, jnp.zeros((A, 2)))
+    # One program (reset, then a step): one compilation per world instead of two.
+    s = jax.jit(lambda k: env.step(env.reset(k), jnp.zeros((A, 2))))(jax.random.PRNGKey(0))
     assert s.obs.shape == (A, 4 * (16 + 5))
     assert s.reward.shape == (A,) and s.done.shape == (A,)
     assert np.isfinite(s.obs).all() and np.isfinite(s.reward).all()

@@ -28,9 +28,13 @@ def test_agent_batch_merges_worlds(small_world):
     b = make_env(small_world, 2, lidar__num_beams=8)
     env = AgentBatchEnv([WorldSlot(a, 2), WorldSlot(b, 3)])
     assert env.num_envs == 3 * 2 + 2 * 3
-    s = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), env.num_envs))
-    assert s.obs.shape == (12, a.observation_size) and s.reward.shape == (12,)
-    s = jax.jit(env.step)(s, jnp.zeros((12, 2)))
+
+    def reset_and_step(keys):  # one program, one compilation
+        s0 = env.reset(keys)
+        return s0, env.step(s0, jnp.zeros((12, 2)))
+
+    s0, s = jax.jit(reset_and_step)(jax.random.split(jax.random.PRNGKey(0), env.num_envs))
+    assert s0.obs.shape == (12, a.observation_size) and s0.reward.shape == (12,)
     for key in ("truncation", "time_out", "episode_done"):
         assert s.info[key].shape == (12,)
     assert np.isfinite(s.obs).all()
