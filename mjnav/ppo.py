@@ -336,11 +336,22 @@ def train(
         # A resume continues the same optimisation: only the budget and the stopping rule may
         # change (a silently different learning rate would make the curve a different run).
         now = json.loads(cfg.to_json())
-        free = ("out", "num_timesteps", "num_evals", "success_target", "success_window")
+        # init_from only chose the starting weights; the checkpoint holds the current ones.
+        free = (
+            "out",
+            "num_timesteps",
+            "num_evals",
+            "success_target",
+            "success_window",
+            "init_from",
+        )
         changed = sorted(k for k in now if k not in free and k in saved and saved[k] != now[k])
         if changed:
             detail = ", ".join(f"{k}: {saved[k]!r} there, {now[k]!r} now" for k in changed)
             raise ConfigError("resume", f"{out}/config.json differs ({detail})")
+        if cfg.init_from is None and saved.get("init_from"):
+            # Keep the provenance in the config.json rewritten below.
+            cfg = dataclasses.replace(cfg, init_from=saved["init_from"])
     env, spec, _, init, update = make_trainer(cfg)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(cfg.to_json())

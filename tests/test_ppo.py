@@ -40,9 +40,13 @@ def test_resume_continues_steps_and_curve(tmp_path):
     assert {"world/tube_2/goal_rate", "success/mean_over_worlds", "time/wall_s"} <= set(rec[0])
     with pytest.raises(ConfigError, match="already holds a run"):
         train(tiny(out, 3), progress_bar=False)
+    # The first session's provenance survives a resume that does not repeat --init-from.
+    saved = json.loads((out / "config.json").read_text())
+    (out / "config.json").write_text(json.dumps({**saved, "init_from": "some/policy"}))
     state2, _, rec2 = train(
         tiny(out, 3), resume=True, checkpoint_every=1, progress_bar=False, log=lambda s: None
     )
+    assert json.loads((out / "config.json").read_text())["init_from"] == "some/policy"
     assert int(state2.env_steps) == 3072 and [r["update"] for r in rec2] == [2, 3]
     assert rec2[0]["time/wall_s"] > rec[0]["time/wall_s"]  # the wall clock carries over
     curve = [json.loads(line) for line in (out / "progress.jsonl").read_text().splitlines()]
