@@ -245,6 +245,21 @@ def _jaxnav_fns(peer: Any, autoreset: bool = True) -> tuple[Callable[[jax.Array]
     return reset, step
 
 
+def _environment() -> dict[str, Any]:
+    dev = jax.devices()[0]
+    return {
+        "device_kind": dev.device_kind,
+        "platform": dev.platform,
+        "device_count": jax.device_count(),
+        "jax_version": jax.__version__,
+        "jaxlib_version": _version("jaxlib"),
+        "mujoco_version": _version("mujoco"),
+        "mujoco_mjx_version": _version("mujoco-mjx"),
+        "brax_version": _version("brax"),
+        "python_version": platform.python_version(),
+    }
+
+
 def run_bench(
     world: str,
     num_agents: int | None,
@@ -304,7 +319,6 @@ def run_bench(
     A = env.num_agents
     sizes = dict(num_worlds=int(num_worlds), num_agents=A, steps=int(steps))
 
-    dev = jax.devices()[0]
     result: dict[str, Any] = {
         "world": str(world),
         "world_name": env.world.name,
@@ -315,14 +329,7 @@ def run_bench(
         "seed": int(seed),
         "observation_size": int(env.observation_size),
         "action_size": int(env.action_size),
-        "device_kind": dev.device_kind,
-        "platform": dev.platform,
-        "device_count": jax.device_count(),
-        "jax_version": jax.__version__,
-        "jaxlib_version": _version("jaxlib"),
-        "mujoco_version": _version("mujoco"),
-        "mujoco_mjx_version": _version("mujoco-mjx"),
-        "python_version": platform.python_version(),
+        **_environment(),
         "config": env.config.to_dict(),
     }
     reset, step = _mjnav_fns(env)
@@ -392,21 +399,6 @@ def format_report(result: dict[str, Any]) -> str:
         lines.append(f"mjnav / {p['name']} agent-steps/s: {p['ratio']:.2f}x")
     lines.append(json.dumps(result))
     return "\n".join(lines)
-
-
-def _environment() -> dict[str, Any]:
-    dev = jax.devices()[0]
-    return {
-        "device_kind": dev.device_kind,
-        "platform": dev.platform,
-        "device_count": jax.device_count(),
-        "jax_version": jax.__version__,
-        "jaxlib_version": _version("jaxlib"),
-        "mujoco_version": _version("mujoco"),
-        "mujoco_mjx_version": _version("mujoco-mjx"),
-        "brax_version": _version("brax"),
-        "python_version": platform.python_version(),
-    }
 
 
 def run_train_bench(cfg: Any, updates: int = 10, seed: int = 0) -> dict[str, Any]:

@@ -8,6 +8,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from mjnav.cliargs import positive_float, positive_int
 from mjnav.errors import MjnavError
@@ -139,20 +140,27 @@ def cmd_bench(args: argparse.Namespace) -> None:
     print(format_report(result))
 
 
-def cmd_bench_train(args: argparse.Namespace) -> None:
-    """Measure training throughput with learning (agent-steps/s of the jitted update)."""
-    from mjnav.bench import format_train_report, run_train_bench
+def _train_config(args: argparse.Namespace, **extra: Any):
+    """The TrainConfig of ``train``/``bench-train`` options: preset, algo, worlds, ``--set``,
+    ``--compute-dtype``, plus ``extra`` fields."""
     from mjnav.training import make_config, parse_config_override
 
     settings = dict(parse_config_override(t) for t in args.set) if args.set else {}
-    cfg = make_config(
+    return make_config(
         args.preset,
         algo=args.algo,
         worlds=tuple(args.worlds) if args.worlds else None,
         compute_dtype=args.compute_dtype,
-        out="",
+        **extra,
         **settings,
     )
+
+
+def cmd_bench_train(args: argparse.Namespace) -> None:
+    """Measure training throughput with learning (agent-steps/s of the jitted update)."""
+    from mjnav.bench import format_train_report, run_train_bench
+
+    cfg = _train_config(args, out="")
     report = format_train_report(run_train_bench(cfg, args.updates, args.seed))
     print(report)
     if args.json:
@@ -167,28 +175,16 @@ def cmd_train(args: argparse.Namespace) -> None:
     from mjnav.errors import ConfigError
     from mjnav.policies import random_policy
     from mjnav.rollout import outcome_table, rollout
-    from mjnav.training import (
-        load_run,
-        make_config,
-        make_policy,
-        parse_config_override,
-        parse_env_override,
-        train_ppo,
-    )
+    from mjnav.training import load_run, make_policy, parse_env_override, train_ppo
 
     env_overrides = dict(parse_env_override(t) for t in args.env) if args.env else None
-    settings = dict(parse_config_override(t) for t in args.set) if args.set else {}
-    cfg = make_config(
-        args.preset,
-        algo=args.algo,
-        worlds=tuple(args.worlds) if args.worlds else None,
+    cfg = _train_config(
+        args,
         num_timesteps=args.timesteps,
         seed=args.seed,
         out=args.out,
         env_overrides=env_overrides,
-        compute_dtype=args.compute_dtype,
         init_from=args.init_from,
-        **settings,
     )
     out = Path(cfg.out)
     if cfg.algo == "ddqn":
