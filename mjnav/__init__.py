@@ -1,11 +1,12 @@
 """mjnav: decentralized multi-robot lidar navigation on MuJoCo/MJX, trained end-to-end with deep RL.
 
-Stages of the data flow, one module each:
-  world.py (world description) -> scene.py (MjSpec / MJCF) -> env.py (batched multi-agent MJX env,
-  with lidar.py and collision.py) -> training.py / ppo.py (trainer, checkpoints) -> rollout.py
-  (evaluation) -> policy_export.py (JAX-free policy for a robot computer).
+Stages of the data flow, one sub-package each (imports point one way, left to right):
+  worlds/ (world files, procedural worlds, ROS maps, grids) -> sim/ (robot, MjSpec scene, lidar,
+  collisions, rewards, randomization, the batched MJX env) -> learn/ (configs, PPO/A2C/DDQN, run files)
+  -> eval/ (rollouts, tables, videos, plots, benchmarks) -> cli/ (the ``mjnav`` command).
+  ``export.py`` is the JAX-free numpy policy for a robot computer; ``paths.py`` locates package data.
 
-The top-level names are loaded lazily so that a module without JAX needs (``mjnav.policy_export``)
+The top-level names are loaded lazily so that a module without JAX needs (``mjnav.export``)
 can be imported on a robot computer without JAX or MuJoCo.
 """
 
@@ -17,13 +18,14 @@ from typing import Any
 __version__ = "0.1.0"
 
 _LAZY = {
-    "DISCRETE_ACTIONS": "mjnav.env",
-    "NavEnv": "mjnav.env",
-    "default_config": "mjnav.env",
-    "make_env": "mjnav.env",
-    "World": "mjnav.world",
-    "get_world": "mjnav.world",
-    "list_worlds": "mjnav.world",
+    "DISCRETE_ACTIONS": "mjnav.sim.env",
+    "NavEnv": "mjnav.sim.env",
+    "default_config": "mjnav.sim.env",
+    "make_env": "mjnav.sim.env",
+    "World": "mjnav.worlds.schema",
+    "load": "mjnav.sim.registry",
+    "get_world": "mjnav.worlds",
+    "list_worlds": "mjnav.worlds",
 }
 __all__ = sorted(_LAZY)
 

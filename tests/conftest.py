@@ -18,7 +18,7 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 import pytest  # noqa: E402
 
-from mjnav.world import World, world_from_dict  # noqa: E402
+from mjnav.worlds.schema import World, world_from_dict  # noqa: E402
 
 SMALL_BEAMS = 32
 
@@ -44,6 +44,6 @@ def small_world() -> World:
 
 @pytest.fixture(scope="session")
 def small_env(small_world):
-    from mjnav.env import make_env
+    from mjnav.sim.env import make_env
 
     return make_env(small_world, 3, lidar__num_beams=SMALL_BEAMS)

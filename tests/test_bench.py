@@ -1,4 +1,4 @@
-"""Tests of mjnav.bench: result keys, finite positive rates, the report, the peer and its errors."""
+"""Tests of mjnav.eval.bench: result keys, finite positive rates, the report, the peer and its errors."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ from typing import Any
 
 import pytest
 
-from mjnav.bench import format_report, run_bench
 from mjnav.errors import ConfigError, MjnavError
-from mjnav.world import world_from_dict
+from mjnav.eval.bench import format_report, run_bench
+from mjnav.worlds.schema import world_from_dict
 
 SIZES = dict(num_worlds=2, steps=3)
 TIMING_KEYS = {
@@ -133,8 +133,8 @@ def test_peer_jaxnav(world_file: Path) -> None:
 
 
 def test_train_bench_times_the_update_with_learning():
-    from mjnav.bench import format_train_report, run_train_bench
-    from mjnav.training import make_config
+    from mjnav.eval.bench import format_train_report, run_train_bench
+    from mjnav.learn.training import make_config
 
     cfg = make_config("smoke", out="")
     r = run_train_bench(cfg, updates=2)

@@ -12,7 +12,7 @@ from mjnav.cli import build_parser, main
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "mjnav.cli", *args], capture_output=True, text=True, timeout=600
+        [sys.executable, "-m", "mjnav", *args], capture_output=True, text=True, timeout=600
     )
 
 
@@ -43,7 +43,10 @@ def test_worlds_lists_paper_worlds(capsys):
 )
 def test_bad_input_exits_nonzero_without_traceback(args, needle, tmp_path):
     p = subprocess.run(
-        [sys.executable, "-m", "mjnav.cli", *args], capture_output=True, text=True, cwd=tmp_path
+        [sys.executable, "-m", "mjnav", *args],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
     )
     assert p.returncode == 2, p.stderr
     assert needle in p.stderr

@@ -1,4 +1,4 @@
-"""Double DQN (mjnav.ddqn): loss on a fixed batch, target copies, replay buffer, train loop."""
+"""Double DQN (mjnav.learn.ddqn): loss on a fixed batch, target copies, replay buffer, train loop."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from brax.envs.base import State
 
-from mjnav import ddqn, networks
 from mjnav.errors import ConfigError
+from mjnav.learn import ddqn, networks
 
 BEAMS, FRAMES = 16, 2
 OBS = networks.observation_size_for(BEAMS, FRAMES)

@@ -7,9 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjnav.env import make_env
 from mjnav.errors import ConfigError
-from mjnav.world import world_from_dict
+from mjnav.sim.env import make_env
+from mjnav.worlds.schema import world_from_dict
 
 OPEN = {
     "name": "open",

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from conftest import SMALL_BEAMS
 
-from mjnav.env import OUTCOME_GOAL, OUTCOME_ROBOT, OUTCOME_TIMEOUT, OUTCOME_WORLD, make_env
 from mjnav.errors import ConfigError, WorldError
-from mjnav.policies import random_policy
+from mjnav.eval.policies import random_policy
+from mjnav.sim.env import OUTCOME_GOAL, OUTCOME_ROBOT, OUTCOME_TIMEOUT, OUTCOME_WORLD, make_env
 
 R = 0.176
 

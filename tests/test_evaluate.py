@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from mjnav.errors import MjnavError
-from mjnav.evaluate import (
+from mjnav.eval.evaluate import (
     PAPER_TABLES,
     evaluate,
     mean_ci,
@@ -21,7 +21,7 @@ from mjnav.evaluate import (
     spl,
     wilson_interval,
 )
-from mjnav.world import world_from_dict
+from mjnav.worlds.schema import world_from_dict
 
 BEAMS = 16
 
@@ -39,7 +39,7 @@ def tiny_world_dict(name: str = "tiny") -> dict:
 
 @pytest.fixture(scope="module")
 def tiny_env():
-    from mjnav.env import make_env
+    from mjnav.sim.env import make_env
 
     return make_env(world_from_dict(tiny_world_dict()), 2, lidar__num_beams=BEAMS, max_steps=60)
 
@@ -116,8 +116,8 @@ def test_evaluate_scripted_small_world(tiny_env):
 
 def _fake_run(path, beams: int):
     """A run directory with untrained params of the network (no training)."""
-    from mjnav.networks import network_factory_from_spec
-    from mjnav.training import TrainConfig, _param_template, save_run
+    from mjnav.learn.networks import network_factory_from_spec
+    from mjnav.learn.training import TrainConfig, _param_template, save_run
 
     spec = {"name": "mjnav.lidar_ppo", "version": 1, "num_beams": beams, "frames": 4}
     spec.update(

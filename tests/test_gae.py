@@ -7,8 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from brax.training.agents.ppo import losses as brax_losses
-
-from mjnav.gae import compute_gae
+from gae_oracle import compute_gae
 
 GAMMA, LAMBDA = 0.99, 0.95
 

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from mjnav.grid import (
+from mjnav.worlds.grid import (
     astar,
     cell_to_world,
     distance_field,
@@ -19,7 +19,7 @@ from mjnav.grid import (
     reachable,
     world_to_cell,
 )
-from mjnav.world import world_from_dict
+from mjnav.worlds.schema import world_from_dict
 
 
 def _grid(rows: list[str]) -> np.ndarray:

@@ -7,11 +7,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjnav.env import make_env
-from mjnav.lidar import cast_numpy
-from mjnav.robot import KOBUKI_RADIUS, LidarSpec
-from mjnav.scene import SceneIndex, build_spec, set_poses
-from mjnav.world import get_world
+from mjnav.sim.env import make_env
+from mjnav.sim.lidar import cast_numpy
+from mjnav.sim.robot import KOBUKI_RADIUS, LidarSpec
+from mjnav.sim.scene import SceneIndex, build_spec, set_poses
+from mjnav.worlds import get_world
 
 TOL = 1e-4
 
@@ -68,7 +68,7 @@ def test_caster_matches_c_rangefinder(world_name, agents, lidar, small_world):
 
 def test_no_hit_is_minus_one():
     # A world without boundary walls: beams pointing away from the only box return -1, as in C.
-    from mjnav.world import world_from_dict
+    from mjnav.worlds.schema import world_from_dict
 
     world = world_from_dict(
         {

@@ -9,11 +9,11 @@ import pytest
 from PIL import Image
 
 from mjnav.errors import WorldError
-from mjnav.grid import occupancy_grid, reachable, world_to_cell
-from mjnav.maps import load_ros_map, occupied_rectangles, read_ros_occupancy
-from mjnav.world import ROOT
+from mjnav.paths import MAPS_DIR
+from mjnav.worlds.grid import occupancy_grid, reachable, world_to_cell
+from mjnav.worlds.ros_map import load_ros_map, occupied_rectangles, read_ros_occupancy
 
-EXAMPLE = ROOT / "assets" / "maps" / "example.yaml"
+EXAMPLE = MAPS_DIR / "example.yaml"
 
 
 def _raster(rects: list[tuple[int, int, int, int]], shape: tuple[int, int]) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Tests of mjnav.networks: shapes, parameter count, JSON spec, distributions, brax PPO."""
+"""Tests of mjnav.learn.networks: shapes, parameter count, JSON spec, distributions, brax PPO."""
 
 from __future__ import annotations
 
@@ -15,9 +15,9 @@ from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import train as ppo
 
-from mjnav import networks
 from mjnav.errors import ConfigError
-from mjnav.training import make_config as make_config
+from mjnav.learn import networks
+from mjnav.learn.training import make_config as make_config
 
 BEAMS, FRAMES = 64, 4
 OBS = networks.observation_size_for(BEAMS, FRAMES)

@@ -9,7 +9,7 @@ import pytest
 from PIL import Image
 
 from mjnav.errors import MjnavError
-from mjnav.plots import band, plot_algorithms, plot_worlds, series
+from mjnav.eval.plots import band, plot_algorithms, plot_worlds, series
 
 
 def fake_run(path, algo, rate, n=20, worlds=("tube_2", "room_5")):

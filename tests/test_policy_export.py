@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from mjnav.errors import MjnavError
-from mjnav.policy_export import (
+from mjnav.export import (
     LaserScan,
     NumpyPolicy,
     ObservationBuilder,
@@ -36,8 +36,8 @@ def _random_params(num_beams: int, seed: int) -> tuple[dict[str, Any], Any]:
     """
     from brax.training.acme import running_statistics
 
-    from mjnav.networks import default_network_spec, network_factory_from_spec
-    from mjnav.training import _param_template
+    from mjnav.learn.networks import default_network_spec, network_factory_from_spec
+    from mjnav.learn.training import _param_template
 
     spec = default_network_spec(num_beams=num_beams, frames=4)
     factory = network_factory_from_spec(spec)
@@ -56,7 +56,7 @@ def _random_params(num_beams: int, seed: int) -> tuple[dict[str, Any], Any]:
 
 
 def _make_run(tmp: Path, num_beams: int, seed: int = 0) -> Path:
-    from mjnav.training import make_config, save_run
+    from mjnav.learn.training import make_config, save_run
 
     spec, params = _random_params(num_beams, seed)
     cfg = make_config("smoke", num_beams=num_beams, out=str(tmp))
@@ -73,7 +73,7 @@ def _random_obs(policy: NumpyPolicy, n: int, seed: int) -> np.ndarray:
 
 
 def _jax_actions(run: Path, obs: np.ndarray) -> np.ndarray:
-    from mjnav.training import load_run, make_policy
+    from mjnav.learn.training import load_run, make_policy
 
     _, spec, params = load_run(run)
     policy = jax.jit(make_policy(spec, params, obs.shape[-1], deterministic=True))
@@ -117,7 +117,7 @@ def test_parity_1081_beams(tmp_path: Path) -> None:
 
 
 def test_command_maps_like_env(npz64: Path) -> None:
-    from mjnav.env import NavEnv
+    from mjnav.sim.env import NavEnv
 
     policy = NumpyPolicy.load(npz64)
     obs = _random_obs(policy, 32, seed=4)
@@ -164,8 +164,8 @@ def test_conv1d_matches_flax(length: int, k: int, stride: int, c_in: int, c_out:
 
 
 def _tiny_env() -> Any:
-    from mjnav.env import make_env
-    from mjnav.world import world_from_dict
+    from mjnav.sim.env import make_env
+    from mjnav.worlds.schema import world_from_dict
 
     world = world_from_dict(
         {

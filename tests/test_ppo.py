@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from mjnav.errors import ConfigError
-from mjnav.ppo import train
-from mjnav.training import load_run, make_config, make_policy
+from mjnav.learn.ppo import train
+from mjnav.learn.training import load_run, make_config, make_policy
 
 
 def tiny(out, updates: int, **kw):
@@ -28,7 +28,7 @@ def tiny(out, updates: int, **kw):
 def test_resume_continues_steps_and_curve(tmp_path):
     """A time-limited run stops after one update with a checkpoint; resume continues the step
     count, the curve and its wall clock; the saved and shipped policies act like the live state."""
-    from mjnav.training import ship_policy
+    from mjnav.learn.training import ship_policy
 
     out = tmp_path / "run"
     msgs: list[str] = []
@@ -85,7 +85,7 @@ def test_kill_9_then_resume(tmp_path):
     cmd = [
         sys.executable,
         "-m",
-        "mjnav.cli",
+        "mjnav",
         "train",
         "--preset",
         "smoke",
@@ -140,7 +140,7 @@ def test_a2c_loss_decreases_on_a_fixed_batch(tmp_path):
     from brax.training.acme import running_statistics
     from brax.training.agents.ppo import networks as ppo_networks
 
-    from mjnav.ppo import make_learner, make_trainer
+    from mjnav.learn.ppo import make_learner, make_trainer
 
     cfg = tiny(tmp_path / "a2c", 1, algo="a2c")
     env, _, nets, init, _ = make_trainer(cfg)
@@ -171,7 +171,7 @@ def test_a2c_loss_decreases_on_a_fixed_batch(tmp_path):
 
 
 def test_success_tracker_pools_a_window_per_world():
-    from mjnav.ppo import SuccessTracker
+    from mjnav.learn.ppo import SuccessTracker
 
     t = SuccessTracker(["tube_2", "room_5"], window=2)
     assert t.mean() == 0.0 and not t.reached(0.5)  # no evidence never passes
@@ -197,7 +197,7 @@ def test_success_tracker_pools_a_window_per_world():
 
 def test_init_from_policy_loads_its_weights_and_refuses_another_network():
     """Fine-tuning starts from the shipped policy's normaliser and policy; other beams are refused."""
-    from mjnav.ppo import make_trainer, start_from_policy
+    from mjnav.learn.ppo import make_trainer, start_from_policy
 
     source = Path(__file__).resolve().parents[1] / "assets" / "policies" / "default"
     _, _, loaded = load_run(source)

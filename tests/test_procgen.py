@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from mjnav.errors import WorldError
-from mjnav.grid import occupancy_grid, reachable, world_to_cell
-from mjnav.procgen import generate, generate_from_name
-from mjnav.world import get_world, world_from_dict
+from mjnav.worlds import get_world
+from mjnav.worlds.grid import occupancy_grid, reachable, world_to_cell
+from mjnav.worlds.procgen import generate, generate_from_name
+from mjnav.worlds.schema import world_from_dict
 
 RADIUS = 0.176
 

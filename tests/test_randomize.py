@@ -7,10 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjnav import randomize
-from mjnav.env import default_config, make_env
 from mjnav.errors import ConfigError
-from mjnav.world import world_from_dict
+from mjnav.sim import randomize
+from mjnav.sim.env import default_config, make_env
+from mjnav.worlds.schema import world_from_dict
 
 ROOM = {
     "name": "room4",

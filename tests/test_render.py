@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mjnav.world import world_from_dict
+from mjnav.worlds.schema import world_from_dict
 
 
 def _gl() -> bool:
-    from mjnav.render import gl_available
+    from mjnav.eval.render import gl_available
 
     return gl_available()
 
@@ -21,7 +21,7 @@ needs_gl = pytest.mark.skipif(not _gl(), reason="no GL backend (EGL/OSMesa) can 
 
 @pytest.fixture(scope="module")
 def env():
-    from mjnav.env import make_env
+    from mjnav.sim.env import make_env
 
     w = world_from_dict(
         {
@@ -38,8 +38,8 @@ def env():
 def test_render_rollout_frames_and_mp4(tmp_path, env):
     import imageio_ffmpeg
 
-    from mjnav.policies import gap_follower
-    from mjnav.render import render_rollout
+    from mjnav.eval.policies import gap_follower
+    from mjnav.eval.render import render_rollout
 
     out = tmp_path / "roll.mp4"
     frames = render_rollout(
@@ -72,15 +72,15 @@ def test_render_rollout_frames_and_mp4(tmp_path, env):
 @needs_gl
 def test_render_rejects_bad_robot(env):
     from mjnav.errors import MjnavError
-    from mjnav.policies import gap_follower
-    from mjnav.render import render_rollout
+    from mjnav.eval.policies import gap_follower
+    from mjnav.eval.render import render_rollout
 
     with pytest.raises(MjnavError, match="robot 5"):
         render_rollout(env, gap_follower(env), jax.random.PRNGKey(0), 2, None, show_lidar_of=5)
 
 
 def test_show_world_png(tmp_path):
-    from mjnav.render import show_world
+    from mjnav.eval.render import show_world
 
     out = show_world("swap", tmp_path / "swap.png", size=400)
     img = Image.open(out)

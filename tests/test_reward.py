@@ -8,8 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjnav import reward as rw
-from mjnav.env import default_config
+from mjnav.sim import reward as rw
+from mjnav.sim.env import default_config
 
 T2 = default_config().reward
 

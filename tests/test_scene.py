@@ -8,11 +8,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjnav._mjx import mjx
-from mjnav.env import make_env
-from mjnav.robot import KOBUKI_MASS, LidarSpec
-from mjnav.scene import SceneIndex, build_spec
-from mjnav.world import get_world, list_worlds
+from mjnav.sim._mjx import mjx
+from mjnav.sim.env import make_env
+from mjnav.sim.robot import KOBUKI_MASS, LidarSpec
+from mjnav.sim.scene import SceneIndex, build_spec
+from mjnav.worlds import get_world, list_worlds
 
 CASES = [(w, n) for w in list_worlds() for n in get_world(w).agent_counts]
 

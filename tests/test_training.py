@@ -7,11 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjnav.env import make_env
 from mjnav.errors import ConfigError
-from mjnav.policies import random_policy
-from mjnav.rollout import rollout
-from mjnav.training import (
+from mjnav.eval.policies import random_policy
+from mjnav.eval.rollout import rollout
+from mjnav.learn.training import (
     AgentBatchEnv,
     WorldSlot,
     _ppo_kwargs,
@@ -21,6 +20,7 @@ from mjnav.training import (
     parse_world_spec,
     train_ppo,
 )
+from mjnav.sim.env import make_env
 
 
 def test_agent_batch_merges_worlds(small_world):
@@ -68,7 +68,7 @@ def test_unknown_preset_and_algo():
 @pytest.mark.slow
 def test_smoke_training_beats_random_on_tube(tmp_path):
     """The default loop (``mjnav train``'s engine) learns tube within the smoke budget."""
-    from mjnav.ppo import train
+    from mjnav.learn.ppo import train
 
     cfg = make_config("smoke", out=str(tmp_path / "smoke"))
     state, _, records = train(cfg, progress_bar=False, log=lambda s: None)
@@ -94,7 +94,7 @@ def test_brax_engine_trains_the_agent_batch():
 
 
 def test_env_overrides_reach_every_trained_world():
-    from mjnav.training import build_batch_env, parse_env_override
+    from mjnav.learn.training import build_batch_env, parse_env_override
 
     assert parse_env_override("randomize.enabled=true") == ("randomize.enabled", True)
     assert parse_env_override("dynamics=wheeled") == ("dynamics", "wheeled")
@@ -118,7 +118,7 @@ def test_env_overrides_reach_every_trained_world():
 
 
 def test_config_overrides_are_typed_and_checked():
-    from mjnav.training import parse_config_override
+    from mjnav.learn.training import parse_config_override
 
     assert parse_config_override("learning_rate=1e-4") == ("learning_rate", 1e-4)
     assert parse_config_override("minibatch_size=1024") == ("minibatch_size", 1024)

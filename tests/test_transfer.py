@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from mjnav.errors import MjnavError
-from mjnav.transfer import markdown, transfer_study
+from mjnav.eval.transfer import markdown, transfer_study
 
 
 def test_transfer_study_tiny():

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from mjnav.errors import WorldError
-from mjnav.grid import occupancy_grid, reachable, world_to_cell
-from mjnav.world import get_world, list_worlds, load_world_file
+from mjnav.worlds import get_world, list_worlds
+from mjnav.worlds.grid import occupancy_grid, reachable, world_to_cell
+from mjnav.worlds.schema import load_world_file
 
 RADIUS = 0.176
 PAPER_WORLDS = {

@@ -11,7 +11,7 @@ along the corridor see nothing and read ``inf``, which the builder treats as no 
 real robot, feed the lidar driver's LaserScan, the goal transformed into the robot frame and
 the odometry's (v, omega) to :meth:`ObservationBuilder.step` every control step (0.25 s).
 
-``mjnav/policy_export.py`` is loaded as a standalone file: ``import mjnav`` would import JAX
+``mjnav/export.py`` is loaded as a standalone file: ``import mjnav`` would import JAX
 and MuJoCo (the package's ``__init__``), which a robot computer need not have.
 """
 

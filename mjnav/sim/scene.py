@@ -17,8 +17,8 @@ import mujoco
 import numpy as np
 
 from mjnav.errors import ConfigError
-from mjnav.robot import KOBUKI_RADIUS, KOBUKI_WHEEL_RADIUS, LIDAR_HEIGHT, ROBOT_XML, LidarSpec
-from mjnav.world import World
+from mjnav.sim.robot import KOBUKI_RADIUS, KOBUKI_WHEEL_RADIUS, LIDAR_HEIGHT, ROBOT_XML, LidarSpec
+from mjnav.worlds.schema import World
 
 DYNAMICS = ("planar", "wheeled")
 
@@ -136,7 +136,7 @@ def build_spec(
     spec.option.jacobian = jac[jacobian]
     if dynamics == "planar":
         # Planar robots are driven by velocity actuators on slide/hinge joints; collisions are decided
-        # exactly in 2D by mjnav.collision, so MuJoCo's contact pipeline is switched off entirely.
+        # exactly in 2D by mjnav.sim.collision, so MuJoCo's contact pipeline is switched off entirely.
         spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
         spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_GRAVITY
     spec.visual.global_.offwidth = 1280

@@ -4,12 +4,12 @@
 agent-episode that ends: its outcome, its duration (steps x ``ctrl_dt``), the distance its robot drove
 (summed per-step displacement, carried through the scan), its start position and its goal. On the host,
 each episode's shortest path is the A* length on the world's occupancy grid inflated by the robot radius
-(one :func:`mjnav.grid.distance_field` per distinct goal node, cached), which gives the path-length
+(one :func:`mjnav.worlds.grid.distance_field` per distinct goal node, cached), which gives the path-length
 ratio (driven / shortest, successful episodes) and SPL (success weighted by shortest / max(driven,
 shortest), all episodes; Anderson et al. 2018).
 
 Outcome rates come with 95 % Wilson score intervals, means with normal-approximation intervals.
-Episodes still running when the rollout ends are not counted (as in :mod:`mjnav.rollout`); continuing a
+Episodes still running when the rollout ends are not counted (as in :mod:`mjnav.eval.rollout`); continuing a
 rollout in chunks (:func:`evaluate_episodes`) keeps that censoring to the last chunk only.
 
 :func:`paper_tables` runs the rows of the paper's Tables 3 (known worlds), 4 (unknown worlds, agent
@@ -31,10 +31,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjnav.cliargs import positive_int
-from mjnav.env import OUTCOME_NAMES, NavEnv
+from mjnav.cli.args import positive_int
 from mjnav.errors import MjnavError
-from mjnav.world import World
+from mjnav.sim.env import OUTCOME_NAMES, NavEnv
+from mjnav.worlds.schema import World
 
 Policy = Callable[[jax.Array, jax.Array], jax.Array]
 
@@ -118,7 +118,7 @@ def shortest_paths(
     start. A start or goal whose cell is blocked after inflation (a node close to a wall) is moved to
     the nearest free cell within two cells; otherwise the length is ``inf``.
     """
-    from mjnav.grid import distance_field, occupancy_grid, world_to_cell
+    from mjnav.worlds.grid import distance_field, occupancy_grid, world_to_cell
 
     gkey = (_world_key(world), float(radius), float(resolution))
     if gkey not in _GRIDS:
@@ -170,7 +170,7 @@ class EvalResult:
       steps: control steps run (all chunks together).
       ctrl_dt: control step in seconds.
       max_steps: the environment's timeout in steps.
-      outcome: ``[n]`` outcome code per episode (see ``mjnav.env.OUTCOME_NAMES``).
+      outcome: ``[n]`` outcome code per episode (see ``mjnav.sim.env.OUTCOME_NAMES``).
       duration: ``[n]`` seconds from the episode's start to its end.
       travelled: ``[n]`` metres driven by the robot during the episode.
       start, goal: ``[n, 2]`` the episode's start position and goal.
@@ -430,13 +430,13 @@ def policy_from_arg(arg: str, env: NavEnv, deterministic: bool = True) -> Policy
       MjnavError: the directory or its files are missing or corrupt, or the policy's beam count or
         observation size differs from the environment's (naming both).
     """
-    from mjnav.policies import gap_follower, random_policy
+    from mjnav.eval.policies import gap_follower, random_policy
 
     if arg == "scripted":
         return gap_follower(env)
     if arg == "random":
         return random_policy(env)
-    from mjnav.training import load_run, make_policy
+    from mjnav.learn.training import load_run, make_policy
 
     _, spec, params = load_run(arg)
     beams = int(spec.get("num_beams", -1))
@@ -548,7 +548,7 @@ def paper_tables(
       deterministic: deterministic (mean) or stochastic policy actions.
       progress: called with a line per finished row.
     """
-    from mjnav.env import make_env
+    from mjnav.sim.env import make_env
 
     if kind not in PAPER_TABLES:
         raise MjnavError(f"unknown table {kind!r} (one of {', '.join(PAPER_TABLES)})")
@@ -591,7 +591,7 @@ def paper_tables(
 
 def cmd_eval(args: argparse.Namespace) -> None:
     """Evaluate a policy: outcome rates with 95 % intervals, time to goal, path ratio and SPL."""
-    from mjnav.env import make_env
+    from mjnav.sim.env import make_env
 
     beams = args.beams or policy_beams(args.policy) or 1081
     env = make_env(

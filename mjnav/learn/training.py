@@ -23,8 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 from brax.envs.base import Env, State
 
-from mjnav.env import REWARD_TERMS, NavEnv, make_env
 from mjnav.errors import ConfigError, MjnavError
+from mjnav.sim.env import REWARD_TERMS, NavEnv, make_env
 
 
 def _brax_compat() -> None:
@@ -273,7 +273,7 @@ def make_config(preset: str, **overrides: Any) -> TrainConfig:
     cfg = TrainConfig(**values)
     if cfg.algo not in ALGOS:
         raise ConfigError("algo", f"unknown algorithm {cfg.algo!r} (one of {', '.join(ALGOS)})")
-    from mjnav.networks import COMPUTE_DTYPES
+    from mjnav.learn.networks import COMPUTE_DTYPES
 
     if cfg.compute_dtype not in COMPUTE_DTYPES:
         raise ConfigError(
@@ -399,7 +399,7 @@ def train_ppo(
     _brax_compat()
     from brax.training.agents.ppo import train as ppo
 
-    from mjnav.networks import default_network_spec, network_factory_from_spec
+    from mjnav.learn.networks import default_network_spec, network_factory_from_spec
 
     env = build_batch_env(cfg)
     spec = default_network_spec(cfg.num_beams, 4, "continuous", cfg.compute_dtype)
@@ -439,7 +439,7 @@ def make_policy(
     from brax.training.acme import running_statistics
     from brax.training.agents.ppo import networks as ppo_networks
 
-    from mjnav.networks import network_factory_from_spec
+    from mjnav.learn.networks import network_factory_from_spec
 
     factory = network_factory_from_spec(spec)
     nets = factory(observation_size, 2, preprocess_observations_fn=running_statistics.normalize)
@@ -488,7 +488,7 @@ def load_run(path: str | Path) -> tuple[TrainConfig, dict[str, Any], Any]:
     """
     from flax import serialization
 
-    from mjnav.networks import network_factory_from_spec
+    from mjnav.learn.networks import network_factory_from_spec
 
     path = Path(path)
     if not path.is_dir():
@@ -547,13 +547,13 @@ def ship_policy(run: str | Path, dest: str | Path, card: dict[str, Any] | None =
     run, dest = Path(run), Path(dest)
     if not (run / "params.msgpack").is_file() and (run / "checkpoints").is_dir():
         # A run still training (or stopped early): its latest checkpoint (the run is not touched).
-        from mjnav.ppo import params_from_checkpoint
+        from mjnav.learn.ppo import params_from_checkpoint
 
         try:
             cfg, spec = _load_config(run), _load_spec(run)
         except (OSError, json.JSONDecodeError, TypeError) as e:
             raise MjnavError(f"{run}: corrupt run files: {e}") from None
-        from mjnav.ppo import _checkpointer
+        from mjnav.learn.ppo import _checkpointer
 
         upto = _checkpointer(run / "checkpoints").latest_step()
         params = params_from_checkpoint(run, upto)

@@ -34,21 +34,22 @@ import numpy as np
 from brax.envs.base import Env, State
 from ml_collections import config_dict
 
-from mjnav import randomize
-from mjnav._mjx import mjx
-from mjnav.collision import robot_collisions, world_collisions
 from mjnav.errors import ConfigError
-from mjnav.lidar import cast
-from mjnav.reward import (
+from mjnav.sim import randomize
+from mjnav.sim._mjx import mjx
+from mjnav.sim.collision import robot_collisions, world_collisions
+from mjnav.sim.lidar import cast
+from mjnav.sim.reward import (
     distance_reward,
     min_laser_reward,
     orientation_reward,
     shortest_distance_reward,
     wiggle_reward,
 )
-from mjnav.robot import KOBUKI_WHEEL_RADIUS, KOBUKI_WHEEL_SEPARATION, LIDAR_HEIGHT, LidarSpec
-from mjnav.scene import DYNAMICS, SceneIndex, WheeledParams, build_spec, set_poses
-from mjnav.world import World, get_world
+from mjnav.sim.robot import KOBUKI_WHEEL_RADIUS, KOBUKI_WHEEL_SEPARATION, LIDAR_HEIGHT, LidarSpec
+from mjnav.sim.scene import DYNAMICS, SceneIndex, WheeledParams, build_spec, set_poses
+from mjnav.worlds import get_world
+from mjnav.worlds.schema import World
 
 # The ten discrete actions (v m/s, omega rad/s) used for the DDQN/A2C/PPO comparison. The paper does not
 # list its set; this one covers straight driving at three speeds, gentle and sharp turns both ways,
@@ -114,9 +115,9 @@ def default_config() -> config_dict.ConfigDict:
             engine="mjx",
         )
     )
-    # The wheeled Kobuki (dynamics="wheeled"): see mjnav.scene.WheeledParams.
+    # The wheeled Kobuki (dynamics="wheeled"): see mjnav.sim.scene.WheeledParams.
     c.wheeled = config_dict.ConfigDict(dataclasses.asdict(WheeledParams()))
-    # Domain randomization, one draw per world instance (mjnav.randomize; off by default).
+    # Domain randomization, one draw per world instance (mjnav.sim.randomize; off by default).
     c.randomize = randomize.default_config()
     c.lidar = config_dict.ConfigDict(
         dict(

@@ -134,7 +134,7 @@ def _measure(
 
 
 def _mjnav_fns(env: Any) -> tuple[Callable[[jax.Array], Any], StepFn]:
-    """Batched reset and random-action step of a :class:`mjnav.env.NavEnv`."""
+    """Batched reset and random-action step of a :class:`mjnav.sim.env.NavEnv`."""
     A = env.num_agents
     discrete = env.config.action_space == "discrete"
     batched_step = jax.vmap(env.step)
@@ -157,7 +157,7 @@ def _physics_only_env(env: Any) -> Any:
     Everything else (MJX physics substeps, 2D collisions, rewards, restarts, observation
     assembly) is kept, so ``mjnav - physics_only`` is the cost of the lidar.
     """
-    from mjnav.env import NavEnv
+    from mjnav.sim.env import NavEnv
 
     B = env.lidar.num_beams
 
@@ -303,7 +303,7 @@ def run_bench(
       ConfigError: invalid sizes or an unknown peer.
       MjnavError: the peer's package is not installed.
     """
-    from mjnav.env import make_env
+    from mjnav.sim.env import make_env
 
     for name, value in (("num_worlds", num_worlds), ("steps", steps), ("repeats", repeats)):
         if int(value) < 1:
@@ -410,7 +410,7 @@ def run_train_bench(cfg: Any, updates: int = 10, seed: int = 0) -> dict[str, Any
     runs ``num_updates_per_batch`` epochs of SGD over them, so this is the number a training run
     shows as ``perf/agent_steps_per_s``.
     """
-    from mjnav.ppo import make_trainer, shard_over_devices
+    from mjnav.learn.ppo import make_trainer, shard_over_devices
 
     if updates < 1:
         raise ConfigError("updates", f"must be >= 1, got {updates}")

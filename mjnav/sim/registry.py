@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from mjnav.env import NavEnv, default_config
 from mjnav.errors import WorldError
-from mjnav.world import get_world, list_worlds
+from mjnav.sim.env import NavEnv, default_config
+from mjnav.worlds import get_world, list_worlds
 
 ALL_ENVS: tuple[str, ...] = tuple(list_worlds())
 

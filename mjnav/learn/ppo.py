@@ -6,7 +6,7 @@ loop keeps Brax's parts (its PPO networks and loss ``compute_ppo_loss`` with tru
 ``generate_unroll``, ``gradient_update_fn`` and running observation statistics) and owns the outer loop:
 
 * one jitted ``update(state, env_state) -> (state, env_state, metrics)``: an unroll of ``unroll_length``
-  steps of every agent of the :class:`~mjnav.training.AgentBatchEnv`, timeouts bootstrapped with the value
+  steps of every agent of the :class:`~mjnav.learn.training.AgentBatchEnv`, timeouts bootstrapped with the value
   of the timed-out state (as Brax's ``bootstrap_on_timeout``), normaliser update, then
   ``num_updates_per_batch`` epochs over shuffled minibatches;
 * the whole :class:`TrainState` (params, optimizer state, normaliser, agent-step count, RNG) saved with
@@ -36,10 +36,10 @@ from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import losses as ppo_losses
 from brax.training.agents.ppo import networks as ppo_networks
 
-from mjnav.env import OUTCOME_NAMES, REWARD_TERMS
 from mjnav.errors import ConfigError, MjnavError
-from mjnav.networks import default_network_spec, network_factory_from_spec
-from mjnav.training import AgentBatchEnv, TrainConfig, _ppo_kwargs, build_batch_env
+from mjnav.learn.networks import default_network_spec, network_factory_from_spec
+from mjnav.learn.training import AgentBatchEnv, TrainConfig, _ppo_kwargs, build_batch_env
+from mjnav.sim.env import OUTCOME_NAMES, REWARD_TERMS
 
 
 @flax.struct.dataclass
@@ -231,7 +231,7 @@ def start_from_policy(state: TrainState, spec: dict[str, Any], source: str | Pat
       ConfigError: ``source``'s network differs from ``spec`` (beams, frames, action space, ...).
       MjnavError: ``source`` is not a readable run or policy directory.
     """
-    from mjnav.training import load_run
+    from mjnav.learn.training import load_run
 
     _, source_spec, loaded = load_run(source)
     # Keys an older spec lacks take today's defaults; the arithmetic dtype is not part of the
@@ -308,7 +308,7 @@ def train(
 ) -> tuple[TrainState, dict[str, Any], list[dict[str, float]]]:
     """Run (or resume) PPO/A2C for ``cfg.num_timesteps`` agent-steps; returns (state, spec, curve).
 
-    Stops early once ``cfg.success_target`` is met (see :class:`~mjnav.training.SuccessTracker`) or
+    Stops early once ``cfg.success_target`` is met (see :class:`~mjnav.learn.training.SuccessTracker`) or
     after ``time_limit_s`` seconds of this process (a checkpoint is written either way, so
     ``resume`` continues a time-limited run).
 
@@ -320,7 +320,7 @@ def train(
     from tensorboardX import SummaryWriter
     from tqdm import tqdm
 
-    from mjnav.training import save_run
+    from mjnav.learn.training import save_run
 
     out = Path(cfg.out)
     if (out / "config.json").exists() and not resume:
@@ -535,7 +535,7 @@ def params_from_checkpoint(run: str | Path, step: int | None = None) -> tuple[An
     import orbax.checkpoint as ocp
     from flax import serialization
 
-    from mjnav.training import _param_template
+    from mjnav.learn.training import _param_template
 
     run = Path(run)
     try:

@@ -31,7 +31,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from mjnav.cliargs import nonneg_int, positive_int
+from mjnav.cli.args import nonneg_int, positive_int
 from mjnav.errors import MjnavError
 
 Policy = Callable[[jax.Array, jax.Array], jax.Array]
@@ -236,9 +236,9 @@ def render_rollout(
     """
     import mujoco
 
-    from mjnav.grid import occupancy_grid, plan_path
-    from mjnav.policies import last_frame
-    from mjnav.scene import SceneIndex, robot_color
+    from mjnav.eval.policies import last_frame
+    from mjnav.sim.scene import SceneIndex, robot_color
+    from mjnav.worlds.grid import occupancy_grid, plan_path
 
     A = env.num_agents
     for name, i in (("show_lidar_of", show_lidar_of), ("astar_of", astar_of)):
@@ -379,7 +379,7 @@ def show_world(world: Any, out_png: str | Path, *, size: int = 800, dpi: int = 1
     import matplotlib.patches as mpatches
     import matplotlib.pyplot as plt
 
-    from mjnav.world import get_world
+    from mjnav.worlds import get_world
 
     w = get_world(world)
     aspect = w.height / w.width
@@ -441,8 +441,8 @@ def show_world(world: Any, out_png: str | Path, *, size: int = 800, dpi: int = 1
 
 def cmd_render(args: argparse.Namespace) -> None:
     """Render a rollout of one world as an MP4 (trails, goals, outcome marks, lidar, A*)."""
-    from mjnav.env import make_env
-    from mjnav.evaluate import policy_beams, policy_from_arg
+    from mjnav.eval.evaluate import policy_beams, policy_from_arg
+    from mjnav.sim.env import make_env
 
     beams = args.beams or policy_beams(args.policy) or 1081
     env = make_env(args.world, args.agents, lidar__num_beams=beams, max_steps=args.max_steps)

@@ -167,7 +167,7 @@ def cmd_plot(args: Any) -> None:
 
 def register(sub: Any) -> None:
     """Add ``mjnav plot`` to the CLI's subparsers."""
-    from mjnav.cliargs import positive_int
+    from mjnav.cli.args import positive_int
 
     s = sub.add_parser(
         "plot", help="learning-curve PNGs from run directories", description=cmd_plot.__doc__

@@ -6,7 +6,7 @@ For every world the same policy runs under each setting and the outcome rates go
 * ``wheeled / mjx``: the wheeled Kobuki (free chassis, wheel servos, contacts), batched in MJX;
 * ``wheeled / c``: the same model stepped by MuJoCo's C engine (``mj_step``, one world at a time);
 * ``wheeled + DR / mjx``: wheeled with domain randomization (mass, friction, motors, latency, lidar
-  and localisation noise; :mod:`mjnav.randomize`).
+  and localisation noise; :mod:`mjnav.sim.randomize`).
 
 The drop is each setting's success minus the reference's, in percentage points.
 """
@@ -49,9 +49,9 @@ def transfer_study(
     The C engine steps one world at a time on the CPU, so it runs ``c_worlds`` instances (and as
     many steps as the episodes need). Returns one record per (world, setting).
     """
-    from mjnav.env import make_env
-    from mjnav.evaluate import evaluate_episodes, policy_beams, policy_from_arg
-    from mjnav.training import parse_world_spec
+    from mjnav.eval.evaluate import evaluate_episodes, policy_beams, policy_from_arg
+    from mjnav.learn.training import parse_world_spec
+    from mjnav.sim.env import make_env
 
     unknown = [s for s in settings if s not in SETTINGS]
     if unknown:
@@ -90,7 +90,7 @@ def transfer_study(
 
 def markdown(rows: list[dict[str, Any]], policy_arg: str) -> str:
     """The study as a Markdown table with the drop against ``planar/mjx`` per world."""
-    from mjnav.evaluate import _pct  # the rate-with-interval cell of every mjnav table
+    from mjnav.eval.evaluate import _pct  # the rate-with-interval cell of every mjnav table
 
     ref = {
         (r["world"], r["agents"]): r["rates"]["goal"] for r in rows if r["setting"] == "planar/mjx"
@@ -143,7 +143,7 @@ def cmd_transfer(args: argparse.Namespace) -> None:
 
 def register(sub: Any) -> None:
     """Add ``mjnav transfer`` to the CLI's subparsers."""
-    from mjnav.cliargs import positive_int
+    from mjnav.cli.args import positive_int
 
     s = sub.add_parser(
         "transfer",

@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 
 from mjnav.errors import ConfigError
-
-ROBOT_XML = Path(__file__).resolve().parent.parent / "models" / "kobuki.xml"
+from mjnav.paths import ROBOT_XML  # noqa: F401  (re-exported: the Kobuki MJCF in the package data)
 
 # Kobuki facts (datasheet); the MJCF in models/kobuki.xml is built with the same numbers.
 KOBUKI_RADIUS = 0.176

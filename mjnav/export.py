@@ -8,7 +8,7 @@ and :class:`NumpyPolicy` re-implements the forward pass with numpy only:
 1. observation normalisation exactly as brax's ``running_statistics.normalize`` applies it at
    inference, ``(obs - mean) / std`` with the stored ``std`` (brax folds ``std_eps`` into ``std``
    when it updates the statistics, and PPO passes no ``max_abs_value``, so there is no clipping),
-2. the paper's torso (:class:`mjnav.networks.LidarTorso`): two VALID, strided, channel-last
+2. the paper's torso (:class:`mjnav.learn.networks.LidarTorso`): two VALID, strided, channel-last
    Conv1D layers on the lidar frames, four Dense branches, the merge Dense; ReLU after each,
 3. the Gaussian mean head, then ``tanh``: brax's ``make_inference_fn(deterministic=True)``
    returns ``NormalTanhDistribution.mode`` = ``TanhBijector.forward(loc)`` = ``tanh(mean)``; the
@@ -16,10 +16,10 @@ and :class:`NumpyPolicy` re-implements the forward pass with numpy only:
 
 :class:`ObservationBuilder` turns what a robot computer has each control step (a LaserScan-like
 scan, the goal in the robot frame, the measured velocity) into the environment's observation
-(layout at the top of :mod:`mjnav.env`), keeping the last ``frames`` frames.
+(layout at the top of :mod:`mjnav.sim.env`), keeping the last ``frames`` frames.
 
 This module imports only numpy and the standard library at import time. Imported as
-``mjnav.policy_export`` its errors are :class:`mjnav.errors.MjnavError`; but ``import mjnav``
+``mjnav.export`` its errors are :class:`mjnav.errors.MjnavError`; but ``import mjnav``
 imports JAX and MuJoCo (``mjnav/__init__.py``), so a robot that must not have them loads this
 file on its own (see ``train/robot_step_example.py``) and then gets a local ``MjnavError``.
 """
@@ -49,9 +49,9 @@ FORMAT_NAME = "mjnav.numpy_policy"
 # Bump when the set or meaning of the arrays changes; NumpyPolicy.load refuses other versions.
 LAYOUT_VERSION = 1
 
-# Non-lidar entries of one frame: goal_dir (2) + goal_dist (1) + vel (2), as in mjnav.env.
+# Non-lidar entries of one frame: goal_dir (2) + goal_dist (1) + vel (2), as in mjnav.sim.env.
 _NON_LIDAR = 5
-# The env divides the goal vector by max(dist, this) (mjnav.env.NavEnv._frame).
+# The env divides the goal vector by max(dist, this) (mjnav.sim.env.NavEnv._frame).
 _GOAL_EPS = 1e-6
 
 # (npz prefix, flax module path under params["params"]) of every layer of the policy network.
@@ -63,7 +63,7 @@ _DENSES = (
     ("vel_dense", ("torso", "vel_dense")),
     ("merge_dense", ("torso", "merge_dense")),
 )
-# Strides of the two convolutions in mjnav.networks.LidarTorso (stored in the npz as well).
+# Strides of the two convolutions in mjnav.learn.networks.LidarTorso (stored in the npz as well).
 _CONV_STRIDES = {"conv1": 3, "conv2": 2}
 _SCALARS = ("num_beams", "frames", "fov_deg", "range_min", "range_max", "v_max", "w_max")
 
@@ -124,11 +124,11 @@ def export_numpy(run_dir: str | Path, out_path: str | Path, env_config: Any = No
     """Write the deterministic policy of a saved run as one pickle-free ``.npz``.
 
     Args:
-        run_dir: a directory written by :func:`mjnav.training.save_run`.
+        run_dir: a directory written by :func:`mjnav.learn.training.save_run`.
         out_path: the ``.npz`` to write (parent directories are created; written atomically).
         env_config: the environment config the policy was trained with, for the lidar
             (``fov_deg``, ``range_min``, ``range_max``) and robot (``v_max``, ``w_max``) fields;
-            default :func:`mjnav.env.default_config`, which is what training uses.
+            default :func:`mjnav.sim.env.default_config`, which is what training uses.
 
     Returns:
         The path written.
@@ -136,8 +136,8 @@ def export_numpy(run_dir: str | Path, out_path: str | Path, env_config: Any = No
     Raises:
         MjnavError: the run is missing, corrupt, or not a continuous policy (names the file).
     """
-    from mjnav.env import default_config
-    from mjnav.training import load_run
+    from mjnav.learn.training import load_run
+    from mjnav.sim.env import default_config
 
     run_dir = Path(run_dir)
     _, spec, params = load_run(run_dir)
@@ -212,7 +212,7 @@ class PolicyLayout:
         return self.frames * (self.num_beams + _NON_LIDAR)
 
     def beam_angles(self) -> np.ndarray:
-        """Beam directions (rad) in the robot frame, as ``mjnav.robot.LidarSpec.beam_angles``."""
+        """Beam directions (rad) in the robot frame, as ``mjnav.sim.robot.LidarSpec.beam_angles``."""
         fov = math.radians(self.fov_deg)
         if self.num_beams == 1:
             return np.zeros(1)
@@ -441,7 +441,7 @@ class LaserScan:
 class ObservationBuilder:
     """Builds the policy's observation ``[D]`` from one robot's inputs, one control step at a time.
 
-    Keeps the last ``frames`` frames (oldest first, as :mod:`mjnav.env`); the first call after
+    Keeps the last ``frames`` frames (oldest first, as :mod:`mjnav.sim.env`); the first call after
     construction or :meth:`reset` repeats its frame ``frames`` times, as the env does at the start
     of an agent-episode. Call :meth:`step` once per control step (the env's ``ctrl_dt``, 0.25 s
     by default), since the policy was trained on frames that far apart.

@@ -20,9 +20,6 @@ import yaml
 
 from mjnav.errors import WorldError
 
-ROOT = Path(__file__).resolve().parent.parent
-WORLDS_DIR = ROOT / "assets" / "worlds"
-
 PAIRINGS = ("random", "groups")
 
 
@@ -401,26 +398,3 @@ def load_world_file(path: str | Path) -> World:
     except yaml.YAMLError as e:
         raise WorldError(str(path), "<syntax>", f"not valid YAML/JSON: {e}") from None
     return world_from_dict(data, source=str(path))
-
-
-def list_worlds() -> list[str]:
-    """Names of the worlds shipped in ``assets/worlds``."""
-    return sorted(p.stem for p in WORLDS_DIR.glob("*.yaml"))
-
-
-def get_world(world: str | Path | World) -> World:
-    """Resolve a world given as a registered name, a file path, or a ``World``."""
-    if isinstance(world, World):
-        return world
-    text = str(world)
-    path = Path(text)
-    if path.suffix in (".yaml", ".yml", ".json") or path.is_file():
-        return load_world_file(path)
-    candidate = WORLDS_DIR / f"{text}.yaml"
-    if candidate.is_file():
-        return load_world_file(candidate)
-    if text.startswith("procgen"):
-        from mjnav.procgen import generate_from_name
-
-        return generate_from_name(text)
-    raise WorldError(text, "<name>", f"unknown world (known: {', '.join(list_worlds())})")

@@ -10,7 +10,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from mjnav.env import NavEnv
+from mjnav.sim.env import NavEnv
 
 
 def last_frame(env: NavEnv, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mjnav.world import World
+from mjnav.worlds.schema import World
 
 SQRT2 = math.sqrt(2.0)
 

@@ -25,8 +25,8 @@ import re
 import numpy as np
 
 from mjnav.errors import WorldError
-from mjnav.grid import occupancy_grid, reachable, sample_nodes, world_to_cell
-from mjnav.world import Box, Circle, World, boundary_boxes
+from mjnav.worlds.grid import occupancy_grid, reachable, sample_nodes, world_to_cell
+from mjnav.worlds.schema import Box, Circle, World, boundary_boxes
 
 NAME_RE = re.compile(r"^procgen-(\d+)(?:-(\d+))?$")
 

@@ -22,8 +22,8 @@ import yaml
 from PIL import Image, UnidentifiedImageError
 
 from mjnav.errors import WorldError
-from mjnav.grid import inflate_grid, sample_nodes
-from mjnav.world import Box, World, boundary_boxes
+from mjnav.worlds.grid import inflate_grid, sample_nodes
+from mjnav.worlds.schema import Box, World, boundary_boxes
 
 MODES = ("trinary", "scale", "raw")
 

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjnav.env import OUTCOME_NAMES, NavEnv
+from mjnav.sim.env import OUTCOME_NAMES, NavEnv
 
 Policy = Callable[[jax.Array, jax.Array], jax.Array]
 

@@ -2,7 +2,7 @@
 
 Paper hyperparameters (Table 1): Adam, learning rate 5e-5, gamma 0.95, batch 64, target network
 copied every 250 gradient steps. The loss is the Huber loss of the TD error (as in DQN). The
-Q-network is :func:`mjnav.networks.make_q_network`: the paper's torso + Dense(num_actions).
+Q-network is :func:`mjnav.learn.networks.make_q_network`: the paper's torso + Dense(num_actions).
 
 The trainer drives a *batched* brax-style environment: ``env.reset(rng)`` takes one PRNG key and
 returns a state with ``obs [*batch, obs_size]`` (``[A]`` agents of one ``NavEnv`` or, wrapped,
@@ -45,8 +45,8 @@ from brax.training import networks as brax_networks
 from brax.training import types
 from brax.training.acme import running_statistics, specs
 
-from mjnav import networks
 from mjnav.errors import ConfigError
+from mjnav.learn import networks
 
 Params = Any
 Metrics = dict[str, jax.Array]
@@ -89,7 +89,7 @@ class DDQNConfig:
         ignore_key: optional ``state.info`` key of a per-element flag, read from the state the
             action was taken in, marking elements whose transitions must not be learned from
             (``NavEnv``'s ``"parked"`` agents, which found no free start node and stand still).
-        kernel_init: initialiser family of the Q-network (see ``mjnav.networks``).
+        kernel_init: initialiser family of the Q-network (see ``mjnav.learn.networks``).
     """
 
     num_beams: int = 1081
