@@ -26,7 +26,6 @@ file on its own (see ``train/robot_step_example.py``) and then gets a local ``Mj
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -39,18 +38,33 @@ import numpy as np
 
 if __name__.startswith("mjnav."):
     from mjnav.errors import MjnavError
+    from mjnav.sim.observation import ObsLayout
 else:  # loaded as a standalone file on a robot computer, without the (JAX-importing) package
 
     class MjnavError(Exception):  # type: ignore[no-redef]
         """Stand-in for :class:`mjnav.errors.MjnavError` when this file runs on its own."""
+
+    def _load_observation_layout() -> Any:
+        # The one observation layout (stdlib only) lives beside this file: sim/observation.py.
+        import importlib.util
+        import sys
+
+        path = Path(__file__).resolve().parent / "sim" / "observation.py"
+        spec = importlib.util.spec_from_file_location("mjnav_observation_layout", path)
+        if spec is None or spec.loader is None:
+            raise ImportError(f"{path}: the observation layout must sit beside {__file__}")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module  # dataclasses look their module up while it executes
+        spec.loader.exec_module(module)
+        return module.ObsLayout
+
+    ObsLayout = _load_observation_layout()
 
 
 FORMAT_NAME = "mjnav.numpy_policy"
 # Bump when the set or meaning of the arrays changes; NumpyPolicy.load refuses other versions.
 LAYOUT_VERSION = 1
 
-# Non-lidar entries of one frame: goal_dir (2) + goal_dist (1) + vel (2), as in mjnav.sim.env.
-_NON_LIDAR = 5
 # The env divides the goal vector by max(dist, this) (mjnav.sim.env.NavEnv._frame).
 _GOAL_EPS = 1e-6
 
@@ -124,7 +138,7 @@ def export_numpy(run_dir: str | Path, out_path: str | Path, env_config: Any = No
     """Write the deterministic policy of a saved run as one pickle-free ``.npz``.
 
     Args:
-        run_dir: a directory written by :func:`mjnav.learn.training.save_run`.
+        run_dir: a directory written by :func:`mjnav.learn.runs.save_run`.
         out_path: the ``.npz`` to write (parent directories are created; written atomically).
         env_config: the environment config the policy was trained with, for the lidar
             (``fov_deg``, ``range_min``, ``range_max``) and robot (``v_max``, ``w_max``) fields;
@@ -136,7 +150,7 @@ def export_numpy(run_dir: str | Path, out_path: str | Path, env_config: Any = No
     Raises:
         MjnavError: the run is missing, corrupt, or not a continuous policy (names the file).
     """
-    from mjnav.learn.training import load_run
+    from mjnav.learn.runs import load_run
     from mjnav.sim.env import default_config
 
     run_dir = Path(run_dir)
@@ -147,7 +161,7 @@ def export_numpy(run_dir: str | Path, out_path: str | Path, env_config: Any = No
     except MjnavError as e:
         raise MjnavError(f"{run_dir}: {e}") from None
     num_beams, frames = int(spec["num_beams"]), int(spec["frames"])
-    obs_size = frames * (num_beams + _NON_LIDAR)
+    obs_size = ObsLayout(num_beams, frames).size
     if arrays["obs_mean"].shape != (obs_size,):
         raise MjnavError(
             f"{run_dir / 'params.msgpack'}: normalizer has shape {arrays['obs_mean'].shape}, "
@@ -163,6 +177,8 @@ def export_numpy(run_dir: str | Path, out_path: str | Path, env_config: Any = No
         "range_max": np.asarray(float(cfg.lidar.range_max)),
         "v_max": np.asarray(float(cfg.robot.v_max)),
         "w_max": np.asarray(float(cfg.robot.w_max)),
+        # The lidar front end (min over windows of this many beams); files without it use 1.
+        "lidar_pool": np.asarray(int(spec.get("lidar_pool", 1)), np.int64),
         # The full spec, for provenance; NumpyPolicy reads only the scalar fields above.
         "network_spec": np.asarray(json.dumps(dict(spec), sort_keys=True)),
     }
@@ -196,6 +212,8 @@ class PolicyLayout:
         range_min, range_max: the clip range of the ranges (m); no return reads ``range_max``.
         v_max: forward speed at action +1 (m/s); action -1 is standstill.
         w_max: yaw rate at action +-1 (rad/s).
+        lidar_pool: the network's lidar front end: minimum over windows of this many adjacent
+            beams (of the normalised scan) before the convolutions; 1 = the full scan.
     """
 
     num_beams: int
@@ -205,11 +223,17 @@ class PolicyLayout:
     range_max: float
     v_max: float
     w_max: float
+    lidar_pool: int = 1
+
+    @property
+    def conv_beams(self) -> int:
+        """Positions the convolutions see: ``ceil(num_beams / lidar_pool)``."""
+        return -(-self.num_beams // self.lidar_pool)
 
     @property
     def observation_size(self) -> int:
         """Length of the flat observation: ``frames * (num_beams + 5)``."""
-        return self.frames * (self.num_beams + _NON_LIDAR)
+        return ObsLayout(self.num_beams, self.frames).size
 
     def beam_angles(self) -> np.ndarray:
         """Beam directions (rad) in the robot frame, as ``mjnav.sim.robot.LidarSpec.beam_angles``."""
@@ -238,6 +262,19 @@ def _conv1d_valid(x: np.ndarray, kernel: np.ndarray, bias: np.ndarray, stride: i
 
 def _relu(x: np.ndarray) -> np.ndarray:
     return np.maximum(x, 0.0)
+
+
+def pool_lidar_min(scan: np.ndarray, lidar_pool: int) -> np.ndarray:
+    """Minimum over windows of ``lidar_pool`` beams on the last axis, the last window padded with
+    its last beam: ``mjnav.learn.networks.pool_lidar_min`` in numpy."""
+    if lidar_pool == 1:
+        return scan
+    n = scan.shape[-1]
+    windows = -(-n // lidar_pool)
+    pad = windows * lidar_pool - n
+    if pad:
+        scan = np.concatenate([scan, np.repeat(scan[..., -1:], pad, axis=-1)], axis=-1)
+    return scan.reshape(scan.shape[:-1] + (windows, lidar_pool)).min(axis=-1)
 
 
 class NumpyPolicy:
@@ -300,6 +337,7 @@ class NumpyPolicy:
                 range_max=float(arrays["range_max"]),
                 v_max=float(arrays["v_max"]),
                 w_max=float(arrays["w_max"]),
+                lidar_pool=int(arrays["lidar_pool"]) if "lidar_pool" in arrays else 1,
             )
         except (TypeError, ValueError) as e:
             raise MjnavError(f"{path}: layout fields must be scalars: {e}") from None
@@ -325,13 +363,13 @@ class NumpyPolicy:
         w = self._w
         B, F = self.layout.num_beams, self.layout.frames
         x = (x - self._mean) / self._std
-        lidar = x[:, : F * B]
-        goal_dir = x[:, F * B : F * B + 2 * F]
-        goal_dist = x[:, F * B + 2 * F : F * B + 3 * F]
-        vel = x[:, F * B + 3 * F : F * B + 5 * F]
+        parts = ObsLayout(B, F).split(x)
+        lidar, goal_dir, goal_dist, vel = (
+            parts[k] for k in ("lidar", "goal_dir", "goal_dist", "vel")
+        )
 
         # Frames are the conv channels, channel-last as in LidarTorso: [A, F, B] -> [A, B, F].
-        h = lidar.reshape(-1, F, B).transpose(0, 2, 1)
+        h = pool_lidar_min(lidar.reshape(-1, F, B), self.layout.lidar_pool).transpose(0, 2, 1)
         for name, _ in _CONVS:
             h = _relu(_conv1d_valid(h, w[f"{name}/kernel"], w[f"{name}/bias"], self._strides[name]))
         h = h.reshape(h.shape[0], -1)  # row-major over [length, channels], as flax's reshape
@@ -377,7 +415,7 @@ def _required_keys() -> list[str]:
 
 def _check_shapes(layout: PolicyLayout, a: Mapping[str, np.ndarray]) -> None:
     """Raises MjnavError unless the arrays chain into the paper's network for ``layout``."""
-    B, F, D = layout.num_beams, layout.frames, layout.observation_size
+    F, D = layout.frames, layout.observation_size
 
     def want(key: str, shape: tuple[int, ...]) -> None:
         if a[key].shape != shape:
@@ -385,7 +423,9 @@ def _check_shapes(layout: PolicyLayout, a: Mapping[str, np.ndarray]) -> None:
 
     want("obs_mean", (D,))
     want("obs_std", (D,))
-    length, channels = B, F
+    if layout.lidar_pool < 1:
+        raise MjnavError(f"lidar_pool must be >= 1, got {layout.lidar_pool}")
+    length, channels = layout.conv_beams, F
     for name, _ in _CONVS:
         k, c_in, c_out = (a[f"{name}/kernel"].shape + (0, 0, 0))[:3]
         want(f"{name}/kernel", (k, channels, c_out))
@@ -527,39 +567,10 @@ class ObservationBuilder:
         """The current observation ``[D]`` in the env's layout (requires one :meth:`step`)."""
         if self._history is None:
             raise MjnavError("no frame yet: call step() first")
-        B, h = self.layout.num_beams, self._history
+        lay, h = ObsLayout(self.layout.num_beams, self.layout.frames), self._history
         # Field-major, frame-minor: [lidar F*B | goal_dir F*2 | goal_dist F | vel F*2].
-        parts = [h[:, :B], h[:, B : B + 2], h[:, B + 2 : B + 3], h[:, B + 3 : B + 5]]
-        return np.concatenate([p.reshape(-1) for p in parts]).astype(np.float32)
-
-
-# ----------------------------------------------------------------------------------------------
-# CLI
-
-
-def cmd_export_policy(args: argparse.Namespace) -> None:
-    """Export a trained run's deterministic policy as a numpy ``.npz`` for a robot computer."""
-    out = export_numpy(args.run_dir, args.output)
-    policy = NumpyPolicy.load(out)  # read back, so a bad export fails here and not on the robot
-    lay = policy.layout
-    print(
-        f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB): {lay.num_beams} beams x {lay.frames} "
-        f"frames, fov {lay.fov_deg:g} deg, v in [0, {lay.v_max:g}] m/s, "
-        f"omega in [-{lay.w_max:g}, {lay.w_max:g}] rad/s"
-    )
-
-
-def register(subparsers: Any) -> argparse.ArgumentParser:
-    """Add ``mjnav export-policy RUN_DIR -o policy.npz`` to the CLI's subparsers."""
-    s = subparsers.add_parser(
-        "export-policy",
-        help="export a trained policy as a numpy .npz",
-        description=cmd_export_policy.__doc__,
-    )
-    s.add_argument("run_dir", metavar="RUN_DIR", help="a training run directory")
-    s.add_argument("-o", "--output", required=True, help="output .npz path")
-    s.set_defaults(func=cmd_export_policy)
-    return s
+        parts = lay.split_frame(h)  # each field of every frame, [F, width], in storage order
+        return np.concatenate([p.reshape(-1) for p in parts.values()]).astype(np.float32)
 
 
 __all__ = [
@@ -570,5 +581,4 @@ __all__ = [
     "ObservationBuilder",
     "PolicyLayout",
     "export_numpy",
-    "register",
 ]

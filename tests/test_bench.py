@@ -113,8 +113,34 @@ def test_missing_peer_package_is_a_clear_error(
     # A None entry in sys.modules makes the import fail, as if JaxMARL were not installed.
     for name in ("jaxmarl", "jaxmarl.environments", "jaxmarl.environments.jaxnav"):
         monkeypatch.setitem(sys.modules, name, None)
-    with pytest.raises(MjnavError, match=r"pip install 'mjnav\[peer\]'"):
+    from mjnav.eval.bench import PEER_INSTALL
+
+    with pytest.raises(MjnavError, match="peer 'jaxnav' needs JaxMARL") as e:
         run_bench(str(world_file), None, 1, 1, num_beams=16, peer="jaxnav")
+    assert str(e.value).endswith(PEER_INSTALL)
+
+
+def test_peer_install_hint_is_the_readme_line() -> None:
+    from mjnav.eval.bench import PEER_INSTALL
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert f"`{PEER_INSTALL}`" in readme
+
+
+def test_too_many_worlds_are_refused_with_the_estimate(world_file: Path) -> None:
+    """The batch's memory is estimated from the state's shapes (nothing allocated or compiled)."""
+    from mjnav.eval.bench import STATE_COPIES, check_memory, state_bytes
+    from mjnav.sim.env import make_env
+
+    env = make_env(str(world_file), None, lidar__num_beams=16)
+    per_world = state_bytes(env, 1)
+    assert per_world > 0 and state_bytes(env, 10) == 10 * per_world
+    need = check_memory(env, 100, free=10**15)
+    assert need == STATE_COPIES * per_world * 100
+    with pytest.raises(MjnavError, match=r"100 worlds need about .* GB .* use --worlds 1 or fewer"):
+        check_memory(env, 100, free=STATE_COPIES * per_world + 1, device="test GPU")
+    with pytest.raises(MjnavError, match="worlds need about"):
+        run_bench(str(world_file), None, 10**12, 1, num_beams=16)
 
 
 @pytest.mark.slow  # measures both simulators (~40 s on a 2-core CPU)
@@ -134,7 +160,7 @@ def test_peer_jaxnav(world_file: Path) -> None:
 
 def test_train_bench_times_the_update_with_learning():
     from mjnav.eval.bench import format_train_report, run_train_bench
-    from mjnav.learn.training import make_config
+    from mjnav.learn.config import make_config
 
     cfg = make_config("smoke", out="")
     r = run_train_bench(cfg, updates=2)

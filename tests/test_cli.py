@@ -93,7 +93,7 @@ def test_demo_small(tmp_path):
         "--worlds",
         "2",
         "--episodes",
-        "4",
+        "8",
         "--video-steps",
         "4",
         "--out",
@@ -101,5 +101,8 @@ def test_demo_small(tmp_path):
     )
     assert p.returncode == 0, p.stderr
     assert "| tube (trained) | 2 |" in p.stdout and "| tube (scripted) | 2 |" in p.stdout
+    # --episodes is the number of agent-episodes per row (it was once passed as the step count).
+    rows = [line.split("|") for line in p.stdout.splitlines() if line.startswith("| tube (")]
+    assert len(rows) == 2 and all(int(cells[3]) >= 8 for cells in rows), p.stdout
     assert (tmp_path / "tube.png").stat().st_size > 0
     assert "video:" in p.stdout or "no video:" in p.stdout

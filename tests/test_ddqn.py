@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import jax
 import jax.numpy as jnp
@@ -303,3 +304,38 @@ def test_train_learns_a_contextual_bandit() -> None:
     accuracy = float(jnp.mean(actions == _BanditEnv.best_action(obs)))
     assert accuracy > 0.85, accuracy  # chance is 0.1
     assert metrics["reward_per_step"] > 0.6
+
+
+@pytest.mark.slow
+def test_ddqn_run_trains_its_budget_and_reads_like_a_ppo_run(tmp_path) -> None:
+    """``mjnav train --algo ddqn --timesteps 2048``: about 2048 agent-steps (not a 64,000-step
+    chunk), one curve line per log interval, and a run that load_run / make_policy / ship_policy
+    read like a PPO run (network.json, params.msgpack); --resume says it cannot."""
+    from mjnav.learn.config import make_config
+    from mjnav.learn.loop import train_ddqn
+    from mjnav.learn.runs import load_run, make_policy, ship_policy
+
+    cfg = make_config(
+        "smoke",
+        algo="ddqn",
+        worlds=("tube:2:4",),
+        num_timesteps=2048,
+        num_evals=8,
+        out=str(tmp_path / "ddqn"),
+    )
+    state, spec, records = train_ddqn(cfg, log=lambda s: None)
+    assert 2048 <= int(state.env_steps) < 2048 + 8 * 64  # whole log intervals of 8 agents
+    assert len(records) == 8 and records[-1]["agent_steps"] == int(state.env_steps)
+    curve = (tmp_path / "ddqn" / "progress.jsonl").read_text().splitlines()
+    assert len(curve) == 8 and {"agent_steps", "episode/goal_rate"} <= set(json.loads(curve[0]))
+    _, spec2, params = load_run(tmp_path / "ddqn")
+    assert spec2 == spec and spec["action_space"] == "discrete"
+    obs = jnp.zeros((3, networks.observation_size_for(cfg.num_beams, 4)))
+    act = make_policy(spec2, params, obs.shape[-1])(obs, jax.random.PRNGKey(0))
+    assert act.shape == (3,) and act.dtype == jnp.int32
+    shipped = ship_policy(tmp_path / "ddqn", tmp_path / "ship")
+    _, _, shipped_params = load_run(shipped)
+    act2 = make_policy(spec2, shipped_params, obs.shape[-1])(obs, jax.random.PRNGKey(0))
+    np.testing.assert_array_equal(np.asarray(act), np.asarray(act2))
+    with pytest.raises(ConfigError, match="cannot be resumed"):
+        train_ddqn(cfg, resume=True, log=lambda s: None)

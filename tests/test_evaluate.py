@@ -12,7 +12,6 @@ import pytest
 from mjnav.errors import MjnavError
 from mjnav.eval.evaluate import (
     PAPER_TABLES,
-    evaluate,
     mean_ci,
     paper_tables,
     path_ratio,
@@ -92,8 +91,16 @@ def test_shortest_paths_straight_and_around():
 
 
 def test_evaluate_scripted_small_world(tiny_env):
-    r = evaluate(tiny_env, policy_from_arg("scripted", tiny_env), jax.random.PRNGKey(0), 2, 120)
-    assert r.episodes > 0
+    from mjnav.eval.rollout import evaluate_episodes
+
+    lines: list[str] = []
+    pol = policy_from_arg("scripted", tiny_env)
+    # One chunk of 120 steps (the program evaluate(..., 120) runs), asked for at least one episode.
+    r = evaluate_episodes(tiny_env, pol, jax.random.PRNGKey(0), 2, 1, 120, progress=lines.append)
+    assert r.episodes > 0 and r.steps == 120
+    assert len(lines) == 1 and lines[0].startswith("tiny x2 x 2 worlds: ")
+    assert "compile included" in lines[0]
+    assert "reward/total" in r.step_metrics and math.isfinite(r.step_metrics["reward/total"])
     rates = r.rates()
     total = sum(rates[k] for k in ("goal", "timeout", "collision_world", "collision_robot"))
     assert total == pytest.approx(1.0)
@@ -116,8 +123,9 @@ def test_evaluate_scripted_small_world(tiny_env):
 
 def _fake_run(path, beams: int):
     """A run directory with untrained params of the network (no training)."""
+    from mjnav.learn.config import TrainConfig
     from mjnav.learn.networks import network_factory_from_spec
-    from mjnav.learn.training import TrainConfig, _param_template, save_run
+    from mjnav.learn.runs import param_template, save_run
 
     spec = {"name": "mjnav.lidar_ppo", "version": 1, "num_beams": beams, "frames": 4}
     spec.update(
@@ -130,7 +138,7 @@ def _fake_run(path, beams: int):
         obs_key="state",
     )
     factory = network_factory_from_spec(spec)
-    params = _param_template(factory, 4 * (beams + 5))
+    params = param_template(factory, 4 * (beams + 5))
     save_run(path, TrainConfig(num_beams=beams), params, spec, [])
     return path
 
@@ -157,7 +165,7 @@ def test_paper_tables_tiny():
         "multi",
         "scripted",
         num_worlds=1,
-        num_steps=8,
+        num_steps=60,  # enough for episodes to end in the tiny world (a row without is an error)
         num_beams=8,
         worlds={"multi": w},
         max_agents=2,
@@ -195,3 +203,74 @@ def test_end_xy_is_the_pose_before_the_restart(tiny_env):
             np.asarray(state.info["end_xy"])[running], now[running], atol=1e-6
         )
     assert seen > 0
+
+
+def test_bounds_at_zero_and_one_are_exact_and_json_is_clamped():
+    from mjnav.eval.rollout import EvalResult
+
+    # The closed bound of a 0 % or 100 % rate is exactly 0 or 1 (the formula leaves 1e-17 noise).
+    for n in (3, 7, 33, 1000):
+        assert wilson_interval(0, n)[0] == 0.0 and wilson_interval(n, n)[1] == 1.0
+    z = np.zeros(0)
+    r = EvalResult(
+        "w",
+        1,
+        1,
+        10,
+        0.25,
+        500,
+        np.array([1, 1, 1], np.int32),
+        np.ones(3),
+        np.ones(3),
+        np.zeros((3, 2)),
+        np.ones((3, 2)),
+        np.ones(3),
+    )
+    d = r.to_dict()
+    assert d["rate_ci95"]["timeout"][0] == 0.0 and d["rate_ci95"]["goal"][1] == 1.0
+    for lo, hi in d["rate_ci95"].values():
+        assert 0.0 <= lo <= hi <= 1.0 and lo == round(lo, 6) and hi == round(hi, 6)
+    empty = EvalResult(
+        "w", 2, 2, 50, 0.25, 500, z.astype(np.int32), z, z, z.reshape(0, 2), z.reshape(0, 2), z
+    )
+    with pytest.raises(MjnavError, match="no agent-episode ended in 50 steps.*raise --steps"):
+        empty.require_episodes("raise --steps")
+    assert r.require_episodes("x") is r
+
+
+def test_paper_row_without_episodes_is_an_error(monkeypatch):
+    """A row in which no episode ended stops the table with the option to raise (no compile: the
+    rollout is replaced by an empty result)."""
+    import mjnav.eval.evaluate as ev
+    from mjnav.eval.rollout import EvalResult
+
+    z = np.zeros(0)
+
+    def empty(env, policy, rng, num_worlds, num_steps):
+        return EvalResult(
+            "multi",
+            env.num_agents,
+            num_worlds,
+            num_steps,
+            0.25,
+            500,
+            z.astype(np.int32),
+            z,
+            z,
+            z.reshape(0, 2),
+            z.reshape(0, 2),
+            z,
+        )
+
+    monkeypatch.setattr(ev, "evaluate", empty)
+    w = world_from_dict(tiny_world_dict("multi"))
+    with pytest.raises(MjnavError, match="no agent-episode ended in 50 steps.*raise --steps"):
+        paper_tables(
+            "multi",
+            "scripted",
+            num_worlds=2,
+            num_steps=50,
+            num_beams=8,
+            worlds={"multi": w},
+            max_agents=2,
+        )

@@ -11,8 +11,10 @@ import pytest
 from mjnav.worlds.grid import (
     astar,
     cell_to_world,
+    components,
     distance_field,
     inflate_grid,
+    nearest_free_cell,
     occupancy_grid,
     path_length,
     plan_path,
@@ -171,13 +173,47 @@ def test_reachable_components() -> None:
     assert reachable(_grid([".#", "#."]), (0, 1)).sum() == 1
 
 
+def test_components_match_brute_force() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(60):
+        g = rng.random((int(rng.integers(1, 20)), int(rng.integers(1, 20)))) < rng.uniform(0, 0.6)
+        labels = components(g)
+        assert (labels[g] == -1).all()
+        seen: list[int] = []
+        left = ~g
+        while left.any():
+            cell = tuple(int(v) for v in np.argwhere(left)[0])
+            mask = _bfs(g, cell)
+            # One label per component, the same on all its cells and on no other cell.
+            np.testing.assert_array_equal(labels == labels[cell], mask)
+            seen.append(int(labels[cell]))
+            left &= ~mask
+        assert seen == list(range(len(seen)))  # numbered 0 .. k - 1 in row-major first appearance
+    assert (components(np.ones((3, 4), bool)) == -1).all()
+
+
+def test_nearest_free_cell() -> None:
+    g = _grid(
+        [
+            "#####",
+            "##.##",
+            "#####",
+        ]
+    )
+    assert nearest_free_cell(g, (1, 2)) == (1, 2)
+    assert nearest_free_cell(g, (0, 0)) == (1, 2)  # sqrt(5) cells away, within two rows/cols
+    assert nearest_free_cell(g, (0, 0), max_cells=1) is None
+    assert nearest_free_cell(np.ones((2, 2), bool), (0, 0)) is None
+
+
 def test_occupancy_grid_and_cell_conversions() -> None:
     w = world_from_dict(
         {
             "arena": {"width": 2.0, "height": 1.0},
             "obstacles": [{"type": "box", "center": [1.0, 0.5], "size": [0.2, 0.2]}],
             "nodes": [[0.3, 0.5], [1.7, 0.5]],
-        }
+        },
+        robot_radius=None,  # too cramped for a robot: this checks the grid only
     )
     g, origin, res = occupancy_grid(w, 0.1)
     assert g.shape == (10, 20) and origin == (0.0, 0.0) and res == 0.1

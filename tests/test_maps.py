@@ -83,6 +83,20 @@ def test_synthetic_map_world(tmp_path: Path) -> None:
     assert "x0=1" in w.description and "y0=2" in w.description
 
 
+def test_given_nodes_that_cannot_reach_each_other(tmp_path: Path) -> None:
+    px = np.full((30, 40), 254)
+    px[:, 20] = 0  # a wall down the middle, no gap
+    path = _write_map(tmp_path, px)  # origin (1, 2): world point p is map point p + (1, 2)
+    with pytest.raises(WorldError) as info:
+        load_ros_map(path, nodes=[(1.5, 3.0), (2.5, 4.0), (4.5, 3.5)])
+    e = info.value
+    assert e.field == "nodes[2]" and "cannot be reached from nodes[0] (0.5, 1)" in e.message
+    assert e.message.endswith("(map frame (4.5, 3.5))")
+    # Sampled nodes avoid the problem: they all lie on the larger side.
+    w = load_ros_map(path, num_nodes=3)
+    assert len({x < 2.0 for x, _ in w.nodes}) == 1
+
+
 def test_example_map_imports() -> None:
     w = load_ros_map(EXAMPLE)
     assert w.name == "example" and (w.width, w.height) == pytest.approx((10.0, 8.0))
@@ -104,7 +118,7 @@ def test_given_nodes_are_in_the_map_frame() -> None:
     assert w.agent_counts == (1, 2)
     with pytest.raises(WorldError) as info:
         load_ros_map(EXAMPLE, nodes=[(0.0, 0.0), (0.8, 3.7)])  # inside the table
-    assert info.value.field == "nodes"
+    assert info.value.field == "nodes[1]" and "inside an obstacle" in info.value.message
 
 
 def test_rotated_origin(tmp_path: Path) -> None:

@@ -14,8 +14,8 @@ SCRIPT = textwrap.dedent(
     """
     import json, sys
     import jax
-    from mjnav.learn.ppo import train
-    from mjnav.learn.training import make_config
+    from mjnav.learn.config import make_config
+    from mjnav.learn.loop import train
     out, updates, resume = sys.argv[1], int(sys.argv[2]), sys.argv[3] == "1"
     cfg = make_config("smoke", out=out, num_timesteps=1024 * updates)
     state, _, rec = train(cfg, resume=resume, checkpoint_every=4, progress_bar=False)
@@ -43,8 +43,10 @@ def test_two_devices_compute_what_one_does_and_resume_on_one(tmp_path):
     import jax
     import numpy as np
 
-    from mjnav.learn.ppo import make_trainer, train
-    from mjnav.learn.training import load_run, make_config
+    from mjnav.learn.config import make_config
+    from mjnav.learn.loop import train
+    from mjnav.learn.ppo import make_trainer
+    from mjnav.learn.runs import load_run
 
     two = run(tmp_path / "two", 4, devices=2)
     assert two["devices"] == 2 and two["steps"] == 4 * 1024
@@ -85,8 +87,9 @@ def test_uneven_split_is_refused():
     import jax
 
     from mjnav.errors import ConfigError
+    from mjnav.learn.agent_batch import build_batch_env
+    from mjnav.learn.config import make_config
     from mjnav.learn.ppo import shard_over_devices
-    from mjnav.learn.training import build_batch_env, make_config
 
     env = build_batch_env(make_config("smoke", worlds=("tube:2:3",)))
     fake = [jax.devices()[0]] * 2  # only the count matters for the check

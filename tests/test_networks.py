@@ -17,7 +17,7 @@ from brax.training.agents.ppo import train as ppo
 
 from mjnav.errors import ConfigError
 from mjnav.learn import networks
-from mjnav.learn.training import make_config as make_config
+from mjnav.learn.config import make_config as make_config
 
 BEAMS, FRAMES = 64, 4
 OBS = networks.observation_size_for(BEAMS, FRAMES)

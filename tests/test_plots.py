@@ -9,7 +9,7 @@ import pytest
 from PIL import Image
 
 from mjnav.errors import MjnavError
-from mjnav.eval.plots import band, plot_algorithms, plot_worlds, series
+from mjnav.eval.plots import band, plot_algorithms, plot_worlds, png_path, series
 
 
 def fake_run(path, algo, rate, n=20, worlds=("tube_2", "room_5")):
@@ -67,3 +67,23 @@ def test_bad_runs_are_named(tmp_path):
         plot_worlds(run, tmp_path / "x.png")
     with pytest.raises(MjnavError, match="no 'loss/x'"):
         plot_algorithms([run], tmp_path / "x.png", key="loss/x")
+
+
+def test_unknown_metric_lists_the_curve_metrics(tmp_path):
+    run = fake_run(tmp_path / "r", "ppo", lambda i: 0.5, worlds=("tube_2",))
+    with pytest.raises(MjnavError, match="no 'nosuch' in the curve; its metrics: ") as e:
+        plot_algorithms([run], tmp_path / "x.png", key="nosuch")
+    msg = str(e.value)
+    assert "episode/goal_rate" in msg and "world/tube_2/goal_rate" in msg
+    assert "agent_steps," not in msg  # the x axis is not a metric
+
+
+def test_plot_path_without_suffix_is_the_png_written(tmp_path, capsys):
+    from mjnav.cli import main
+
+    assert png_path(tmp_path / "p7") == tmp_path / "p7.png"
+    assert png_path(tmp_path / "p7.svg") == tmp_path / "p7.svg"
+    run = fake_run(tmp_path / "r", "ppo", lambda i: i / 20)
+    assert main(["plot", "worlds", str(run), "-o", str(tmp_path / "p7")]) == 0
+    assert f"wrote {tmp_path / 'p7.png'} " in capsys.readouterr().out
+    assert (tmp_path / "p7.png").is_file() and not (tmp_path / "p7").exists()

@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mjnav.cli.export_policy import register
 from mjnav.errors import MjnavError
 from mjnav.export import (
     LaserScan,
@@ -21,7 +22,6 @@ from mjnav.export import (
     PolicyLayout,
     _conv1d_valid,
     export_numpy,
-    register,
 )
 
 REPO = Path(__file__).resolve().parents[1]
@@ -37,12 +37,12 @@ def _random_params(num_beams: int, seed: int) -> tuple[dict[str, Any], Any]:
     from brax.training.acme import running_statistics
 
     from mjnav.learn.networks import default_network_spec, network_factory_from_spec
-    from mjnav.learn.training import _param_template
+    from mjnav.learn.runs import param_template
 
     spec = default_network_spec(num_beams=num_beams, frames=4)
     factory = network_factory_from_spec(spec)
     D = 4 * (num_beams + 5)
-    normalizer, _, _ = _param_template(factory, D)
+    normalizer, _, _ = param_template(factory, D)
     nets = factory(D, 2, preprocess_observations_fn=running_statistics.normalize)
     k_pol, k_val, k_mean, k_std = jax.random.split(jax.random.PRNGKey(seed), 4)
     policy = nets.policy_network.init(k_pol)
@@ -56,7 +56,8 @@ def _random_params(num_beams: int, seed: int) -> tuple[dict[str, Any], Any]:
 
 
 def _make_run(tmp: Path, num_beams: int, seed: int = 0) -> Path:
-    from mjnav.learn.training import make_config, save_run
+    from mjnav.learn.config import make_config
+    from mjnav.learn.runs import save_run
 
     spec, params = _random_params(num_beams, seed)
     cfg = make_config("smoke", num_beams=num_beams, out=str(tmp))
@@ -73,7 +74,7 @@ def _random_obs(policy: NumpyPolicy, n: int, seed: int) -> np.ndarray:
 
 
 def _jax_actions(run: Path, obs: np.ndarray) -> np.ndarray:
-    from mjnav.learn.training import load_run, make_policy
+    from mjnav.learn.runs import load_run, make_policy
 
     _, spec, params = load_run(run)
     policy = jax.jit(make_policy(spec, params, obs.shape[-1], deterministic=True))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -16,8 +17,9 @@ import numpy as np
 import pytest
 
 from mjnav.errors import ConfigError
-from mjnav.learn.ppo import train
-from mjnav.learn.training import load_run, make_config, make_policy
+from mjnav.learn.config import make_config
+from mjnav.learn.loop import train
+from mjnav.learn.runs import load_run, make_policy
 
 
 def tiny(out, updates: int, **kw):
@@ -28,7 +30,7 @@ def tiny(out, updates: int, **kw):
 def test_resume_continues_steps_and_curve(tmp_path):
     """A time-limited run stops after one update with a checkpoint; resume continues the step
     count, the curve and its wall clock; the saved and shipped policies act like the live state."""
-    from mjnav.learn.training import ship_policy
+    from mjnav.learn.runs import ship_policy
 
     out = tmp_path / "run"
     msgs: list[str] = []
@@ -171,7 +173,7 @@ def test_a2c_loss_decreases_on_a_fixed_batch(tmp_path):
 
 
 def test_success_tracker_pools_a_window_per_world():
-    from mjnav.learn.ppo import SuccessTracker
+    from mjnav.learn.loop import SuccessTracker
 
     t = SuccessTracker(["tube_2", "room_5"], window=2)
     assert t.mean() == 0.0 and not t.reached(0.5)  # no evidence never passes
@@ -197,7 +199,8 @@ def test_success_tracker_pools_a_window_per_world():
 
 def test_init_from_policy_loads_its_weights_and_refuses_another_network():
     """Fine-tuning starts from the shipped policy's normaliser and policy; other beams are refused."""
-    from mjnav.learn.ppo import make_trainer, start_from_policy
+    from mjnav.learn.loop import start_from_policy
+    from mjnav.learn.ppo import make_trainer
 
     source = Path(__file__).resolve().parents[1] / "assets" / "policies" / "default"
     _, _, loaded = load_run(source)
@@ -226,3 +229,95 @@ def test_init_from_policy_loads_its_weights_and_refuses_another_network():
     _, other_spec, _, other_init, _ = make_trainer(other)
     with pytest.raises(ConfigError, match="num_beams"):
         start_from_policy(other_init(jax.random.PRNGKey(0)), other_spec, source)
+
+
+@pytest.mark.slow
+def test_damaged_checkpoint_falls_back_to_the_newest_intact_one(tmp_path):
+    """Truncated files in the latest checkpoint: said so (naming it), set aside, the previous one
+    resumes; a save a kill cut off (``*.orbax-checkpoint-tmp*``) is cleaned up."""
+    out = tmp_path / "run"
+    train(tiny(out, 2), checkpoint_every=1, progress_bar=False, log=lambda s: None)
+    for f in (out / "checkpoints" / "2").rglob("*"):
+        if f.is_file() and f.stat().st_size > 0:
+            f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+    cut = out / "checkpoints" / "3.orbax-checkpoint-tmp-1700000000"
+    cut.mkdir()
+    msgs: list[str] = []
+    state, _, rec = train(
+        tiny(out, 3), resume=True, checkpoint_every=1, progress_bar=False, log=msgs.append
+    )
+    text = "\n".join(msgs)
+    assert "checkpoints/2: damaged checkpoint" in text and "resuming from update 1" in text
+    assert "resumed from update 1" in text and not cut.exists()
+    assert (out / "damaged" / "2").is_dir()  # kept, not deleted
+    assert [r["update"] for r in rec] == [2, 3] and int(state.env_steps) == 3072
+    curve = [
+        json.loads(line)["update"] for line in (out / "progress.jsonl").read_text().splitlines()
+    ]
+    assert curve == [1, 2, 3]
+
+
+@pytest.mark.slow
+def test_failed_start_leaves_nothing_that_blocks_the_retry(tmp_path):
+    """A bad --init-from fails before anything is written; a start killed before its first
+    checkpoint (config.json, network.json, empty checkpoints/) is taken over by the retry."""
+    out = tmp_path / "run"
+    other = tmp_path / "other_frames"
+    shutil.copytree(Path(__file__).resolve().parents[1] / "assets" / "policies" / "default", other)
+    spec = json.loads((other / "network.json").read_text())
+    (other / "network.json").write_text(json.dumps({**spec, "num_beams": 64, "frames": 2}))
+    with pytest.raises(ConfigError, match="frames: 2 there, 4 here"):
+        train(tiny(out, 1, init_from=str(other)), progress_bar=False, log=lambda s: None)
+    assert not (out / "config.json").exists() and not (out / "checkpoints").exists()
+    # What a kill -9 during the first update leaves behind.
+    out.mkdir(exist_ok=True)
+    (out / "config.json").write_text(tiny(out, 1).to_json())
+    (out / "network.json").write_text(json.dumps(spec))
+    (out / "checkpoints").mkdir()
+    msgs: list[str] = []
+    state, _, _ = train(tiny(out, 1), progress_bar=False, log=msgs.append)
+    assert int(state.env_steps) == 1024 and any("never reached a checkpoint" in m for m in msgs)
+    with pytest.raises(ConfigError, match="already holds a run"):  # a run with checkpoints stays
+        train(tiny(out, 1), progress_bar=False, log=lambda s: None)
+
+
+@pytest.mark.slow
+def test_best_checkpoint_ships_and_a_packed_run_resumes_elsewhere(tmp_path):
+    """best.json marks the best windowed success of the curve and ``ship_policy(best=True)`` ships
+    it; ``pack_run`` -> unpack in another folder -> resume continues the step count and the curve."""
+    import tarfile
+
+    from mjnav.learn.config import resumed_config
+    from mjnav.learn.runs import load_config, pack_run, ship_policy
+
+    out = tmp_path / "run"
+    train(tiny(out, 3), checkpoint_every=2, progress_bar=False, log=lambda s: None)
+    curve = [json.loads(line) for line in (out / "progress.jsonl").read_text().splitlines()]
+    best = json.loads((out / "best.json").read_text())
+    successes = [r["success/mean_over_worlds"] for r in curve]
+    assert best["success"] == max(successes)
+    assert best["update"] == curve[successes.index(max(successes))]["update"]
+    assert (out / "best" / str(best["update"])).is_dir()
+    shipped = ship_policy(out, tmp_path / "best_policy", best=True)
+    card = json.loads((shipped / "card.json").read_text())
+    assert card["checkpoint"] == best["update"] and card["best"]["success"] == best["success"]
+    _, _, params = load_run(shipped)
+    assert len(params) == 2
+
+    archive, members = pack_run(out, tmp_path / "run.tar.gz")
+    assert "checkpoints/3" in members and "checkpoints/2" not in members and "tb" not in members
+    with pytest.raises(ConfigError, match="already exists"):
+        pack_run(out, archive)
+    elsewhere = tmp_path / "elsewhere"
+    with tarfile.open(archive) as tar:
+        tar.extractall(elsewhere, filter="data")
+    moved = elsewhere / "run"
+    cfg = resumed_config(load_config(moved), out=str(moved), num_timesteps=1024 * 5)
+    msgs: list[str] = []
+    state, _, rec = train(cfg, resume=True, progress_bar=False, log=msgs.append)
+    assert any("budget: 3,072 -> 5,120 agent-steps" in m for m in msgs)
+    assert [r["update"] for r in rec] == [4, 5] and int(state.env_steps) == 5120
+    again = [
+        json.loads(line)["update"] for line in (moved / "progress.jsonl").read_text().splitlines()
+    ]
+    assert again == [1, 2, 3, 4, 5]

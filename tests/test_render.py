@@ -87,3 +87,33 @@ def test_show_world_png(tmp_path):
     assert img.size == (400, round(400 * 5 / 12))
     arr = np.asarray(img.convert("RGB"))
     assert len(np.unique(arr.reshape(-1, 3), axis=0)) > 5
+
+
+def test_frame_size_follows_the_world_aspect():
+    from mjnav.eval.render import frame_size
+    from mjnav.worlds import get_world
+
+    for name in ("tube", "swap", "hall", "multi"):
+        w = get_world(name)
+        fw, fh = frame_size(w)
+        assert max(fw, fh) == 640 and fw % 2 == 0 and fh % 2 == 0
+        assert fw / fh == pytest.approx(w.width / w.height, rel=0.02)
+    w = get_world("tube")
+    assert frame_size(w, 300, 200) == (300, 200)
+    fw, fh = frame_size(w, height=100)
+    assert fh == 100 and fw == 2 * round(100 * w.width / w.height / 2)
+
+
+def test_gif_is_written_and_failures_leave_no_file(tmp_path):
+    from mjnav.errors import MjnavError
+    from mjnav.eval.render import check_video_path, write_video
+
+    frames = [np.full((32, 48, 3), 40 * i, np.uint8) for i in range(5)]
+    out = write_video(tmp_path / "v.gif", frames, fps=4.0)
+    with Image.open(out) as img:
+        assert img.format == "GIF" and img.n_frames == 5 and img.size == (48, 32)
+    with pytest.raises(MjnavError, match="cannot write the video"):
+        write_video(tmp_path / "empty.gif", [], fps=4.0)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["v.gif"]  # no 0-byte or partial file
+    with pytest.raises(MjnavError, match="use one of .mp4, .gif"):
+        check_video_path(tmp_path / "v.avi")

@@ -8,6 +8,8 @@ import mujoco
 import numpy as np
 import pytest
 
+import mjnav
+from mjnav.sim import registry
 from mjnav.sim._mjx import mjx
 from mjnav.sim.env import make_env
 from mjnav.sim.robot import KOBUKI_MASS, LidarSpec
@@ -44,9 +46,10 @@ def test_world_compiles_for_agent_count(world_name, agents):
     mjx.put_model(model)  # the MJX model builds too
 
 
-@pytest.mark.parametrize("world_name", list_worlds())
+@pytest.mark.parametrize("world_name", registry.ALL_ENVS)
 def test_registered_world_resets_and_steps_under_jit(world_name):
-    env = make_env(world_name, lidar__num_beams=16)
+    # Through the playground-style registry (mjnav.load), as a user of the README would.
+    env = mjnav.load(world_name, lidar__num_beams=16)
     A = env.num_agents
     # One program (reset, then a step): one compilation per world instead of two.
     s = jax.jit(lambda k: env.step(env.reset(k), jnp.zeros((A, 2))))(jax.random.PRNGKey(0))

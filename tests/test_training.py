@@ -9,17 +9,10 @@ import pytest
 
 from mjnav.errors import ConfigError
 from mjnav.eval.policies import random_policy
-from mjnav.eval.rollout import rollout
-from mjnav.learn.training import (
-    AgentBatchEnv,
-    WorldSlot,
-    _ppo_kwargs,
-    load_run,
-    make_config,
-    make_policy,
-    parse_world_spec,
-    train_ppo,
-)
+from mjnav.eval.rollout import evaluate
+from mjnav.learn.agent_batch import AgentBatchEnv, WorldSlot
+from mjnav.learn.config import make_config, parse_world_spec, ppo_kwargs
+from mjnav.learn.runs import load_run, make_policy
 from mjnav.sim.env import make_env
 
 
@@ -49,11 +42,11 @@ def test_world_spec_parsing():
 
 def test_table1_mapping_and_a2c():
     cfg = make_config("compare")
-    kw = _ppo_kwargs(cfg, 4096)
+    kw = ppo_kwargs(cfg, 4096)
     assert kw["batch_size"] * cfg.unroll_length == 4096  # PPO minibatch of 4096 transitions
     assert (kw["learning_rate"], kw["discounting"], kw["gae_lambda"]) == (3e-4, 0.99, 0.95)
     assert kw["clipping_epsilon"] == 0.2 and kw["unroll_length"] == 64
-    a2c = _ppo_kwargs(make_config("compare", algo="a2c"), 4096)
+    a2c = ppo_kwargs(make_config("compare", algo="a2c"), 4096)
     assert a2c["num_minibatches"] == 1 and a2c["num_updates_per_batch"] == 1
     assert a2c["clipping_epsilon"] > 1e6
 
@@ -68,7 +61,7 @@ def test_unknown_preset_and_algo():
 @pytest.mark.slow
 def test_smoke_training_beats_random_on_tube(tmp_path):
     """The default loop (``mjnav train``'s engine) learns tube within the smoke budget."""
-    from mjnav.learn.ppo import train
+    from mjnav.learn.loop import train
 
     cfg = make_config("smoke", out=str(tmp_path / "smoke"))
     state, _, records = train(cfg, progress_bar=False, log=lambda s: None)
@@ -76,25 +69,15 @@ def test_smoke_training_beats_random_on_tube(tmp_path):
     _, spec, params = load_run(tmp_path / "smoke")
     env = make_env("tube", 2, lidar__num_beams=cfg.num_beams, max_steps=cfg.max_steps)
     key = jax.random.PRNGKey(7)
-    trained = rollout(env, make_policy(spec, params, env.observation_size), key, 16, 200)
-    rand = rollout(env, random_policy(env), key, 16, 200)
-    assert trained.metrics["reward/total"] > rand.metrics["reward/total"] + 0.01
+    trained = evaluate(env, make_policy(spec, params, env.observation_size), key, 16, 200)
+    rand = evaluate(env, random_policy(env), key, 16, 200)
+    assert trained.step_metrics["reward/total"] > rand.step_metrics["reward/total"] + 0.01
     assert trained.rates()["goal"] > rand.rates()["goal"]
 
 
-def test_brax_engine_trains_the_agent_batch():
-    """``--engine brax``: Brax's own ``ppo.train`` runs on the per-agent batch (one short run)."""
-    cfg = make_config("smoke", num_timesteps=64 * 16 * 4, num_evals=1)
-    params, spec, records, _ = train_ppo(cfg)
-    assert records and records[-1]["step"] >= cfg.num_timesteps
-    assert len(records[-1]) > 2 and all(np.isfinite(v) for v in records[-1].values())
-    obs = jnp.zeros((3, 4 * (cfg.num_beams + 5)))
-    act = make_policy(spec, params, obs.shape[-1])(obs, jax.random.PRNGKey(0))
-    assert act.shape == (3, 2) and np.all(np.abs(np.asarray(act)) <= 1.0)
-
-
 def test_env_overrides_reach_every_trained_world():
-    from mjnav.learn.training import build_batch_env, parse_env_override
+    from mjnav.learn.agent_batch import build_batch_env
+    from mjnav.learn.config import parse_env_override
 
     assert parse_env_override("randomize.enabled=true") == ("randomize.enabled", True)
     assert parse_env_override("dynamics=wheeled") == ("dynamics", "wheeled")
@@ -118,7 +101,7 @@ def test_env_overrides_reach_every_trained_world():
 
 
 def test_config_overrides_are_typed_and_checked():
-    from mjnav.learn.training import parse_config_override
+    from mjnav.learn.config import parse_config_override
 
     assert parse_config_override("learning_rate=1e-4") == ("learning_rate", 1e-4)
     assert parse_config_override("minibatch_size=1024") == ("minibatch_size", 1024)

@@ -24,7 +24,29 @@ def test_transfer_study_tiny():
         assert r["episodes"] >= 2
         assert sum(r["rates"][k] for k in ("goal", "timeout", "collision")) == pytest.approx(1.0)
     text = markdown(rows, "scripted")
-    assert text.count("| tube | 2 |") == 2 and "Drop (pp)" in text
+    assert text.count("| tube | 2 |") == 2 and "Change (pp)" in text
+    # The change is the setting's success minus the reference's (negative: worse), signed.
+    ref, other = (r["rates"]["goal"] for r in rows)
+    row = next(line for line in text.splitlines() if "wheeled/c" in line)
+    assert f"| {100 * (other - ref):+.1f} |" in row
+    assert "success minus that of planar/mjx" in text
+
+
+def test_markdown_change_sign():
+    def row(setting: str, goal: float) -> dict:
+        rates = {"goal": goal, "collision": 1 - goal, "timeout": 0.0}
+        cis = {k: [0.0, 1.0] for k in rates}
+        return {
+            "world": "w",
+            "agents": 1,
+            "setting": setting,
+            "episodes": 10,
+            "rates": rates,
+            "cis": cis,
+        }
+
+    text = markdown([row("planar/mjx", 0.9), row("wheeled/mjx", 0.6)], "p")
+    assert "| -30.0 |" in next(line for line in text.splitlines() if "wheeled/mjx" in line)
 
 
 def test_unknown_setting():

@@ -133,7 +133,7 @@ def test_negative_radius(tmp_path: Path) -> None:
 
 def test_start_node_inside_obstacle(tmp_path: Path) -> None:
     e = _error(_write(tmp_path, GOOD.replace("[0.5, 2.5]", "[2.0, 1.5]")))
-    assert e.field == "nodes" and "obstacle" in e.message
+    assert e.field == "nodes[2]" and "(2, 1.5) lies inside an obstacle" in e.message
 
 
 def test_more_agents_than_nodes(tmp_path: Path) -> None:

@@ -26,7 +26,7 @@ from types import ModuleType
 
 import numpy as np
 
-RUNTIME = Path(__file__).resolve().parents[1] / "mjnav" / "policy_export.py"
+RUNTIME = Path(__file__).resolve().parents[1] / "mjnav" / "export.py"
 
 
 def load_runtime(path: Path = RUNTIME) -> ModuleType:

@@ -1,15 +1,143 @@
-"""``mjnav demo`` and ``mjnav bench``, and the evaluation, render, plot, transfer and export-policy
-commands registered by their modules."""
+"""``mjnav eval``, ``paper``, ``transfer`` and ``demo``: policies evaluated in worlds, as tables.
+
+Each command checks its inputs and output paths first (no compilation happens before that), calls one
+library function of :mod:`mjnav.eval` and prints its table; progress lines go to stderr.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from mjnav.cli.args import positive_int
+from mjnav.cli.args import positive_int, seed
+from mjnav.cli.outputs import check_output_dir, check_output_file
 from mjnav.paths import DEFAULT_POLICY
+
+
+def progress_line(line: str) -> None:
+    """Where the long commands' progress lines go: stderr, so stdout is only the result."""
+    print(line, file=sys.stderr, flush=True)
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file, so a failure leaves no partial file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def cmd_eval(args: argparse.Namespace) -> None:
+    """Evaluate a policy: outcome rates with 95 % intervals, time to goal, path ratio and SPL."""
+    from mjnav.eval.evaluate import (
+        check_policy_arg,
+        evaluate_episodes,
+        policy_action_space,
+        policy_beams,
+        policy_from_arg,
+    )
+    from mjnav.sim.env import make_env
+
+    check_policy_arg(args.policy)
+    out = check_output_file(args.json, option="--json") if args.json else None
+    beams = args.beams or policy_beams(args.policy) or 1081
+    env = make_env(
+        args.world,
+        args.agents,
+        lidar__num_beams=beams,
+        action_space=policy_action_space(args.policy),
+        max_steps=args.max_steps,
+        dynamics=args.dynamics,
+        physics__engine=args.engine,
+        randomize__enabled=args.randomize,
+    )
+    policy = policy_from_arg(args.policy, env, deterministic=not args.stochastic)
+    mode = "stochastic" if args.stochastic else "deterministic"
+    print(
+        f"world {env.world.name}: {env.num_agents} agents x {args.worlds} worlds, policy "
+        f"{args.policy} ({mode}), {beams} beams, timeout {env.config.max_steps} steps, "
+        f"{args.dynamics} dynamics on {args.engine}{', randomized' if args.randomize else ''}",
+        flush=True,
+    )
+    t0 = time.time()
+    r = evaluate_episodes(
+        env,
+        policy,
+        jax_key(args.seed),
+        args.worlds,
+        args.episodes,
+        chunk_steps=args.chunk,
+        progress=progress_line,
+    )
+    r.require_episodes("raise --max-steps or --chunk")
+    dt = time.time() - t0
+    print(r.markdown())
+    print(f"{r.episodes} agent-episodes in {r.steps} steps, {dt:.1f} s (compile included)")
+    if r.episodes < args.episodes:
+        print(f"warning: only {r.episodes} of {args.episodes} episodes finished (step limit)")
+    if out is not None:
+        write_text(out, json.dumps(r.to_dict(episodes=args.per_episode), indent=1))
+        print(f"wrote {out}")
+
+
+def jax_key(seed: int) -> Any:
+    """``jax.random.PRNGKey(seed)`` (JAX imported on use, so ``--help`` stays fast)."""
+    import jax
+
+    return jax.random.PRNGKey(seed)
+
+
+def cmd_paper(args: argparse.Namespace) -> None:
+    """Run one of the paper's tables (3 known, 4 unknown, 5 multi) and print it beside the paper's."""
+    from mjnav.eval.evaluate import paper_tables
+
+    out = check_output_file(args.output) if args.output else None
+    quick = dict(num_worlds=4, num_steps=200) if args.quick else {}
+    text = paper_tables(
+        args.table,
+        args.policy,
+        num_worlds=quick.get("num_worlds", args.worlds),
+        num_steps=quick.get("num_steps", args.steps),
+        num_beams=args.beams,
+        seed=args.seed,
+        deterministic=not args.stochastic,
+        progress=progress_line,
+    )
+    print(text)
+    if out is not None:
+        write_text(out, text + "\n")
+        print(f"wrote {out}")
+
+
+def cmd_transfer(args: argparse.Namespace) -> None:
+    """Evaluate a planar-trained policy under wheeled dynamics (MJX and MuJoCo C), with and without
+    domain randomization; print the table of success, collision and timeout per world."""
+    from mjnav.eval.transfer import markdown, transfer_study
+
+    out = check_output_file(args.output) if args.output else None
+    if out is not None:
+        check_output_file(out.with_suffix(".json"))
+    rows = transfer_study(
+        args.policy,
+        args.worlds,
+        settings=args.settings,
+        episodes=args.episodes,
+        num_worlds=args.num_worlds,
+        c_worlds=args.c_worlds,
+        max_steps=args.max_steps,
+        seed=args.seed,
+        progress=progress_line,
+    )
+    text = markdown(rows, args.policy)
+    print(text)
+    if out is not None:
+        write_text(out, text + "\n")
+        write_text(out.with_suffix(".json"), json.dumps(rows, indent=1))
+        print(f"wrote {out} and {out.with_suffix('.json')}")
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
@@ -18,72 +146,131 @@ def cmd_demo(args: argparse.Namespace) -> None:
     import jax
 
     from mjnav.errors import MjnavError
-    from mjnav.eval.evaluate import evaluate, markdown_table, policy_beams, policy_from_arg
+    from mjnav.eval.evaluate import (
+        check_policy_arg,
+        evaluate_episodes,
+        markdown_table,
+        policy_beams,
+        policy_from_arg,
+    )
     from mjnav.sim.env import make_env
 
+    check_policy_arg(args.policy)
+    folder = check_output_dir(args.out) if args.out else None
     beams = policy_beams(args.policy) or 1081
     env = make_env(args.world, args.agents, lidar__num_beams=beams)
+    trained = policy_from_arg(args.policy, env)  # a mismatched policy fails here, before any work
     print(
         f"world {args.world}: {env.num_agents} agents x {args.worlds} worlds, policy {args.policy} "
         f"({beams} lidar beams), backend {jax.default_backend()}",
         flush=True,
     )
     rows = []
-    for label, arg in (
-        (f"{env.world.name} (trained)", args.policy),
-        (f"{env.world.name} (scripted)", "scripted"),
+    for label, policy in (
+        (f"{env.world.name} (trained)", trained),
+        (f"{env.world.name} (scripted)", policy_from_arg("scripted", env)),
     ):
         t0 = time.time()
-        policy = policy_from_arg(arg, env)
-        r = evaluate(env, policy, jax.random.PRNGKey(args.seed), args.worlds, args.episodes)
+        r = evaluate_episodes(
+            env,
+            policy,
+            jax.random.PRNGKey(args.seed),
+            num_worlds=args.worlds,
+            min_episodes=args.episodes,
+            progress=progress_line,
+        )
+        r.require_episodes("raise --episodes")
         print(
-            f"  {label}: {r.episodes} agent-episodes in {time.time() - t0:.1f} s (compile included)",
+            f"  {label}: {r.episodes} agent-episodes in {r.steps} steps, {time.time() - t0:.1f} s "
+            "(compile included)",
             flush=True,
         )
         rows.append((label, r))
     print(markdown_table(rows))
-    if not args.out:
+    if folder is None:
         return
     from mjnav.eval.render import render_rollout, show_world
 
-    folder = Path(args.out)
-    folder.mkdir(parents=True, exist_ok=True)
     png = show_world(env.world, folder / f"{env.world.name}.png")
     print(f"world map: {png}")
     try:
         video = folder / f"{env.world.name}_{env.num_agents}.mp4"
         render_rollout(
-            env,
-            policy_from_arg(args.policy, env),
-            jax.random.PRNGKey(args.seed),
-            args.video_steps,
-            video,
-            show_lidar_of=0,
+            env, trained, jax.random.PRNGKey(args.seed), args.video_steps, video, show_lidar_of=0
         )
         print(f"video: {video}")
     except MjnavError as e:  # no GL backend: the table and the map are still useful
         print(f"no video: {e}")
 
 
-def cmd_bench(args: argparse.Namespace) -> None:
-    """Measure environment throughput with random actions."""
-    from mjnav.eval.bench import format_report, run_bench
-
-    result = run_bench(
-        args.world,
-        args.agents,
-        args.worlds,
-        args.steps,
-        num_beams=args.beams,
-        lidar_backend=args.lidar_backend,
-        peer=args.peer,
-        repeats=args.repeats,
-    )
-    print(format_report(result))
-
-
 def register(sub: Any) -> None:
     """Add this group's commands to the ``mjnav`` sub-parsers."""
+    from mjnav.eval.evaluate import PAPER_TABLES
+    from mjnav.eval.transfer import SETTINGS
+
+    s = sub.add_parser(
+        "eval", help="evaluate a policy (rates, CIs, SPL)", description=cmd_eval.__doc__
+    )
+    s.add_argument("--policy", required=True, help="run directory, 'scripted' or 'random'")
+    s.add_argument("--world", default="swap", help="world name or file (default: swap)")
+    s.add_argument(
+        "--agents", type=positive_int, default=None, help="robots (default: the world's)"
+    )
+    s.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=200,
+        help="finish at least this many agent-episodes",
+    )
+    s.add_argument("--max-steps", type=positive_int, default=500, help="steps before a timeout")
+    s.add_argument("--worlds", type=positive_int, default=16, help="parallel world instances")
+    s.add_argument("--chunk", type=positive_int, default=100, help="steps per compiled chunk")
+    s.add_argument("--dynamics", default="planar", help="planar or wheeled")
+    s.add_argument("--engine", default="mjx", help="physics engine: mjx (batched) or c (MuJoCo C)")
+    s.add_argument("--randomize", action="store_true", help="domain randomization (per world)")
+    s.add_argument(
+        "--beams", type=positive_int, default=None, help="lidar beams (default: policy's)"
+    )
+    s.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
+    s.add_argument("--seed", type=seed, default=0, help="random seed")
+    s.add_argument("--json", default=None, help="also write the summary as JSON here")
+    s.add_argument("--per-episode", action="store_true", help="include every episode in the JSON")
+    s.set_defaults(func=cmd_eval)
+
+    s = sub.add_parser(
+        "paper", help="the paper's Tables 3-5 beside ours", description=cmd_paper.__doc__
+    )
+    s.add_argument("table", choices=tuple(PAPER_TABLES), help="known (3), unknown (4), multi (5)")
+    s.add_argument("--policy", required=True, help="run directory, 'scripted' or 'random'")
+    s.add_argument("--quick", action="store_true", help="4 worlds x 200 steps per row")
+    s.add_argument("--worlds", type=positive_int, default=16, help="parallel worlds per row")
+    s.add_argument(
+        "--steps", type=positive_int, default=None, help="steps per row (default 4 x timeout)"
+    )
+    s.add_argument(
+        "--beams", type=positive_int, default=None, help="lidar beams (default: policy's)"
+    )
+    s.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
+    s.add_argument("--seed", type=seed, default=0, help="random seed")
+    s.add_argument("-o", "--output", default=None, help="also write the Markdown here")
+    s.set_defaults(func=cmd_paper)
+
+    s = sub.add_parser(
+        "transfer",
+        help="planar policy under wheeled dynamics (MJX, C, DR)",
+        description=cmd_transfer.__doc__,
+    )
+    s.add_argument("--policy", required=True, help="run or policy directory")
+    s.add_argument("--worlds", nargs="+", default=["swap:16"], help="NAME[:AGENTS] entries")
+    s.add_argument("--settings", nargs="+", default=list(SETTINGS), help=", ".join(SETTINGS))
+    s.add_argument("--episodes", type=positive_int, default=200, help="agent-episodes per row")
+    s.add_argument("--num-worlds", type=positive_int, default=8, help="parallel worlds (MJX rows)")
+    s.add_argument("--c-worlds", type=positive_int, default=2, help="worlds of the MuJoCo C rows")
+    s.add_argument("--max-steps", type=positive_int, default=500)
+    s.add_argument("--seed", type=seed, default=0, help="random seed")
+    s.add_argument("-o", "--output", default=None, help="write the Markdown (and .json) here")
+    s.set_defaults(func=cmd_transfer)
+
     s = sub.add_parser(
         "demo",
         help="shipped policy in a paper world: table, map, video",
@@ -98,7 +285,7 @@ def register(sub: Any) -> None:
     s.add_argument(
         "--episodes", type=positive_int, default=200, help="agent-episodes per table row"
     )
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=seed, default=0, help="random seed")
     s.add_argument(
         "--out", default="out/demo", help="folder for the world map and video ('' for none)"
     )
@@ -106,30 +293,3 @@ def register(sub: Any) -> None:
         "--video-steps", type=positive_int, default=120, help="control steps in the video"
     )
     s.set_defaults(func=cmd_demo)
-
-    s = sub.add_parser(
-        "bench", help="environment throughput benchmark", description=cmd_bench.__doc__
-    )
-    s.add_argument("--world", default="swap")
-    s.add_argument("--agents", type=positive_int, default=None)
-    s.add_argument("--worlds", type=positive_int, default=4096, help="parallel world instances")
-    s.add_argument("--steps", type=positive_int, default=100, help="steps per timed run")
-    s.add_argument("--beams", type=positive_int, default=1081)
-    s.add_argument("--lidar-backend", choices=("caster", "mjx"), default="caster")
-    s.add_argument(
-        "--peer", choices=("jaxnav",), default=None, help="also measure a peer simulator"
-    )
-    s.add_argument("--repeats", type=positive_int, default=3)
-    s.set_defaults(func=cmd_bench)
-
-    from mjnav.eval.evaluate import register as register_eval  # eval, paper
-    from mjnav.eval.plots import register as register_plot  # matplotlib imported on use
-    from mjnav.eval.render import register as register_render  # render, show
-    from mjnav.eval.transfer import register as register_transfer
-    from mjnav.export import register as register_export_policy  # numpy-only import
-
-    register_eval(sub)
-    register_render(sub)
-    register_export_policy(sub)
-    register_plot(sub)
-    register_transfer(sub)

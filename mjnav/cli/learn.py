@@ -9,14 +9,24 @@ from typing import Any
 from mjnav.cli.args import positive_float, positive_int
 
 
+def _count(value: str) -> int:
+    """An agent-step count as people write it (2048, 1e6, 2_000_000), or an argparse error."""
+    from mjnav.learn.config import parse_count
+
+    try:
+        return parse_count(value)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def _train_config(args: argparse.Namespace, **extra: Any):
     """The TrainConfig of ``train``/``bench-train`` options: preset, algo, worlds, ``--set``,
     ``--compute-dtype``, plus ``extra`` fields."""
-    from mjnav.learn.training import make_config, parse_config_override
+    from mjnav.learn.config import make_config, parse_config_override
 
     settings = dict(parse_config_override(t) for t in args.set) if args.set else {}
     return make_config(
-        args.preset,
+        args.preset or "smoke",
         algo=args.algo,
         worlds=tuple(args.worlds) if args.worlds else None,
         compute_dtype=args.compute_dtype,
@@ -30,57 +40,71 @@ def cmd_bench_train(args: argparse.Namespace) -> None:
     from mjnav.eval.bench import format_train_report, run_train_bench
 
     cfg = _train_config(args, out="")
-    report = format_train_report(run_train_bench(cfg, args.updates, args.seed))
+    report = format_train_report(run_train_bench(cfg, args.updates, args.seed, progress=print))
     print(report)
     if args.json:
         Path(args.json).write_text(report.splitlines()[-1] + "\n")
 
 
-def cmd_train(args: argparse.Namespace) -> None:
-    """Train a shared policy with PPO or A2C (resumable, Orbax checkpoints, TensorBoard)."""
-    import jax
+def _resume_config(args: argparse.Namespace, out: Path):
+    """``--resume``: the run's own config.json, changed only where an option was given (the budget,
+    the stopping rule; anything else is refused by name)."""
+    from mjnav.learn.config import parse_config_override, parse_env_override, resumed_config
+    from mjnav.learn.runs import load_config
 
-    from mjnav.errors import ConfigError
-    from mjnav.eval.policies import random_policy
-    from mjnav.eval.rollout import outcome_table, rollout
-    from mjnav.learn.training import load_run, make_policy, parse_env_override, train_ppo
-    from mjnav.sim.env import make_env
+    if not (out / "config.json").is_file():
+        from mjnav.errors import ConfigError
 
-    env_overrides = dict(parse_env_override(t) for t in args.env) if args.env else None
-    cfg = _train_config(
-        args,
+        raise ConfigError("out", f"{out} holds no run to resume")
+    settings = dict(parse_config_override(t) for t in args.set) if args.set else {}
+    return resumed_config(
+        load_config(out),
+        preset=args.preset,
+        algo=args.algo,
+        worlds=tuple(args.worlds) if args.worlds else None,
+        compute_dtype=args.compute_dtype,
         num_timesteps=args.timesteps,
         seed=args.seed,
-        out=args.out,
-        env_overrides=env_overrides,
+        env_overrides=dict(parse_env_override(t) for t in args.env) if args.env else None,
         init_from=args.init_from,
+        out=str(out),
+        **settings,
     )
-    out = Path(cfg.out)
-    if cfg.algo == "ddqn":
-        _train_ddqn(cfg, out)
-        return
-    print(
-        f"training {cfg.algo} preset {cfg.preset} on {', '.join(cfg.worlds)} for "
-        f"{cfg.num_timesteps:,} agent-steps ({jax.default_backend()}) -> {out}",
-        flush=True,
-    )
-    if args.engine == "brax":
-        if (out / "config.json").exists():
-            raise ConfigError(
-                "out", f"{out} already holds a run (config.json); choose another --out"
-            )
-        from mjnav.learn.training import save_run
 
-        params, spec, records, batch_env = train_ppo(cfg)
-        save_run(out, cfg, params, spec, records, batch_env)
+
+def cmd_train(args: argparse.Namespace) -> None:
+    """Train a shared policy with PPO, A2C or DDQN (resumable PPO/A2C, Orbax checkpoints, TensorBoard)."""
+    import jax
+
+    from mjnav.eval.policies import random_policy
+    from mjnav.eval.rollout import evaluate, markdown_table
+    from mjnav.learn.config import parse_env_override
+    from mjnav.learn.loop import train, train_ddqn
+    from mjnav.learn.runs import load_run, make_policy
+    from mjnav.sim.env import make_env
+
+    out = Path(args.out or f"runs/{args.preset or 'smoke'}")
+    if args.resume:
+        cfg = _resume_config(args, out)
     else:
-        from mjnav.learn.ppo import train
-
+        cfg = _train_config(
+            args,
+            num_timesteps=args.timesteps,
+            seed=args.seed,
+            out=str(out),
+            env_overrides=dict(parse_env_override(t) for t in args.env) if args.env else None,
+            init_from=args.init_from,
+        )
+    log = lambda s: print(s, flush=True)  # noqa: E731
+    if cfg.algo == "ddqn":
+        train_ddqn(cfg, resume=args.resume, log=log)
+    else:
         train(
             cfg,
             resume=args.resume,
             checkpoint_every=args.checkpoint_every,
             time_limit_s=None if args.max_minutes is None else 60.0 * args.max_minutes,
+            log=log,
         )
     _, spec, params = load_run(out)
     name = cfg.worlds[0].split(":")[0]
@@ -90,105 +114,55 @@ def cmd_train(args: argparse.Namespace) -> None:
         config_overrides=dict(cfg.env_overrides),
         lidar__num_beams=cfg.num_beams,
         max_steps=cfg.max_steps,
+        action_space=spec.get("action_space", "continuous"),
     )
     key = jax.random.PRNGKey(cfg.seed + 1)
-    trained = rollout(env, make_policy(spec, params, env.observation_size), key, 16, cfg.max_steps)
-    rand = rollout(env, random_policy(env), key, 16, cfg.max_steps)
-    print(
-        outcome_table(
-            [
-                (f"{name} (trained)", env.num_agents, trained),
-                (f"{name} (random)", env.num_agents, rand),
-            ]
-        )
-    )
-    print(f"saved {out}: params.msgpack network.json config.json progress.jsonl checkpoints/ tb/")
-
-
-def _train_ddqn(cfg, out: Path) -> None:
-    """DDQN on the discrete actions (Table 1: Adam 5e-5, gamma 0.95, batch 64, target every 250)."""
-    import dataclasses
-    import json
-
-    import jax
-    from flax import serialization
-
-    from mjnav.errors import ConfigError
-    from mjnav.eval.policies import random_policy
-    from mjnav.eval.rollout import outcome_table, rollout
-    from mjnav.learn import ddqn
-    from mjnav.learn.training import build_batch_env
-    from mjnav.sim.env import make_env
-
-    if (out / "config.json").exists():
-        raise ConfigError("out", f"{out} already holds a run (config.json); choose another --out")
-    env = build_batch_env(cfg, action_space="discrete")
-    dcfg = ddqn.DDQNConfig(num_beams=cfg.num_beams, num_timesteps=cfg.num_timesteps)
-    print(
-        f"training ddqn on {', '.join(cfg.worlds)} for {cfg.num_timesteps:,} agent-steps",
-        flush=True,
-    )
-
-    out.mkdir(parents=True, exist_ok=True)
-    curve = (out / "progress.jsonl").open("w")
-
-    def progress(steps: int, m: dict) -> None:
-        print(
-            f"  {steps:>12,} agent-steps  loss {m['loss']:.4f}  epsilon {m['epsilon']:.2f}  "
-            f"episodes {m['episodes']:.0f}  success {m['goal_rate']:.3f}",
-            flush=True,
-        )
-        # The same curve keys as the PPO/A2C loop, so `mjnav plot` compares the three.
-        rec = {
-            "agent_steps": steps,
-            "episode/goal_rate": m["goal_rate"],
-            "loss/total_loss": m["loss"],
-        }
-        rec.update({f"ddqn/{k}": v for k, v in m.items()})
-        curve.write(json.dumps(rec) + "\n")
-        curve.flush()
-
-    state, _ = ddqn.train(env, dcfg, jax.random.PRNGKey(cfg.seed), progress)
-    curve.close()
-    params = (state.normalizer_params, state.params)
-    tmp = out / "ddqn_params.msgpack.tmp"
-    tmp.write_bytes(serialization.to_bytes(jax.device_get(params)))
-    tmp.replace(out / "ddqn_params.msgpack")
-    (out / "ddqn.json").write_text(json.dumps(dataclasses.asdict(dcfg), indent=1))
-    (out / "config.json").write_text(cfg.to_json())
-    name = cfg.worlds[0].split(":")[0]
-    ev = make_env(
-        name, None, lidar__num_beams=cfg.num_beams, max_steps=cfg.max_steps, action_space="discrete"
-    )
-    greedy = ddqn.make_policy(dcfg)(params, deterministic=True)
-    key = jax.random.PRNGKey(cfg.seed + 1)
-    trained = rollout(ev, lambda o, k: greedy(o, k)[0], key, 16, cfg.max_steps)
-    rand = rollout(ev, random_policy(ev), key, 16, cfg.max_steps)
-    print(
-        outcome_table(
-            [(f"{name} (ddqn)", ev.num_agents, trained), (f"{name} (random)", ev.num_agents, rand)]
-        )
-    )
-    print(f"saved {out}: ddqn_params.msgpack ddqn.json config.json")
+    trained = evaluate(env, make_policy(spec, params, env.observation_size), key, 16, cfg.max_steps)
+    rand = evaluate(env, random_policy(env), key, 16, cfg.max_steps)
+    print(markdown_table([(f"{name} ({cfg.algo})", trained), (f"{name} (random)", rand)]))
+    written = sorted(p.name + ("/" if p.is_dir() else "") for p in out.iterdir())
+    print(f"saved {out}: {' '.join(written)}")
 
 
 def cmd_ship_policy(args: argparse.Namespace) -> None:
     """Copy a trained run's policy (no value network, no checkpoints) into a folder to ship."""
-    from mjnav.learn.training import ship_policy
+    from mjnav.learn.runs import ship_policy
 
     card = {"note": args.note} if args.note else None
-    dest = ship_policy(args.run, args.out, card)
+    dest = ship_policy(args.run, args.out, card, force=args.force, best=args.best)
     size = sum(f.stat().st_size for f in dest.iterdir())
-    print(f"shipped {args.run} -> {dest} ({size / 1e6:.1f} MB)")
+    which = "best checkpoint of " if args.best else ""
+    print(f"shipped {which}{args.run} -> {dest} ({size / 1e6:.1f} MB)")
+
+
+def cmd_pack_run(args: argparse.Namespace) -> None:
+    """Pack a run to continue elsewhere: its settings, curve, latest and best checkpoints."""
+    from mjnav.learn.runs import pack_run
+
+    dest, members = pack_run(args.run, args.out)
+    size = dest.stat().st_size
+    print(f"packed {args.run} -> {dest} ({size / 1e6:.1f} MB): {' '.join(members)}")
+    print(
+        f"continue it with: tar xzf {dest.name} -C DIR && "
+        f"mjnav train --out DIR/{Path(args.run).resolve().name} --resume"
+    )
 
 
 def register(sub: Any) -> None:
     """Add this group's commands to the ``mjnav`` sub-parsers."""
-    s = sub.add_parser("train", help="train a policy (PPO / A2C)", description=cmd_train.__doc__)
-    s.add_argument("--preset", default="smoke", help="smoke, compare, generalize or known")
-    s.add_argument("--algo", default="ppo", help="ppo, a2c or ddqn")
+    s = sub.add_parser(
+        "train", help="train a policy (PPO / A2C / DDQN)", description=cmd_train.__doc__
+    )
+    s.add_argument("--preset", default=None, help="smoke (default), compare, generalize or known")
+    s.add_argument("--algo", default=None, help="ppo (default), a2c or ddqn")
     s.add_argument("--worlds", nargs="+", default=None, help="NAME[:AGENTS[:INSTANCES]] entries")
-    s.add_argument("--timesteps", type=positive_int, default=None, help="agent-steps to train")
+    s.add_argument(
+        "--timesteps",
+        type=_count,
+        default=None,
+        help="agent-steps to train (2048, 1e6, 2_000_000; default: the preset's, or the run's "
+        "on --resume)",
+    )
     s.add_argument(
         "--env",
         action="append",
@@ -215,10 +189,12 @@ def register(sub: Any) -> None:
         default=None,
         help="float32 (default, the paper) or bfloat16 arithmetic in the networks' torsos",
     )
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=int, default=None, help="the run's seed (default 0)")
     s.add_argument("--out", default=None, help="output directory (default runs/PRESET)")
     s.add_argument(
-        "--resume", action="store_true", help="continue the run in --out from its latest checkpoint"
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its latest checkpoint, with its own settings",
     )
     s.add_argument(
         "--checkpoint-every", type=positive_int, default=10, help="updates between checkpoints"
@@ -229,12 +205,6 @@ def register(sub: Any) -> None:
         default=None,
         help="stop (with a checkpoint) after this many minutes; --resume continues",
     )
-    s.add_argument(
-        "--engine",
-        choices=("mjnav", "brax"),
-        default="mjnav",
-        help="mjnav: resumable loop on Brax's PPO parts (default); brax: brax ppo.train",
-    )
     s.set_defaults(func=cmd_train)
 
     s = sub.add_parser(
@@ -243,7 +213,22 @@ def register(sub: Any) -> None:
     s.add_argument("run", help="training run directory")
     s.add_argument("-o", "--out", required=True, help="destination folder (e.g. assets/policies/X)")
     s.add_argument("--note", default=None, help="provenance note stored in card.json")
+    s.add_argument(
+        "--best", action="store_true", help="ship the best-by-success checkpoint (RUN/best/)"
+    )
+    s.add_argument(
+        "--force", action="store_true", help="replace the files of an existing destination"
+    )
     s.set_defaults(func=cmd_ship_policy)
+
+    s = sub.add_parser(
+        "pack-run",
+        help="pack a run (settings, curve, latest + best checkpoint) to resume elsewhere",
+        description=cmd_pack_run.__doc__,
+    )
+    s.add_argument("run", help="training run directory")
+    s.add_argument("-o", "--out", required=True, help="the .tar.gz to write (never overwritten)")
+    s.set_defaults(func=cmd_pack_run)
 
     s = sub.add_parser(
         "bench-train",

@@ -6,6 +6,7 @@ import argparse
 import logging
 import os
 import sys
+from typing import Any
 
 from mjnav.errors import MjnavError
 
@@ -17,22 +18,53 @@ def _quiet_imports() -> None:
     import mjnav.sim._mjx  # noqa: F401  (first, quiet import of mujoco.mjx; brax imports it too)
 
 
+class _DefaultsFormatter(argparse.HelpFormatter):
+    """Adds ``(default: X)`` to an option's help where X says something (not None/False/empty) and
+    the help does not already name its default."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (
+            "default" in text
+            or default is None
+            or default is False
+            or default in ("", argparse.SUPPRESS)
+            or action.option_strings == []
+        ):
+            return text
+        return f"{text} (default: {default})"
+
+
+class _Parser(argparse.ArgumentParser):
+    """Every command's parser shows its options' defaults in ``--help``."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _DefaultsFormatter)
+        super().__init__(*args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every ``mjnav`` command."""
     p = argparse.ArgumentParser(
         prog="mjnav", description="Multi-robot lidar navigation on MuJoCo/MJX with deep RL."
     )
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
 
-    from mjnav.cli import evaluation, learn, worlds
+    from mjnav.cli import bench, evaluation, export_policy, interop, learn, plot, render, worlds
 
-    for group in (worlds, learn, evaluation):
+    for group in (worlds, learn, evaluation, render, plot, bench, export_policy, interop):
         group.register(sub)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``mjnav`` console script."""
+    from mjnav.eval.render import gl_env_error  # a bad MUJOCO_GL makes `import mujoco` raise
+
+    if bad_gl := gl_env_error():
+        print(f"mjnav: error: {bad_gl}", file=sys.stderr)
+        return 2
     _quiet_imports()
     args = build_parser().parse_args(argv)
     try:

@@ -1,12 +1,19 @@
-"""``mjnav worlds`` and ``mjnav export``: the shipped worlds and a world as MJCF."""
+"""``mjnav worlds``, ``mjnav import-map`` and ``mjnav export``: list worlds, import ROS maps, MJCF."""
 
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import Any
 
-from mjnav.cli.args import positive_int
+from mjnav.cli.args import positive_int, seed
+
+
+class _RawWithDefaults(
+    argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter
+):
+    """Option defaults in ``--help`` (as every command) and the epilog's line breaks kept."""
 
 
 def cmd_worlds(args: argparse.Namespace) -> None:
@@ -23,31 +30,128 @@ def cmd_worlds(args: argparse.Namespace) -> None:
             f"{name:<14} {counts:<16} {w.width:g} x {w.height:<6g} {len(w.boxes):>5} "
             f"{len(w.circles):>7} {len(w.all_nodes()):>5}  {w.pairing}"
         )
+    print()
+    print(WORLD_SPECS_HELP)
+
+
+WORLD_SPECS_HELP = """\
+Wherever a command takes a world, it also accepts:
+  procgen-<seed>[-<agents>]   a procedural world (8 agents by default), e.g. procgen-42-16
+  PATH.yaml / PATH.json       a world file (schema: docs/worlds.md)
+  MAP.yaml[@nodes=N,agents=K,seed=S]
+                              a ROS map_server map, e.g. assets/maps/example.yaml@nodes=24;
+                              `mjnav import-map MAP.yaml -o world.yaml` turns one into a world file"""
+
+
+def _check_output(out: Path, force: bool, inputs: tuple[Path, ...]) -> None:
+    """Refuse an output path that cannot be written, or would overwrite data, before any work."""
+    from mjnav.errors import MjnavError
+
+    if out.suffix not in (".yaml", ".yml", ".json"):
+        raise MjnavError(f"{out}: a world file ends in .yaml, .yml or .json")
+    if any(out.resolve() == p.resolve() for p in inputs):
+        raise MjnavError(f"{out}: is the input map; choose another output path")
+    if out.is_dir():
+        raise MjnavError(f"{out}: is a folder")
+    if out.exists() and not force:
+        raise MjnavError(f"{out}: already exists (pass --force to overwrite it)")
+    parent = out.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise MjnavError(f"{out}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK):
+        raise MjnavError(f"{out}: {parent} is not writable")
+
+
+def cmd_import_map(args: argparse.Namespace) -> None:
+    """Import a ROS map_server map (YAML + image) as a world file you can edit and use as --world.
+
+    Occupied and unknown cells become boxes, and --nodes start/goal nodes are sampled (from --seed)
+    on the largest free region a robot can reach. The file loads back to the same world.
+    """
+    from mjnav.errors import MjnavError
+    from mjnav.worlds.ros_map import is_ros_map, load_ros_map
+    from mjnav.worlds.schema import load_world_file, read_yaml
+
+    src, out = Path(args.map), Path(args.output)
+    _check_output(out, args.force, (src,))
+    if not is_ros_map(read_yaml(src)):
+        raise MjnavError(f"{src}: not a ROS map_server map (no image/resolution/origin fields)")
+    world = load_ros_map(src, agents=args.agents, num_nodes=args.nodes, seed=args.seed)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    text = world.to_yaml() if out.suffix != ".json" else world.to_json()
+    header = (
+        ""
+        if out.suffix == ".json"
+        else (
+            f"# World imported by `mjnav import-map {src.name}` (seed {args.seed}); edit freely.\n"
+            "# Obstacles are the map's occupied and unknown cells merged into boxes.\n"
+        )
+    )
+    # Write beside the target and rename, so an interrupted run leaves no half-written world.
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(header + text)
+    tmp.replace(out)
+    back = load_world_file(out)
+    print(
+        f"wrote {out}: {world.width:g} x {world.height:g} m, {len(back.boxes)} boxes, "
+        f"{len(back.nodes)} nodes, agents {','.join(map(str, back.agent_counts))} "
+        f"(use it as --world {out})"
+    )
 
 
 def cmd_export(args: argparse.Namespace) -> None:
-    """Write a standalone MJCF of a world with N robots and their rangefinders."""
-    import jax
-    import numpy as np
+    """Write a standalone MJCF of a world with N robots and their rangefinders.
 
+    ``--dynamics wheeled`` writes the robot a MuJoCo viewer user expects: gravity, wheel-floor and
+    hull contacts, and two wheel motors per robot; ``planar`` (the default) has velocity actuators on
+    x, y and yaw and no contacts. Either way the keyframe ``start`` holds a valid start layout.
+    """
+    from mjnav.cli.outputs import check_output_file
     from mjnav.sim.env import make_env
 
-    env = make_env(args.world, args.agents, lidar__num_beams=args.beams)
-    state = jax.jit(env.reset)(jax.random.PRNGKey(args.seed))
-    poses = np.asarray(env.poses(state.pipeline_state))
-    spec = env.export_spec(poses)
-    out = Path(args.output)
+    out = check_output_file(args.output, suffixes=(".xml",))  # before the work, not after it
+    env = make_env(args.world, args.agents, lidar__num_beams=args.beams, dynamics=args.dynamics)
+    spec = env.export_spec(seed=args.seed)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(spec.to_xml())
     print(
-        f"wrote {out} ({env.num_agents} robots x {env.lidar.num_beams} rangefinders, keyframe 'start')"
+        f"wrote {out} ({env.num_agents} robots x {env.lidar.num_beams} rangefinders, "
+        f"{args.dynamics} dynamics, keyframe 'start')"
     )
 
 
 def register(sub: Any) -> None:
     """Add this group's commands to the ``mjnav`` sub-parsers."""
-    s = sub.add_parser("worlds", help="list the shipped worlds", description=cmd_worlds.__doc__)
+    s = sub.add_parser(
+        "worlds",
+        help="list the shipped worlds",
+        description=cmd_worlds.__doc__,
+        epilog=WORLD_SPECS_HELP,
+        formatter_class=_RawWithDefaults,
+    )
     s.set_defaults(func=cmd_worlds)
+
+    s = sub.add_parser(
+        "import-map",
+        help="turn a ROS map_server map into a world file",
+        description=cmd_import_map.__doc__,
+    )
+    s.add_argument("map", help="the map's YAML (image, resolution, origin, thresholds)")
+    s.add_argument("-o", "--output", required=True, help="world file to write (.yaml or .json)")
+    s.add_argument(
+        "--agents", type=positive_int, default=None, help="agent count (default: min(8, nodes - 1))"
+    )
+    s.add_argument(
+        "--nodes",
+        type=positive_int,
+        default=None,
+        help="nodes to sample (default: 16, more for many agents)",
+    )
+    s.add_argument("--seed", type=seed, default=0, help="seed of the node sampling")
+    s.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    s.set_defaults(func=cmd_import_map)
 
     s = sub.add_parser(
         "export", help="write a standalone MJCF of a world", description=cmd_export.__doc__
@@ -58,7 +162,14 @@ def register(sub: Any) -> None:
     )
     s.add_argument("--beams", type=positive_int, default=1081, help="lidar beams per robot")
     s.add_argument(
-        "--seed", type=int, default=0, help="seed of the start layout (keyframe 'start')"
+        "--seed", type=seed, default=0, help="seed of the start layout (keyframe 'start')"
+    )
+    s.add_argument(
+        "--dynamics",
+        choices=("planar", "wheeled"),
+        default="planar",
+        help="robot model: planar (x/y/yaw velocity actuators, no contacts) or wheeled "
+        "(gravity, contacts, wheel motors)",
     )
     s.add_argument("-o", "--output", required=True, help="output .xml path")
     s.set_defaults(func=cmd_export)

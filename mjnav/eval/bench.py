@@ -27,6 +27,7 @@ import contextlib
 import importlib.metadata
 import io
 import json
+import os
 import platform
 import statistics
 import time
@@ -39,8 +40,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjnav.errors import ConfigError, MjnavError
+from mjnav.eval.progress import Emit, Progress
 
 PEERS = ("jaxnav",)
+
+# The README's line for the peer extra; the error of a missing peer repeats it word for word.
+PEER_INSTALL = ".venv/bin/pip install -c constraints.txt '.[peer]'"
+
+# A batched rollout holds the state it steps from, the state it steps to, and step temporaries
+# of about the same size again: the estimate is this many copies of the batched state.
+STATE_COPIES = 3
 
 # JaxNav's sample spacing along a beam (m), its default.
 _JAXNAV_RANGE_RESOLUTION = 0.05
@@ -72,6 +81,8 @@ def _measure(
     steps: int,
     repeats: int,
     seed: int,
+    label: str = "mjnav",
+    progress: Emit | None = None,
 ) -> dict[str, Any]:
     """Time a random-action rollout of a batched environment.
 
@@ -82,6 +93,7 @@ def _measure(
       num_worlds, num_agents, steps: the batch shape, for the rates.
       repeats: steady-state runs; the median is reported.
       seed: PRNG seed.
+      label, progress: a line per phase (compile, first call, timed runs) goes to ``progress``.
 
     Returns:
       Timings (seconds) and rates; ``checksum`` is the last run's (finite unless the env blew up).
@@ -111,6 +123,12 @@ def _measure(
     t0 = time.perf_counter()
     state, acc = jax.block_until_ready(compiled(state, run_keys[0]))
     first_call_s = time.perf_counter() - t0
+    if progress is not None:
+        progress(
+            f"{label}: reset {reset_s:.1f} s, compile {compile_s:.1f} s, first call "
+            f"{first_call_s:.2f} s; timing {repeats} runs of {steps} steps "
+            f"(ETA {first_call_s * repeats:.0f} s)"
+        )
 
     times: list[float] = []
     for k in run_keys[1:]:
@@ -178,7 +196,7 @@ def _import_jaxnav() -> tuple[Any, str | None]:
     except ImportError as e:
         raise MjnavError(
             f"peer 'jaxnav' needs JaxMARL, which is not importable ({e}); "
-            "install it with: pip install 'mjnav[peer]'"
+            f"install it with: {PEER_INSTALL}"
         ) from None
     return JaxNav, _version("jaxmarl")
 
@@ -260,6 +278,48 @@ def _environment() -> dict[str, Any]:
     }
 
 
+def free_memory() -> tuple[int | None, str]:
+    """Bytes free on the default device (GPU: its allocator's limit minus what is in use; CPU:
+    available host memory), and the device's name; ``None`` when it cannot be told."""
+    dev = jax.devices()[0]
+    try:
+        stats = dev.memory_stats()
+    except Exception:  # some backends do not implement it
+        stats = None
+    if stats and "bytes_limit" in stats:
+        return int(stats["bytes_limit"]) - int(stats.get("bytes_in_use", 0)), dev.device_kind
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"), "host"
+    except (ValueError, OSError, AttributeError):
+        return None, dev.device_kind
+
+
+def state_bytes(env: Any, num_worlds: int) -> int:
+    """Bytes of the batched state of ``num_worlds`` worlds (its shapes traced, nothing allocated)."""
+    shapes = jax.eval_shape(
+        lambda k: jax.vmap(env.reset)(jax.random.split(k, num_worlds)), jax.random.PRNGKey(0)
+    )
+    return int(sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes)))
+
+
+def check_memory(env: Any, num_worlds: int, free: int | None = None, device: str = "") -> int:
+    """The estimated bytes of a batched rollout (``STATE_COPIES`` x the batched state), or an
+    MjnavError naming the estimate when it exceeds the device's free memory (``free``: default
+    :func:`free_memory`), so a too-large batch is refused instead of failing in XLA's allocator."""
+    per_world = state_bytes(env, 1)
+    need = STATE_COPIES * per_world * int(num_worlds)
+    if free is None:
+        free, device = free_memory()
+    if free is not None and need > free:
+        fits = max(1, free // (STATE_COPIES * per_world))
+        raise MjnavError(
+            f"{num_worlds:,} worlds need about {need / 1e9:.1f} GB ({per_world / 1e6:.3f} MB of "
+            f"state per world x {STATE_COPIES} copies), but the {device or 'device'} has "
+            f"{free / 1e9:.1f} GB free; use --worlds {fits:,} or fewer"
+        )
+    return need
+
+
 def run_bench(
     world: str,
     num_agents: int | None,
@@ -275,6 +335,7 @@ def run_bench(
     peer_lidar_range: float | None = None,
     peer_autoreset: bool = True,
     config_overrides: dict[str, Any] | None = None,
+    progress: Emit | None = None,
 ) -> dict[str, Any]:
     """Measure the environment's throughput with random actions.
 
@@ -293,6 +354,7 @@ def run_bench(
       peer_autoreset: time JaxMARL's public ``step``, which also computes a whole reset every
         step (as its training loops do); ``False`` times ``step_env`` alone (no episode ends).
       config_overrides: further dotted-key environment overrides.
+      progress: a line per phase of every measurement (compile, timed runs), with an ETA.
 
     Returns:
       A JSON-serialisable dict: the setup, the versions and device, the timings and rates of
@@ -301,7 +363,8 @@ def run_bench(
 
     Raises:
       ConfigError: invalid sizes or an unknown peer.
-      MjnavError: the peer's package is not installed.
+      MjnavError: the peer's package is not installed, or the batch would not fit the device's
+        free memory (estimated before anything is allocated; see :func:`check_memory`).
     """
     from mjnav.sim.env import make_env
 
@@ -316,6 +379,7 @@ def run_bench(
     overrides = dict(config_overrides or {})
     overrides.update({"lidar.num_beams": int(num_beams), "lidar.backend": lidar_backend})
     env = make_env(world, num_agents, config_overrides=overrides)
+    memory = check_memory(env, num_worlds)
     A = env.num_agents
     sizes = dict(num_worlds=int(num_worlds), num_agents=A, steps=int(steps))
 
@@ -329,15 +393,17 @@ def run_bench(
         "seed": int(seed),
         "observation_size": int(env.observation_size),
         "action_size": int(env.action_size),
+        "memory_estimate_bytes": int(memory),
         **_environment(),
         "config": env.config.to_dict(),
     }
     reset, step = _mjnav_fns(env)
-    result.update(_measure(reset, step, repeats=int(repeats), seed=int(seed), **sizes))
+    timed = dict(repeats=int(repeats), seed=int(seed), progress=progress, **sizes)
+    result.update(_measure(reset, step, **timed))
 
     if physics_only:
         reset, step = _mjnav_fns(_physics_only_env(env))
-        timing = _measure(reset, step, repeats=int(repeats), seed=int(seed), **sizes)
+        timing = _measure(reset, step, label="mjnav without lidar", **timed)
         result["physics_only"] = timing
 
     if peer == "jaxnav":
@@ -349,7 +415,7 @@ def run_bench(
             warnings.filterwarnings("ignore", message="scatter inputs have incompatible types")
             peer_env, peer_cfg = _jaxnav_env(env, peer_lidar_range)
             reset, step = _jaxnav_fns(peer_env, autoreset=peer_autoreset)
-            timing = _measure(reset, step, repeats=int(repeats), seed=int(seed), **sizes)
+            timing = _measure(reset, step, label="jaxnav", **timed)
         result["peer"] = {
             "name": "jaxnav",
             "package": "jaxmarl",
@@ -401,14 +467,17 @@ def format_report(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def run_train_bench(cfg: Any, updates: int = 10, seed: int = 0) -> dict[str, Any]:
+def run_train_bench(
+    cfg: Any, updates: int = 10, seed: int = 0, progress: Emit | None = None
+) -> dict[str, Any]:
     """Training throughput with learning: agent-steps/s of the jitted PPO/A2C update of ``cfg``.
 
     Compiles the update (its first call, timed apart as ``compile_s``), then times ``updates``
     further updates one by one (each blocks on its metrics, as the training loop does). Nothing is
     written to disk. The agent-steps of an update are ``unroll_length x agents``; each update also
     runs ``num_updates_per_batch`` epochs of SGD over them, so this is the number a training run
-    shows as ``perf/agent_steps_per_s``.
+    shows as ``perf/agent_steps_per_s``. ``progress`` gets a line after the compile and then
+    lines of timed updates with an ETA.
     """
     from mjnav.learn.ppo import make_trainer, shard_over_devices
 
@@ -425,12 +494,16 @@ def run_train_bench(cfg: Any, updates: int = 10, seed: int = 0) -> dict[str, Any
     state, env_state, metrics = update(state, env_state)
     jax.block_until_ready(metrics)
     compile_s = time.perf_counter() - t0
+    if progress is not None:
+        progress(f"bench-train: reset {reset_s:.1f} s, compile + first update {compile_s:.1f} s")
+    bar = Progress(updates, "timed updates", "bench-train", progress)
     times = []
-    for _ in range(updates):
+    for i in range(updates):
         t0 = time.perf_counter()
         state, env_state, metrics = update(state, env_state)
         jax.block_until_ready(metrics)
         times.append(time.perf_counter() - t0)
+        bar.update(i + 1)
     per_update = cfg.unroll_length * env.num_envs
     median = statistics.median(times)
     return {
@@ -473,4 +546,14 @@ def format_train_report(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["PEERS", "format_report", "format_train_report", "run_bench", "run_train_bench"]
+__all__ = [
+    "PEERS",
+    "PEER_INSTALL",
+    "check_memory",
+    "format_report",
+    "format_train_report",
+    "free_memory",
+    "run_bench",
+    "run_train_bench",
+    "state_bytes",
+]

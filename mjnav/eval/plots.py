@@ -43,13 +43,33 @@ def read_curve(run: str | Path) -> tuple[dict[str, Any], list[dict[str, float]]]
     return cfg, recs
 
 
+def curve_keys(records: Sequence[dict[str, float]]) -> list[str]:
+    """The metrics a curve has (every numeric key beside ``agent_steps``), sorted."""
+    keys = {k for r in records for k, v in r.items() if isinstance(v, int | float)}
+    return sorted(keys - {"agent_steps"})
+
+
+def png_path(out: str | Path) -> Path:
+    """Where a plot of ``out`` is written: ``out`` itself, or ``out.png`` when it has no suffix
+    (what matplotlib would write), so the command can say the real path."""
+    out = Path(out)
+    return out if out.suffix else out.with_name(out.name + ".png")
+
+
 def series(
     records: Sequence[dict[str, float]], key: str, smooth: int = 1
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(agent-steps, values) of ``key``, with a trailing moving average over ``smooth`` records."""
+    """(agent-steps, values) of ``key``, with a trailing moving average over ``smooth`` records.
+
+    Raises:
+      MjnavError: the curve has no ``key`` (the message lists the metrics it has).
+    """
     pts = [(r["agent_steps"], r[key]) for r in records if key in r and "agent_steps" in r]
     if not pts:
-        raise MjnavError(f"no {key!r} in the curve")
+        have = curve_keys(records)
+        raise MjnavError(
+            f"no {key!r} in the curve; its metrics: {', '.join(have) if have else 'none'}"
+        )
     x, y = (np.asarray(v, dtype=float) for v in zip(*pts, strict=True))
     if smooth > 1:
         c = np.cumsum(np.insert(y, 0, 0.0))
@@ -87,7 +107,7 @@ def plot_algorithms(
 ) -> dict[str, int]:
     """Figure 3: ``key`` over agent-steps per algorithm (mean and min-max over the runs' seeds).
 
-    Returns the number of runs per algorithm.
+    Returns the number of runs per algorithm. Written to :func:`png_path` of ``out``.
     """
     groups: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for run in runs:
@@ -109,7 +129,8 @@ def plot_algorithms(
     ax.legend()
     ax.set_title(title or "Training algorithms (mean, min-max over seeds)")
     fig.tight_layout()
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    out = png_path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
     plt.close(fig)
     return {k: len(v) for k, v in groups.items()}
@@ -119,7 +140,7 @@ def plot_worlds(run: str | Path, out: str | Path, smooth: int = 1) -> list[str]:
     """Success per trained world over training (the windowed ``world/<label>/goal_rate``).
 
     Also draws ``success/mean_over_worlds`` (the stopping criterion) and the run's target if set.
-    Returns the world labels drawn.
+    Returns the world labels drawn. Written to :func:`png_path` of ``out``.
     """
     cfg, recs = read_curve(run)
     labels = sorted(
@@ -145,39 +166,19 @@ def plot_worlds(run: str | Path, out: str | Path, smooth: int = 1) -> list[str]:
     ax.legend(fontsize=7, ncol=2, loc="lower right")
     ax.set_title(f"Success per world: {Path(run).name} ({cfg.get('algo', 'ppo').upper()})")
     fig.tight_layout()
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    out = png_path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
     plt.close(fig)
     return labels
 
 
-def cmd_plot(args: Any) -> None:
-    """Learning curves as PNG: ``algos`` (Figure 3: PPO vs A2C vs DDQN over seeds) or ``worlds``."""
-    if args.kind == "worlds":
-        if len(args.runs) != 1:
-            raise MjnavError("plot worlds takes one run directory")
-        labels = plot_worlds(args.runs[0], args.out, smooth=args.smooth)
-        print(f"wrote {args.out} ({len(labels)} worlds)")
-    else:
-        counts = plot_algorithms(args.runs, args.out, key=args.metric, smooth=args.smooth)
-        print(
-            f"wrote {args.out} ({', '.join(f'{k}: {v} runs' for k, v in sorted(counts.items()))})"
-        )
-
-
-def register(sub: Any) -> None:
-    """Add ``mjnav plot`` to the CLI's subparsers."""
-    from mjnav.cli.args import positive_int
-
-    s = sub.add_parser(
-        "plot", help="learning-curve PNGs from run directories", description=cmd_plot.__doc__
-    )
-    s.add_argument("kind", choices=("algos", "worlds"))
-    s.add_argument("runs", nargs="+", help="run directories (with progress.jsonl)")
-    s.add_argument("-o", "--out", required=True, help="output PNG")
-    s.add_argument("--metric", default="episode/goal_rate", help="curve key for `algos`")
-    s.add_argument("--smooth", type=positive_int, default=5, help="moving average over updates")
-    s.set_defaults(func=cmd_plot)
-
-
-__all__ = ["band", "cmd_plot", "plot_algorithms", "plot_worlds", "read_curve", "register", "series"]
+__all__ = [
+    "band",
+    "curve_keys",
+    "plot_algorithms",
+    "plot_worlds",
+    "png_path",
+    "read_curve",
+    "series",
+]

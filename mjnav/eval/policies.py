@@ -15,12 +15,13 @@ from mjnav.sim.env import NavEnv
 
 def last_frame(env: NavEnv, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
     """Split the newest frame of ``obs [A, D]`` into (ranges [A, B], goal_dir [A, 2], dist [A], vel)."""
-    B, F = env.lidar.num_beams, env.config.frames
-    lidar = obs[:, : F * B].reshape(-1, F, B)[:, -1]
-    goal_dir = obs[:, F * B : F * (B + 2)].reshape(-1, F, 2)[:, -1]
-    dist = obs[:, F * (B + 2) : F * (B + 3)].reshape(-1, F)[:, -1]
-    vel = obs[:, F * (B + 3) :].reshape(-1, F, 2)[:, -1]
-    return lidar, goal_dir, dist, vel
+    parts = env.layout.split_frames(obs)  # [A, frames, width] each, oldest frame first
+    return (
+        parts["lidar"][:, -1],
+        parts["goal_dir"][:, -1],
+        parts["goal_dist"][:, -1, 0],
+        parts["vel"][:, -1],
+    )
 
 
 def gap_follower(env: NavEnv, clearance: float = 0.55, window_deg: float = 20.0):

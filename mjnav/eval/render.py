@@ -6,7 +6,8 @@ the top camera with ``mujoco.Renderer`` and draws overlays as user geoms of the 
 robot's trail in its colour, outcome marks where agent-episodes end (green ring goal, red cross world
 collision, magenta cross robot collision, orange ring timeout), optionally one robot's lidar rays (its
 newest observation frame) and its A* path. Videos are MP4 (H.264) through mediapy with the ffmpeg of
-``imageio-ffmpeg``.
+``imageio-ffmpeg``, or animated GIF through Pillow. Frames follow the world's aspect ratio (the longer
+side 640 pixels by default, both sides even for H.264) and the top camera is lowered to fit the arena.
 
 GL backend: ``MUJOCO_GL`` when set; otherwise EGL when it can render (a GPU), else OSMesa (software; on
 Debian ``apt-get install libosmesa6``). MuJoCo picks its GL context class when ``mujoco`` is imported,
@@ -18,7 +19,6 @@ attempt leaves PyOpenGL bound to EGL for the rest of the process.
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import math
 import os
@@ -31,12 +31,16 @@ from typing import Any
 import jax
 import numpy as np
 
-from mjnav.cli.args import nonneg_int, positive_int
 from mjnav.errors import MjnavError
 
 Policy = Callable[[jax.Array, jax.Array], jax.Array]
 
 GL_BACKENDS = ("egl", "osmesa")
+# Every MUJOCO_GL value MuJoCo accepts on Linux (mujoco/rendering/classic/gl_context.py); any other
+# makes `import mujoco` itself raise. The first three are the ones to suggest.
+GL_ENV_VALUES = ("egl", "osmesa", "glfw", "glx", "enable", "enabled", "on", "true", "1")
+GL_ENV_OFF = ("disable", "disabled", "off", "false", "0")
+VIDEO_SUFFIXES = (".mp4", ".gif")
 _BACKEND: str | None = None
 
 # Outcome code -> mark colour (RGBA) and shape.
@@ -61,6 +65,20 @@ print("MJNAV_GL_OK", float(img.mean()))
 """
 
 
+def gl_env_error(environ: dict[str, str] | None = None) -> str | None:
+    """What is wrong with ``MUJOCO_GL`` (an invalid value makes ``import mujoco`` raise), or None.
+
+    Checked by the command line before anything imports MuJoCo.
+    """
+    value = (environ if environ is not None else os.environ).get("MUJOCO_GL")
+    if value is None or value.strip().lower() in ("", *GL_ENV_VALUES, *GL_ENV_OFF):
+        return None
+    return (
+        f"MUJOCO_GL={value!r} is not a GL backend: use egl (GPU), osmesa (software) or glfw "
+        "(a display), or unset MUJOCO_GL to let mjnav choose"
+    )
+
+
 def _probe(backend: str, timeout: float = 60.0) -> bool:
     """Whether ``backend`` renders a frame, tried in a fresh interpreter."""
     env = dict(os.environ, MUJOCO_GL=backend)
@@ -80,6 +98,9 @@ def gl_backend() -> str:
     global _BACKEND
     if _BACKEND is not None:
         return _BACKEND
+    bad = gl_env_error()
+    if bad:
+        raise MjnavError(bad)
     preset = os.environ.get("MUJOCO_GL", "").strip().lower()
     candidates = (preset,) if preset else GL_BACKENDS
     for backend in candidates:
@@ -206,8 +227,8 @@ def render_rollout(
     num_steps: int,
     out_path: str | Path | None,
     *,
-    width: int = 640,
-    height: int = 640,
+    width: int | None = None,
+    height: int | None = None,
     show_lidar_of: int | None = None,
     astar_of: int | None = None,
     fps: float | None = None,
@@ -222,8 +243,9 @@ def render_rollout(
       policy: ``(obs [A, D], rng) -> action``.
       rng: seed of the reset, the policy and the env.
       num_steps: control steps (one frame each, plus the initial frame).
-      out_path: ``.mp4`` to write, or None to only return the frames.
-      width, height: frame size in pixels.
+      out_path: ``.mp4`` or ``.gif`` to write, or None to only return the frames.
+      width, height: frame size in pixels (default: :func:`frame_size`, the world's aspect ratio
+        with 640 pixels on the longer side; one of them given: the other from the aspect ratio).
       show_lidar_of: draw this robot's lidar rays (newest frame of its observation).
       astar_of: draw this robot's A* path from its episode start to its goal.
       fps: video frame rate (default real time, ``1 / ctrl_dt``).
@@ -246,7 +268,11 @@ def render_rollout(
             raise MjnavError(f"{name}: robot {i} does not exist (the world has {A} robots)")
     if num_steps < 1:
         raise MjnavError(f"steps must be positive, got {num_steps}")
+    if out_path is not None:
+        check_video_path(out_path)
+    width, height = frame_size(env.world, width, height)
     model = env.export_spec().compile()
+    _fit_camera(model, env.world, width / height)
     data = mujoco.MjData(model)
     index = SceneIndex.from_model(model, A, env.lidar.num_beams)
     renderer = _renderer(model, width, height)
@@ -285,11 +311,8 @@ def render_rollout(
     def draw(info: dict[str, np.ndarray], t: int) -> np.ndarray:
         poses = np.asarray(info["poses"])
         data.qpos[:] = model.qpos0
-        data.qpos[index.qpos_x], data.qpos[index.qpos_y] = poses[:, 0], poses[:, 1]
-        data.qpos[index.qpos_yaw] = poses[:, 2]
-        if len(index.qpos_wheel_l):
-            wheel = np.asarray(info["wheel"])
-            data.qpos[index.qpos_wheel_l], data.qpos[index.qpos_wheel_r] = wheel[:, 0], wheel[:, 1]
+        # The dynamics model's own pose writer (planar joints, or the wheeled free joint).
+        index.dyn.set_poses_c(model, data, index, poses, np.asarray(info["wheel"]))
         data.mocap_pos[index.mocap_goal, :2] = np.asarray(info["goal"])
         mujoco.mj_forward(model, data)
         renderer.update_scene(data, camera="top", scene_option=opt)
@@ -352,14 +375,97 @@ def render_rollout(
     return frames
 
 
-def write_video(out_path: str | Path, frames: list[np.ndarray], fps: float) -> Path:
-    """Write ``frames`` as an H.264 MP4 with mediapy (ffmpeg from imageio-ffmpeg)."""
-    import mediapy
+def frame_size(world: Any, width: int | None = None, height: int | None = None, longer: int = 640):
+    """``(width, height)`` in pixels following the world's aspect ratio, both even (H.264 needs it).
 
-    _set_ffmpeg()
+    Both given: used as they are. One given: the other from the aspect ratio. None: ``longer``
+    pixels on the world's longer side.
+    """
+
+    def even(x: float) -> int:
+        return max(16, 2 * round(x / 2))
+
+    aspect = float(world.width) / float(world.height)
+    if width is not None and height is not None:
+        return int(width), int(height)
+    if width is not None:
+        return int(width), even(width / aspect)
+    if height is not None:
+        return even(height * aspect), int(height)
+    return (
+        (even(longer), even(longer / aspect))
+        if aspect >= 1
+        else (even(longer * aspect), even(longer))
+    )
+
+
+def _fit_camera(model: Any, world: Any, aspect: float, margin: float = 1.05) -> None:
+    """Lower the ``top`` camera so the arena fills a frame of ``aspect`` (width / height).
+
+    The scene places the camera for a square frame (its vertical view spans the longer side); MuJoCo's
+    ``fovy`` is the vertical field of view, so a wide frame needs only the height in view.
+    """
+    import mujoco
+
+    cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "top")
+    if cam < 0:
+        return
+    tan = math.tan(math.radians(float(model.cam_fovy[cam])) / 2)
+    square = max(world.width, world.height) / 2 * margin  # the vertical half-view it was placed for
+    top = float(model.cam_pos[cam][2]) - square / tan  # the plane it frames (the walls' tops)
+    half = max(world.height / 2, world.width / (2 * aspect)) * margin
+    model.cam_pos[cam][2] = top + half / tan
+
+
+def check_video_path(out_path: str | Path) -> Path:
+    """The video path if its suffix is one we write (``.mp4``, ``.gif``), else an MjnavError; cheap,
+    so commands call it before any work."""
     out = Path(out_path)
+    if out.suffix.lower() not in VIDEO_SUFFIXES:
+        raise MjnavError(
+            f"{out}: cannot write a {out.suffix or 'suffix-less'} video; use one of "
+            f"{', '.join(VIDEO_SUFFIXES)}"
+        )
+    return out
+
+
+def write_video(out_path: str | Path, frames: list[np.ndarray], fps: float) -> Path:
+    """Write ``frames`` as an H.264 MP4 (mediapy, ffmpeg of imageio-ffmpeg) or an animated GIF
+    (Pillow), by the suffix.
+
+    Written to a temporary name in the same folder and renamed at the end, so a failure leaves no
+    empty or partial file under the name asked for (and keeps an existing one intact).
+    """
+    out = check_video_path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    mediapy.write_video(str(out), frames, fps=fps)
+    tmp = out.with_name(f".{out.stem}.partial{out.suffix}")  # the suffix tells ffmpeg the format
+    try:
+        if out.suffix.lower() == ".gif":
+            from PIL import Image
+
+            images = [Image.fromarray(np.asarray(f, np.uint8)) for f in frames]
+            images[0].save(
+                tmp,
+                format="GIF",
+                save_all=True,
+                append_images=images[1:],
+                duration=max(20, round(1000.0 / fps)),  # ms per frame; GIF counts in 10 ms
+                loop=0,
+            )
+        else:
+            import mediapy
+
+            _set_ffmpeg()
+            mediapy.write_video(str(tmp), frames, fps=fps)
+        if not tmp.is_file() or tmp.stat().st_size == 0:
+            raise MjnavError(f"{out}: the video writer produced no data")
+        tmp.replace(out)
+    except MjnavError:
+        tmp.unlink(missing_ok=True)
+        raise
+    except Exception as e:  # ffmpeg and PIL raise several types
+        tmp.unlink(missing_ok=True)
+        raise MjnavError(f"{out}: cannot write the video: {e}") from None
     return out
 
 
@@ -435,82 +541,14 @@ def show_world(world: Any, out_png: str | Path, *, size: int = 800, dpi: int = 1
     return out
 
 
-# --------------------------------------------------------------------------------------------------
-# Command line
-
-
-def cmd_render(args: argparse.Namespace) -> None:
-    """Render a rollout of one world as an MP4 (trails, goals, outcome marks, lidar, A*)."""
-    from mjnav.eval.evaluate import policy_beams, policy_from_arg
-    from mjnav.sim.env import make_env
-
-    beams = args.beams or policy_beams(args.policy) or 1081
-    env = make_env(args.world, args.agents, lidar__num_beams=beams, max_steps=args.max_steps)
-    policy = policy_from_arg(args.policy, env, deterministic=not args.stochastic)
-    render_rollout(
-        env,
-        policy,
-        jax.random.PRNGKey(args.seed),
-        args.steps,
-        args.output,
-        width=args.width,
-        height=args.height,
-        show_lidar_of=args.lidar,
-        astar_of=args.astar,
-        fps=args.fps,
-    )
-    print(
-        f"wrote {args.output} ({args.steps + 1} frames {args.width}x{args.height}, "
-        f"GL {gl_backend()})"
-    )
-
-
-def cmd_show(args: argparse.Namespace) -> None:
-    """Draw a world's map with its start and goal nodes as a PNG (the paper's Figure 2)."""
-    out = show_world(args.world, args.output, size=args.size)
-    print(f"wrote {out}")
-
-
-def register(subparsers: Any) -> None:
-    """Add the ``render`` and ``show`` commands to the ``mjnav`` CLI's subparsers."""
-    s = subparsers.add_parser(
-        "render", help="render a rollout video (MP4)", description=cmd_render.__doc__
-    )
-    s.add_argument("--policy", default="scripted", help="run directory, 'scripted' or 'random'")
-    s.add_argument("--world", default="swap", help="world name or file (default: swap)")
-    s.add_argument(
-        "--agents", type=positive_int, default=None, help="robots (default: the world's)"
-    )
-    s.add_argument("-o", "--output", required=True, help="output .mp4 path")
-    s.add_argument("--steps", type=positive_int, default=200, help="control steps (0.25 s each)")
-    s.add_argument("--max-steps", type=positive_int, default=500, help="steps before a timeout")
-    s.add_argument("--lidar", type=nonneg_int, default=None, metavar="ROBOT", help="draw its rays")
-    s.add_argument(
-        "--astar", type=nonneg_int, default=None, metavar="ROBOT", help="draw its A* path"
-    )
-    s.add_argument(
-        "--beams", type=positive_int, default=None, help="lidar beams (default: policy's)"
-    )
-    s.add_argument("--width", type=positive_int, default=640)
-    s.add_argument("--height", type=positive_int, default=640)
-    s.add_argument("--fps", type=float, default=None, help="frame rate (default: real time)")
-    s.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
-    s.add_argument("--seed", type=int, default=0)
-    s.set_defaults(func=cmd_render)
-
-    s = subparsers.add_parser(
-        "show", help="draw a world map with its nodes (PNG)", description=cmd_show.__doc__
-    )
-    s.add_argument("world", help="world name or world file")
-    s.add_argument("-o", "--output", required=True, help="output .png path")
-    s.add_argument("--size", type=positive_int, default=800, help="pixels on the longer side")
-    s.set_defaults(func=cmd_show)
-
-
 __all__ = [
+    "GL_BACKENDS",
+    "VIDEO_SUFFIXES",
+    "check_video_path",
+    "frame_size",
     "gl_available",
     "gl_backend",
-    "register",
+    "gl_env_error",
     "render_rollout",
     "show_world",
     "write_video",

@@ -1,91 +1,406 @@
-"""Batched rollouts and per-agent-episode outcome tables (the paper's Reached goal / Timeout / Collision).
+"""The one rollout engine: batched episodes of a policy, every finished agent-episode recorded.
 
-A rollout runs ``num_worlds`` instances of one environment for ``num_steps`` control steps under a policy
-``(obs [A, D], rng) -> action`` and counts every agent-episode that ends, by outcome. Episodes still
-running at the end are not counted.
+:func:`evaluate_episodes` (and its fixed-length form :func:`evaluate`) runs ``num_worlds`` instances of an
+environment on MJX under a policy ``(obs [A, D], rng) -> action`` and records every agent-episode that
+ends: its outcome, its duration (steps x ``ctrl_dt``), the distance its robot drove (summed per-step
+displacement, carried through the scan), its start position and its goal, plus the per-step reward-term
+metrics of the environment. On the host, each episode's shortest path is the A* length on the world's
+occupancy grid inflated by the robot radius (one :func:`mjnav.worlds.grid.distance_field` per distinct
+goal node, cached), which gives the path-length ratio (driven / shortest, successful episodes) and SPL
+(success weighted by shortest / max(driven, shortest), all episodes; Anderson et al. 2018).
+
+Episodes still running when the rollout ends are not counted; continuing a rollout in chunks
+(:func:`evaluate_episodes`) keeps that censoring to the last chunk only. :func:`markdown_table` is the
+outcome table of every command (train's end-of-run table, eval, demo).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjnav.errors import MjnavError
+from mjnav.eval.progress import Emit, Progress
+from mjnav.eval.stats import (
+    json_number,
+    mean_cell,
+    mean_ci,
+    path_ratio,
+    rate_cell,
+    spl,
+    wilson_interval,
+)
 from mjnav.sim.env import OUTCOME_NAMES, NavEnv
+from mjnav.worlds.schema import World
 
 Policy = Callable[[jax.Array, jax.Array], jax.Array]
 
+# --------------------------------------------------------------------------------------------------
+# Shortest paths on the host
+
+_FIELDS: dict[tuple[Any, ...], np.ndarray] = {}
+_GRIDS: dict[tuple[Any, ...], tuple[np.ndarray, tuple[float, float], float]] = {}
+
+
+def _world_key(world: World) -> tuple[Any, ...]:
+    # World is a frozen dataclass of tuples: hashable by value, so equal worlds share a cache entry.
+    return (world.name, world.width, world.height, world.boxes, world.circles)
+
+
+def shortest_paths(
+    world: World,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    radius: float,
+    resolution: float = 0.1,
+) -> np.ndarray:
+    """A* path lengths (m) from ``starts [n, 2]`` to ``goals [n, 2]`` on the inflated occupancy grid.
+
+    The grid is inflated by the robot ``radius`` so the path is one of the robot's centre. Goals are
+    nodes of the world, so one Dijkstra field per distinct goal (cached across calls) answers every
+    start. A start or goal whose cell is blocked after inflation (a node close to a wall) is moved to
+    the nearest free cell within two cells; otherwise the length is ``inf``.
+    """
+    from mjnav.worlds.grid import distance_field, occupancy_grid, world_to_cell
+
+    gkey = (_world_key(world), float(radius), float(resolution))
+    if gkey not in _GRIDS:
+        _GRIDS[gkey] = occupancy_grid(world, resolution=resolution, inflate=radius)
+    grid, origin, res = _GRIDS[gkey]
+    starts = np.asarray(starts, np.float64).reshape(-1, 2)
+    goals = np.asarray(goals, np.float64).reshape(-1, 2)
+    out = np.full(len(starts), np.inf)
+    ny, nx = grid.shape
+
+    def free_cell(cell: np.ndarray) -> tuple[int, int] | None:
+        r0, c0 = int(cell[0]), int(cell[1])
+        best, best_d = None, math.inf
+        for dr in range(-2, 3):
+            for dc in range(-2, 3):
+                r, c = r0 + dr, c0 + dc
+                if 0 <= r < ny and 0 <= c < nx and not grid[r, c] and dr * dr + dc * dc < best_d:
+                    best, best_d = (r, c), dr * dr + dc * dc
+        return best
+
+    keys = np.round(goals, 3)
+    for g in np.unique(keys, axis=0):
+        fkey = (gkey, float(g[0]), float(g[1]))
+        if fkey not in _FIELDS:
+            cell = free_cell(world_to_cell(g, origin, res))
+            _FIELDS[fkey] = (
+                np.full(grid.shape, np.inf) if cell is None else distance_field(grid, cell)
+            )
+        field = _FIELDS[fkey]
+        for i in np.nonzero((keys == g).all(-1))[0]:
+            cell = free_cell(world_to_cell(starts[i], origin, res))
+            if cell is not None:
+                out[i] = field[cell] * res
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Result
+
 
 @dataclasses.dataclass
-class Outcomes:
-    """Counts of finished agent-episodes by outcome, plus the sum of per-step reward-term metrics."""
+class EvalResult:
+    """Every finished agent-episode of an evaluation, with summary statistics.
 
-    counts: dict[str, int]
-    steps: int
-    num_worlds: int
+    Attributes:
+      world: world name.
+      num_agents: robots per world instance.
+      num_worlds: parallel world instances.
+      steps: control steps run (all chunks together).
+      ctrl_dt: control step in seconds.
+      max_steps: the environment's timeout in steps.
+      outcome: ``[n]`` outcome code per episode (see ``mjnav.sim.env.OUTCOME_NAMES``).
+      duration: ``[n]`` seconds from the episode's start to its end.
+      travelled: ``[n]`` metres driven by the robot during the episode.
+      start, goal: ``[n, 2]`` the episode's start position and goal.
+      shortest: ``[n]`` A* length (m) from start to goal, minus the goal tolerance (``inf`` unknown).
+      step_metrics: the environment's per-step ``metrics`` (reward terms, events), averaged over
+        every step of every world.
+      carry: the rollout state to continue from (not serialised).
+    """
+
+    world: str
     num_agents: int
-    metrics: dict[str, float]
+    num_worlds: int
+    steps: int
+    ctrl_dt: float
+    max_steps: int
+    outcome: np.ndarray
+    duration: np.ndarray
+    travelled: np.ndarray
+    start: np.ndarray
+    goal: np.ndarray
+    shortest: np.ndarray
+    step_metrics: dict[str, float] = dataclasses.field(default_factory=dict)
+    carry: Any = dataclasses.field(default=None, repr=False)
 
     @property
     def episodes(self) -> int:
-        return int(sum(self.counts.values()))
+        """Finished agent-episodes."""
+        return int(len(self.outcome))
+
+    def counts(self) -> dict[str, int]:
+        """Finished agent-episodes per outcome name."""
+        return {name: int((self.outcome == c).sum()) for c, name in OUTCOME_NAMES.items()}
 
     def rates(self) -> dict[str, float]:
-        """Fraction of finished agent-episodes per outcome (NaN when none finished)."""
+        """Fraction per outcome, plus ``collision`` (world + robot); NaN when none finished."""
         n = self.episodes
-        return {k: (v / n if n else float("nan")) for k, v in self.counts.items()}
+        r = {k: (v / n if n else float("nan")) for k, v in self.counts().items()}
+        r["collision"] = r["collision_world"] + r["collision_robot"] if n else float("nan")
+        return r
+
+    def rate_cis(self) -> dict[str, tuple[float, float]]:
+        """95 % Wilson intervals of :meth:`rates`."""
+        c = self.counts()
+        c["collision"] = c["collision_world"] + c["collision_robot"]
+        return {k: wilson_interval(v, self.episodes) for k, v in c.items()}
+
+    def metrics(self) -> dict[str, tuple[float, float, float]]:
+        """``(mean, low, high)`` of time to goal (s), path ratio and SPL, and of driven distance (m)."""
+        goal = self.outcome == 1
+        return {
+            "time_to_goal_s": mean_ci(self.duration[goal]),
+            "path_length_m": mean_ci(self.travelled[goal]),
+            "path_ratio": mean_ci(path_ratio(self.travelled[goal], self.shortest[goal])),
+            "spl": mean_ci(spl(goal, self.travelled, self.shortest)),
+        }
+
+    def require_episodes(self, hint: str) -> EvalResult:
+        """This result, or an MjnavError when no agent-episode ended (a table of ``n/a`` is no result).
+
+        Args:
+          hint: what the user can change, e.g. ``"raise --steps"``.
+        """
+        if self.episodes == 0:
+            raise MjnavError(
+                f"{self.world}: no agent-episode ended in {self.steps} steps of {self.num_worlds} "
+                f"world(s) (an episode times out after {self.max_steps} steps); {hint}"
+            )
+        return self
+
+    def merge(self, other: EvalResult) -> EvalResult:
+        """This result followed by ``other`` (a continuation: same env, later steps)."""
+        cat = np.concatenate
+        total = self.steps + other.steps
+        metrics = {
+            k: (self.step_metrics.get(k, 0.0) * self.steps + v * other.steps) / total
+            for k, v in other.step_metrics.items()
+        }
+        return dataclasses.replace(
+            self,
+            steps=total,
+            outcome=cat([self.outcome, other.outcome]),
+            duration=cat([self.duration, other.duration]),
+            travelled=cat([self.travelled, other.travelled]),
+            start=cat([self.start, other.start]),
+            goal=cat([self.goal, other.goal]),
+            shortest=cat([self.shortest, other.shortest]),
+            step_metrics=metrics,
+            carry=other.carry,
+        )
+
+    def to_dict(self, episodes: bool = False) -> dict[str, Any]:
+        """JSON-ready summary (and the per-episode arrays when ``episodes``).
+
+        Rates and their bounds are clamped to [0, 1] and every number is rounded to 6 decimals, so
+        float noise (a bound of 1e-17) reads as what it is; NaN becomes ``null``.
+        """
+        f = json_number
+
+        def unit(x: float) -> float | None:
+            return json_number(x, lo=0.0, hi=1.0)
+
+        d: dict[str, Any] = {
+            "world": self.world,
+            "num_agents": self.num_agents,
+            "num_worlds": self.num_worlds,
+            "steps": self.steps,
+            "max_steps": self.max_steps,
+            "episodes": self.episodes,
+            "counts": self.counts(),
+            "rates": {k: unit(v) for k, v in self.rates().items()},
+            "rate_ci95": {k: [unit(a), unit(b)] for k, (a, b) in self.rate_cis().items()},
+            "metrics": {
+                k: {"mean": f(m), "ci95": [f(a), f(b)]} for k, (m, a, b) in self.metrics().items()
+            },
+        }
+        if episodes:
+            d["per_episode"] = {
+                "outcome": self.outcome.tolist(),
+                "duration_s": self.duration.tolist(),
+                "travelled_m": self.travelled.tolist(),
+                "start": self.start.tolist(),
+                "goal": self.goal.tolist(),
+                "shortest_m": [f(float(x)) for x in self.shortest],
+            }
+        return d
+
+    def markdown(self) -> str:
+        """A one-row Markdown table of this result (see :func:`markdown_table`)."""
+        return markdown_table([(self.world, self)])
 
 
-def rollout(
-    env: NavEnv, policy: Policy, rng: jax.Array, num_worlds: int, num_steps: int
-) -> Outcomes:
-    """Run the policy in ``num_worlds`` parallel worlds for ``num_steps`` steps and count outcomes."""
-    k_reset, k_run = jax.random.split(rng)
+def markdown_table(rows: list[tuple[str, EvalResult]]) -> str:
+    """The outcome table of every command, one row per ``(label, result)``: the paper's Reached
+    goal / Timeout / Collision rates with 95 % intervals, time to goal, path ratio and SPL."""
+    lines = [
+        "| Environment | Num. agents | Episodes | Reached goal | Timeout | Collision (world) | "
+        "Collision (robot) | Time to goal (s) | Path ratio | SPL |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for label, r in rows:
+        rt, ci, m = r.rates(), r.rate_cis(), r.metrics()
+        cells = [label, str(r.num_agents), str(r.episodes)]
+        cells += [rate_cell(rt[k], ci[k]) for k in ("goal", "timeout", "collision_world")]
+        cells += [rate_cell(rt["collision_robot"], ci["collision_robot"])]
+        cells += [mean_cell(m["time_to_goal_s"], 1), mean_cell(m["path_ratio"])]
+        cells += [mean_cell(m["spl"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
-    def run(k_reset, k_run):
-        state = jax.vmap(env.reset)(jax.random.split(k_reset, num_worlds))
 
+# --------------------------------------------------------------------------------------------------
+# The batched rollout
+
+
+def _make_runner(env: NavEnv, policy: Policy, num_worlds: int, num_steps: int):
+    """A jitted ``(carry, key) -> (carry, records)`` running ``num_steps`` steps of ``num_worlds``."""
+
+    def init(key: jax.Array):
+        state = jax.vmap(env.reset)(jax.random.split(key, num_worlds))
+        pos = jax.vmap(env.poses)(state.pipeline_state)[..., :2]
+        return state, jnp.zeros(pos.shape[:2]), pos
+
+    def run(carry, key):
         def body(carry, key):
-            state, counts, msum = carry
+            state, travelled, start = carry
             keys = jax.random.split(key, num_worlds)
             action = jax.vmap(policy)(state.obs, keys)
+            prev_pos = jax.vmap(env.poses)(state.pipeline_state)[..., :2]
+            prev_info = state.info
             state = jax.vmap(env.step)(state, action)
+            pos = jax.vmap(env.poses)(state.pipeline_state)[..., :2]
             out = state.info["outcome"]
-            counts = counts + jnp.stack([(out == c).sum() for c in OUTCOME_NAMES])
-            msum = jax.tree.map(lambda a, b: a + b.sum(), msum, state.metrics)
-            return (state, counts, msum), None
+            finished = out > 0
+            # end_xy is the pose before a finished agent is moved to its next start: exact.
+            step_dist = jnp.linalg.norm(state.info["end_xy"] - prev_pos, axis=-1)
+            total = travelled + jnp.where(prev_info["parked"], 0.0, step_dist)
+            rec = {
+                "outcome": out,
+                "steps": prev_info["steps"] + 1,
+                "travelled": total,
+                "start": start,
+                "goal": prev_info["goal"],
+                # Summed over worlds here; averaged over steps on the host.
+                "metrics": jax.tree.map(lambda m: m.sum() / num_worlds, state.metrics),
+            }
+            # A finished or previously parked agent begins a new episode at its (teleported) position.
+            restart = finished | prev_info["parked"]
+            travelled = jnp.where(restart, 0.0, total)
+            start = jnp.where(restart[..., None], pos, start)
+            return (state, travelled, start), rec
 
-        msum = jax.tree.map(lambda x: jnp.zeros((), jnp.float32), state.metrics)
-        init = (state, jnp.zeros(len(OUTCOME_NAMES), jnp.int32), msum)
-        (state, counts, msum), _ = jax.lax.scan(body, init, jax.random.split(k_run, num_steps))
-        return counts, msum
+        return jax.lax.scan(body, carry, jax.random.split(key, num_steps))
 
-    counts, msum = jax.jit(run)(k_reset, k_run)
-    counts = np.asarray(counts)
-    return Outcomes(
-        counts={name: int(c) for name, c in zip(OUTCOME_NAMES.values(), counts, strict=True)},
-        steps=num_steps,
-        num_worlds=num_worlds,
-        num_agents=env.num_agents,
-        metrics={k: float(v) / (num_steps * num_worlds) for k, v in msum.items()},
-    )
+    return jax.jit(init), jax.jit(run)
 
 
-def outcome_table(rows: list[tuple[str, int, Outcomes]]) -> str:
-    """A Markdown table in the paper's layout, one row per (world, agents, outcomes)."""
-    head = (
-        "| Environment | Num. agents | Episodes | Reached goal | Timeout | Collision "
-        "(world) | Collision (robot) |\n|---|---|---|---|---|---|---|"
-    )
-    lines = [head]
-    for world, agents, o in rows:
-        r = o.rates()
-        lines.append(
-            f"| {world} | {agents} | {o.episodes} | {100 * r['goal']:.2f} % | "
-            f"{100 * r['timeout']:.2f} % | {100 * r['collision_world']:.2f} % | "
-            f"{100 * r['collision_robot']:.2f} % |"
+def _collect(env: NavEnv, rec: dict[str, Any], resolution: float) -> dict[str, Any]:
+    """Host side: the finished episodes of a chunk's records, with their shortest paths."""
+    mask = rec["outcome"] > 0
+    start = rec["start"][mask].astype(np.float64)
+    goal = rec["goal"][mask].astype(np.float64)
+    astar = shortest_paths(env.world, start, goal, env.config.robot.radius, resolution)
+    return {
+        "outcome": rec["outcome"][mask].astype(np.int32),
+        "duration": rec["steps"][mask].astype(np.float64) * env.config.ctrl_dt,
+        "travelled": rec["travelled"][mask].astype(np.float64),
+        "start": start,
+        "goal": goal,
+        # The episode ends within goal_tolerance of the goal, so that much of the path is never driven.
+        "shortest": np.maximum(astar - env.config.goal_tolerance, 0.0),
+        "step_metrics": {k: float(np.mean(v)) for k, v in rec["metrics"].items()},
+    }
+
+
+def evaluate_episodes(
+    env: NavEnv,
+    policy: Policy,
+    rng: jax.Array,
+    num_worlds: int,
+    min_episodes: int | None = None,
+    chunk_steps: int = 100,
+    max_steps_total: int | None = None,
+    resolution: float = 0.1,
+    progress: Emit | None = None,
+) -> EvalResult:
+    """Run in chunks of ``chunk_steps`` until ``min_episodes`` agent-episodes have finished.
+
+    The rollout continues across chunks (one compilation), so long episodes are counted like short
+    ones. Stops early at ``max_steps_total`` steps (default: 100 timeouts' worth). Without
+    ``min_episodes``, runs one chunk. ``progress`` gets a line per chunk (at most one per 5 s) with
+    the episodes so far and an ETA measured after the first (compiling) chunk.
+    """
+    if num_worlds < 1 or chunk_steps < 1:
+        raise MjnavError(f"num_worlds and steps must be positive, got {num_worlds}, {chunk_steps}")
+    if min_episodes is not None and min_episodes < 1:
+        raise MjnavError(f"episodes must be positive, got {min_episodes}")
+    limit = max_steps_total or 100 * env.config.max_steps
+    label = f"{env.world.name} x{env.num_agents} x {num_worlds} worlds"
+    bar = Progress(min_episodes or 1, "episodes", label, progress if min_episodes else None)
+    init, run = _make_runner(env, policy, num_worlds, chunk_steps)
+    k_reset, rng = jax.random.split(rng)
+    carry = init(k_reset)
+    result: EvalResult | None = None
+    while True:
+        rng, key = jax.random.split(rng)
+        carry, rec = run(carry, key)
+        chunk = _collect(env, jax.device_get(rec), resolution)
+        part = EvalResult(
+            world=env.world.name,
+            num_agents=env.num_agents,
+            num_worlds=num_worlds,
+            steps=chunk_steps,
+            ctrl_dt=float(env.config.ctrl_dt),
+            max_steps=int(env.config.max_steps),
+            carry=carry,
+            **chunk,
         )
-    return "\n".join(lines)
+        result = part if result is None else result.merge(part)
+        done = min_episodes is None or result.episodes >= min_episodes or result.steps >= limit
+        bar.update(result.episodes, final=done)
+        if done:
+            return result
+
+
+def evaluate(
+    env: NavEnv,
+    policy: Policy,
+    rng: jax.Array,
+    num_worlds: int,
+    num_steps: int,
+    resolution: float = 0.1,
+) -> EvalResult:
+    """Run ``policy`` in ``num_worlds`` worlds for ``num_steps`` steps; every finished agent-episode."""
+    return evaluate_episodes(env, policy, rng, num_worlds, None, num_steps, resolution=resolution)
+
+
+__all__ = [
+    "EvalResult",
+    "Policy",
+    "evaluate",
+    "evaluate_episodes",
+    "markdown_table",
+    "shortest_paths",
+]

@@ -12,6 +12,15 @@ The torso (:class:`LidarTorso`) is the paper's 7-hidden-layer network:
 * goal_dir (all frames) -> Dense 32, goal_dist -> Dense 16, vel -> Dense 32,
 * concat -> Dense 384; ReLU after every one of the seven layers.
 
+**Lidar front end** (``lidar_pool = k``, default 1 = the paper): all beams are still cast and
+observed, but the torso first takes the minimum over windows of ``k`` adjacent beams of every frame
+(the nearest return of each window, so a thin obstacle seen by one beam stays visible), then runs the
+same convolutions on ``ceil(num_beams / k)`` positions. The last window is padded with its own last
+beam, which leaves its minimum unchanged. The minimum is taken on the normalised scan (brax normalises
+the flat observation before the network; neighbouring beams have nearly the same statistics). At
+1081 beams and ``k = 8`` the lidar feature shrinks from 5696 to 640 entries and the torso from ~1.59 M
+to ~0.25 M parameters: the cheaper input for CPU training.
+
 Both convolutions use VALID padding (no zero-padding of the scan ends): the paper does not say,
 the beams at the two ends of a 270 degree scan are not neighbours of anything beyond them, and
 VALID gives the smaller of the two candidate sizes. At 1081 beams the conv lengths are
@@ -55,6 +64,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 from flax import linen as nn
 
 from mjnav.errors import ConfigError
+from mjnav.sim.observation import ObsLayout
 
 ActionSpace = Literal["continuous", "discrete"]
 StdType = Literal["param", "head"]
@@ -62,8 +72,6 @@ KernelInit = Literal["orthogonal", "lecun_uniform"]
 ComputeDtype = Literal["float32", "bfloat16"]
 COMPUTE_DTYPES: dict[str, Any] = {"float32": jnp.float32, "bfloat16": jnp.bfloat16}
 
-# Size of the non-lidar part of one frame: goal_dir (2) + goal_dist (1) + vel (2).
-NON_LIDAR_PER_FRAME = 5
 
 SPEC_NAME = "mjnav.lidar_ppo"
 SPEC_VERSION = 1
@@ -71,7 +79,42 @@ SPEC_VERSION = 1
 
 def observation_size_for(num_beams: int, frames: int) -> int:
     """Length of one agent's flat observation vector for ``num_beams`` beams and ``frames``."""
-    return frames * (num_beams + NON_LIDAR_PER_FRAME)
+    return ObsLayout(num_beams, frames).size
+
+
+def pooled_beams(num_beams: int, lidar_pool: int) -> int:
+    """Beam positions the convolutions see after the min-over-windows front end."""
+    return -(-num_beams // lidar_pool)
+
+
+# The two VALID convolutions (kernel 7 stride 3, kernel 5 stride 2) need this many positions.
+MIN_CONV_BEAMS = 19
+
+
+def check_lidar_pool(num_beams: int, lidar_pool: Any) -> None:
+    """Raises ConfigError unless ``lidar_pool`` is a window size the torso can use."""
+    if isinstance(lidar_pool, bool) or not isinstance(lidar_pool, int) or lidar_pool < 1:
+        raise ConfigError("lidar_pool", f"must be a positive integer, got {lidar_pool!r}")
+    if pooled_beams(num_beams, lidar_pool) < MIN_CONV_BEAMS:
+        raise ConfigError(
+            "lidar_pool",
+            f"{lidar_pool} leaves {pooled_beams(num_beams, lidar_pool)} positions of {num_beams} "
+            f"beams; the convolutions need at least {MIN_CONV_BEAMS} "
+            f"(lidar_pool <= {max(1, num_beams // MIN_CONV_BEAMS)})",
+        )
+
+
+def pool_lidar_min(scan: jax.Array, lidar_pool: int) -> jax.Array:
+    """Minimum over windows of ``lidar_pool`` adjacent beams on the last axis (``[..., B]`` ->
+    ``[..., ceil(B / k)]``); the last window is padded with its last beam."""
+    if lidar_pool == 1:
+        return scan
+    n = scan.shape[-1]
+    windows = pooled_beams(n, lidar_pool)
+    pad = windows * lidar_pool - n
+    if pad:
+        scan = jnp.pad(scan, [(0, 0)] * (scan.ndim - 1) + [(0, pad)], mode="edge")
+    return scan.reshape(scan.shape[:-1] + (windows, lidar_pool)).min(axis=-1)
 
 
 def _kernel_init(kind: KernelInit, scale: float) -> nn.initializers.Initializer:
@@ -100,10 +143,12 @@ class LidarTorso(nn.Module):
     frames: int
     kernel_init: KernelInit = "orthogonal"
     compute_dtype: ComputeDtype = "float32"
+    lidar_pool: int = 1
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         """Returns the 384-unit feature of every observation; leading dims are kept."""
+        check_lidar_pool(self.num_beams, self.lidar_pool)
         n, f = self.num_beams, self.frames
         expected = observation_size_for(n, f)
         if obs.shape[-1] != expected:
@@ -122,16 +167,15 @@ class LidarTorso(nn.Module):
         conv = functools.partial(nn.Conv, padding="VALID", kernel_init=init, dtype=dt)
         dense = functools.partial(nn.Dense, kernel_init=init, dtype=dt)
         batch_shape = obs.shape[:-1]
-        lidar_end = f * n
-        lidar = obs[..., :lidar_end]
-        goal_dir = obs[..., lidar_end : lidar_end + 2 * f]
-        goal_dist = obs[..., lidar_end + 2 * f : lidar_end + 3 * f]
-        vel = obs[..., lidar_end + 3 * f : lidar_end + 5 * f]
+        parts = ObsLayout(n, f).split(obs)
+        lidar, goal_dir, goal_dist, vel = (
+            parts[k] for k in ("lidar", "goal_dir", "goal_dist", "vel")
+        )
 
         # Frames are the conv channels. flax convolutions are channel-last, so [F, N] becomes
         # [N, F]; flattening the batch dims first keeps the conv independent of how many
         # leading axes (time, env, agent) the caller has.
-        x = lidar.reshape((-1, f, n)).transpose((0, 2, 1))
+        x = pool_lidar_min(lidar.reshape((-1, f, n)), self.lidar_pool).transpose((0, 2, 1))
         x = nn.relu(conv(16, (7,), (3,), name="lidar_conv1")(x))
         x = nn.relu(conv(32, (5,), (2,), name="lidar_conv2")(x))
         x = x.reshape(batch_shape + (x.shape[-2] * x.shape[-1],))
@@ -165,6 +209,7 @@ class PolicyModule(nn.Module):
         min_std: continuous only; the ``min_std`` the distribution adds after softplus.
         kernel_init: initialiser family, see :class:`LidarTorso`.
         compute_dtype: the torso's arithmetic dtype, see :class:`LidarTorso`.
+        lidar_pool: the torso's min-over-windows front end, see :class:`LidarTorso`.
     """
 
     num_beams: int
@@ -176,12 +221,18 @@ class PolicyModule(nn.Module):
     min_std: float = 1e-3
     kernel_init: KernelInit = "orthogonal"
     compute_dtype: ComputeDtype = "float32"
+    lidar_pool: int = 1
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         """Returns ``[..., param_size]`` distribution parameters."""
         h = LidarTorso(
-            self.num_beams, self.frames, self.kernel_init, self.compute_dtype, name="torso"
+            self.num_beams,
+            self.frames,
+            self.kernel_init,
+            self.compute_dtype,
+            self.lidar_pool,
+            name="torso",
         )(obs)
         # A small output gain starts the policy near uniform / zero mean (baselines: 0.01).
         head_init = _kernel_init(self.kernel_init, 0.01)
@@ -211,18 +262,25 @@ class ValueModule(nn.Module):
         frames: stacked frames.
         kernel_init: initialiser family, see :class:`LidarTorso`.
         compute_dtype: the torso's arithmetic dtype, see :class:`LidarTorso`.
+        lidar_pool: the torso's min-over-windows front end, see :class:`LidarTorso`.
     """
 
     num_beams: int
     frames: int
     kernel_init: KernelInit = "orthogonal"
     compute_dtype: ComputeDtype = "float32"
+    lidar_pool: int = 1
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         """Returns the state value with a trailing axis of 1."""
         h = LidarTorso(
-            self.num_beams, self.frames, self.kernel_init, self.compute_dtype, name="torso"
+            self.num_beams,
+            self.frames,
+            self.kernel_init,
+            self.compute_dtype,
+            self.lidar_pool,
+            name="torso",
         )(obs)
         return nn.Dense(1, kernel_init=_kernel_init(self.kernel_init, 1.0), name="value")(h)
 
@@ -235,17 +293,21 @@ class QModule(nn.Module):
         frames: stacked frames.
         num_actions: number of discrete actions.
         kernel_init: initialiser family, see :class:`LidarTorso`.
+        lidar_pool: the torso's min-over-windows front end, see :class:`LidarTorso`.
     """
 
     num_beams: int
     frames: int
     num_actions: int = 10
     kernel_init: KernelInit = "orthogonal"
+    lidar_pool: int = 1
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         """Returns Q(obs, a) for every action a."""
-        h = LidarTorso(self.num_beams, self.frames, self.kernel_init, name="torso")(obs)
+        h = LidarTorso(
+            self.num_beams, self.frames, self.kernel_init, lidar_pool=self.lidar_pool, name="torso"
+        )(obs)
         return nn.Dense(
             self.num_actions, kernel_init=_kernel_init(self.kernel_init, 1.0), name="q"
         )(h)
@@ -378,6 +440,7 @@ def make_ppo_networks(
     min_std: float = 1e-3,
     kernel_init: KernelInit = "orthogonal",
     compute_dtype: ComputeDtype = "float32",
+    lidar_pool: int = 1,
     obs_key: str = "state",
 ) -> ppo_networks.PPONetworks:
     """Builds the paper's policy and value networks for ``brax...ppo.train.train``.
@@ -402,6 +465,8 @@ def make_ppo_networks(
         min_std: lower bound added to the softplus std (brax ``NormalTanhDistribution``).
         kernel_init: ``"orthogonal"`` (baselines gains) or ``"lecun_uniform"``.
         compute_dtype: ``"float32"`` or ``"bfloat16"`` arithmetic in the torsos (params float32).
+        lidar_pool: the lidar front end: minimum over windows of this many adjacent beams before
+            the convolutions (1 = the paper's full scan; see the module docstring).
         obs_key: key of the flat vector when observations are dicts.
 
     Returns:
@@ -416,6 +481,7 @@ def make_ppo_networks(
             f"observation size {obs_size} does not match num_beams={num_beams}, "
             f"frames={frames} (expected {expected})",
         )
+    check_lidar_pool(num_beams, lidar_pool)
     if action_space == "continuous":
         if init_noise_std <= min_std:
             raise ConfigError("network.init_noise_std", f"must exceed min_std={min_std}")
@@ -443,9 +509,14 @@ def make_ppo_networks(
         min_std=min_std,
         kernel_init=kernel_init,
         compute_dtype=compute_dtype,
+        lidar_pool=lidar_pool,
     )
     value_module = ValueModule(
-        num_beams=num_beams, frames=frames, kernel_init=kernel_init, compute_dtype=compute_dtype
+        num_beams=num_beams,
+        frames=frames,
+        kernel_init=kernel_init,
+        compute_dtype=compute_dtype,
+        lidar_pool=lidar_pool,
     )
     return ppo_networks.PPONetworks(
         policy_network=_feed_forward(policy_module, obs_size, preprocess_observations_fn, obs_key),
@@ -518,6 +589,7 @@ _SPEC_KWARGS: dict[str, type | tuple[type, ...]] = {
     "min_std": (int, float),
     "kernel_init": str,
     "compute_dtype": str,
+    "lidar_pool": int,
     "obs_key": str,
 }
 
@@ -527,6 +599,7 @@ def default_network_spec(
     frames: int = 4,
     action_space: ActionSpace = "continuous",
     compute_dtype: ComputeDtype = "float32",
+    lidar_pool: int = 1,
 ) -> dict[str, Any]:
     """The JSON-able description of the paper's networks, to store in a checkpoint.
 
@@ -537,7 +610,11 @@ def default_network_spec(
     spec: dict[str, Any] = {"name": SPEC_NAME, "version": SPEC_VERSION}
     spec.update({k: defaults[k] for k in _SPEC_KWARGS})
     spec.update(
-        num_beams=num_beams, frames=frames, action_space=action_space, compute_dtype=compute_dtype
+        num_beams=num_beams,
+        frames=frames,
+        action_space=action_space,
+        compute_dtype=compute_dtype,
+        lidar_pool=lidar_pool,
     )
     return spec
 

@@ -10,7 +10,8 @@ Observation (per agent, flat, float32) of ``frames`` stacked frames, oldest firs
 ``[lidar: frames*B | goal_dir: frames*2 | goal_dist: frames*1 | vel: frames*2]`` where ``lidar`` are the
 ranges in metres (no return -> ``range_max``; uniform noise of +-``lidar.noise``; clipped to
 ``[range_min, range_max]``), ``goal_dir`` the unit vector to the goal in the robot frame (x forward,
-y left), ``goal_dist`` metres, and ``vel`` the measured (v, omega) of the robot.
+y left), ``goal_dist`` metres, and ``vel`` the measured (v, omega) of the robot. The layout is
+:class:`mjnav.sim.observation.ObsLayout` (``env.layout``); the table with units is docs/observation.md.
 
 Actions: ``continuous`` takes ``[A, 2]`` in ``[-1, 1]`` (a tanh-squashed policy's range) mapped affinely
 to ``v in [0, v_max]`` and ``omega in [-w_max, w_max]``; ``discrete`` takes ``[A]`` integer indices into
@@ -19,13 +20,18 @@ to ``v in [0, v_max]`` and ``omega in [-w_max, w_max]``; ``discrete`` takes ``[A
 Reward (the paper's section 2.1, Table 2 defaults): goal ``+goal``, world collision ``-c_world``, robot
 collision ``-c_robot``, timeout ``0``, otherwise the sum of ``r_dist + r_ori + r_sd + r_mld + r_wig``.
 Every term is reported in ``metrics["reward/<term>"]`` (mean over agents).
+
+The dynamics model (``config.dynamics``) is a strategy object of :mod:`mjnav.sim.dynamics`, chosen
+once; the per-agent episode state in ``state.info`` is :class:`mjnav.sim.state.AgentInfo` (its
+table lists every ``state.info`` key).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -38,16 +44,20 @@ from mjnav.errors import ConfigError
 from mjnav.sim import randomize
 from mjnav.sim._mjx import mjx
 from mjnav.sim.collision import robot_collisions, world_collisions
+from mjnav.sim.dynamics import WheeledParams, get_dynamics, wheel_speeds
 from mjnav.sim.lidar import cast
+from mjnav.sim.observation import DEFAULT_FRAMES, FIELDS, ObsLayout
 from mjnav.sim.reward import (
+    combine_rewards,
     distance_reward,
     min_laser_reward,
     orientation_reward,
     shortest_distance_reward,
     wiggle_reward,
 )
-from mjnav.sim.robot import KOBUKI_WHEEL_RADIUS, KOBUKI_WHEEL_SEPARATION, LIDAR_HEIGHT, LidarSpec
-from mjnav.sim.scene import DYNAMICS, SceneIndex, WheeledParams, build_spec, set_poses
+from mjnav.sim.robot import KOBUKI_WHEEL_RADIUS, KOBUKI_WHEEL_SEPARATION, LidarSpec
+from mjnav.sim.scene import SceneIndex, build_spec, set_poses
+from mjnav.sim.state import AgentInfo
 from mjnav.worlds import get_world
 from mjnav.worlds.schema import World
 
@@ -91,7 +101,7 @@ def default_config() -> config_dict.ConfigDict:
     # (docs/benchmarks.md).
     c.sim_dt = 0.125
     c.max_steps = 500  # steps before a timeout (the paper also evaluates 1000)
-    c.frames = 4  # stacked observations
+    c.frames = DEFAULT_FRAMES  # stacked observations
     c.dynamics = "planar"
     c.action_space = "continuous"
     c.goal_tolerance = 0.3  # goal reached when the robot centre is this close to the goal (m)
@@ -115,7 +125,7 @@ def default_config() -> config_dict.ConfigDict:
             engine="mjx",
         )
     )
-    # The wheeled Kobuki (dynamics="wheeled"): see mjnav.sim.scene.WheeledParams.
+    # The wheeled Kobuki (dynamics="wheeled"): see mjnav.sim.dynamics.WheeledParams.
     c.wheeled = config_dict.ConfigDict(dataclasses.asdict(WheeledParams()))
     # Domain randomization, one draw per world instance (mjnav.sim.randomize; off by default).
     c.randomize = randomize.default_config()
@@ -167,40 +177,115 @@ def default_config() -> config_dict.ConfigDict:
     return c
 
 
-def _apply_overrides(cfg: config_dict.ConfigDict, overrides: dict[str, Any]) -> None:
+# Environment keys a training run sets from its own settings: an ``--env`` override of one would
+# make the environment disagree with the run's network and config, so the CLI points to ``--set``.
+TRAIN_OWNED_KEYS: dict[str, str] = {"lidar.num_beams": "num_beams", "max_steps": "max_steps"}
+
+
+def _type_name(value: Any) -> str:
+    if isinstance(value, bool):
+        return "a boolean (true/false)"
+    if isinstance(value, int):
+        return "an integer"
+    if isinstance(value, float):
+        return "a number"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, (tuple, list)):
+        return f"a list of {len(value)} numbers [low, high]" if len(value) == 2 else "a list"
+    return type(value).__name__
+
+
+def _coerce(key: str, old: Any, value: Any) -> Any:
+    """``value`` converted to the type of the default ``old``; ConfigError naming both otherwise."""
+    bad = ConfigError(key, f"invalid value {value!r}: expected {_type_name(old)}")
+    if isinstance(old, bool):
+        if not isinstance(value, bool):
+            raise bad
+        return value
+    if isinstance(old, int):
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise bad
+        if value != int(value):
+            raise bad
+        return int(value)
+    if isinstance(old, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise bad
+        return float(value)
+    if isinstance(old, str):
+        if not isinstance(value, str):
+            raise bad
+        return value
+    if isinstance(old, (tuple, list)):
+        if not isinstance(value, (tuple, list)) or len(value) != len(old):
+            raise bad
+        return tuple(value) if isinstance(old, tuple) else list(value)
+    return value
+
+
+def check_override(key: str, value: Any, owned: Mapping[str, str] | None = None) -> None:
+    """Validate one dotted environment override against :func:`default_config` (nothing is set).
+
+    Args:
+      key: the dotted key (``lidar.noise``; ``__`` stands for the dot).
+      value: its value.
+      owned: keys the caller sets from its own settings, mapped to the setting's name (a
+        training run passes :data:`TRAIN_OWNED_KEYS`): overriding one is refused with a pointer to
+        ``--set NAME=VALUE``.
+
+    Raises:
+      ConfigError: an unknown key, a section given a value, a value of the wrong type, or an owned key.
+    """
+    dotted = key.replace("__", ".")
+    if owned and dotted in owned:
+        name = owned[dotted]
+        raise ConfigError(
+            dotted, f"is set by the run's own settings: use --set {name}={value} instead of --env"
+        )
+    _apply_overrides(default_config(), {key: value})
+
+
+def _apply_overrides(cfg: config_dict.ConfigDict, overrides: Mapping[str, Any]) -> None:
     for key, value in overrides.items():
         node = cfg
         parts = key.replace("__", ".").split(".")
-        for p in parts[:-1]:
+        dotted = ".".join(parts)
+        for k, p in enumerate(parts[:-1]):
             if p not in node or not isinstance(node[p], config_dict.ConfigDict):
-                raise ConfigError(key, "unknown configuration key")
+                where = ".".join(parts[:k]) or "the configuration"
+                raise ConfigError(
+                    dotted, f"unknown configuration key ({p!r} is not a section of {where})"
+                )
             node = node[p]
-        if parts[-1] not in node:
-            raise ConfigError(key, "unknown configuration key")
-        old = node[parts[-1]]
-        if isinstance(old, float) and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
+        last = parts[-1]
+        if last not in node:
+            known = ", ".join(sorted(node.keys()))
+            raise ConfigError(dotted, f"unknown configuration key (known here: {known})")
+        old = node[last]
+        if isinstance(old, config_dict.ConfigDict):
+            keys = ", ".join(f"{dotted}.{k}" for k in sorted(old.keys()))
+            raise ConfigError(dotted, f"is a section; set one of its keys ({keys})")
+        value = _coerce(dotted, old, value)
         try:
-            node[parts[-1]] = value
-        except (TypeError, ValueError) as e:
-            raise ConfigError(key, f"invalid value {value!r}: {e}") from None
+            node[last] = value
+        except (TypeError, ValueError):
+            raise ConfigError(
+                dotted, f"invalid value {value!r}: expected {_type_name(old)}"
+            ) from None
 
 
 def physics_dt(cfg: config_dict.ConfigDict) -> float:
     """The physics timestep of ``cfg``'s dynamics model."""
-    return cfg.physics.wheeled_sim_dt if cfg.dynamics == "wheeled" else cfg.sim_dt
+    return get_dynamics(cfg.dynamics).physics_dt(cfg)
 
 
 def _check_config(cfg: config_dict.ConfigDict) -> None:
-    if cfg.dynamics not in DYNAMICS:
-        raise ConfigError(
-            "dynamics", f"unknown dynamics {cfg.dynamics!r} (one of {', '.join(DYNAMICS)})"
-        )
-    dt = physics_dt(cfg)
-    key = "physics.wheeled_sim_dt" if cfg.dynamics == "wheeled" else "sim_dt"
+    dyn = get_dynamics(cfg.dynamics)  # ConfigError naming "dynamics" when unknown
+    dt = dyn.physics_dt(cfg)
     n_sub = cfg.ctrl_dt / dt if dt > 0 else 0.0
     if dt <= 0 or cfg.ctrl_dt <= 0 or abs(n_sub - round(n_sub)) > 1e-6:
-        raise ConfigError("ctrl_dt", f"must be a positive multiple of {key} ({dt})")
+        raise ConfigError("ctrl_dt", f"must be a positive multiple of {dyn.dt_key} ({dt})")
     WheeledParams(**cfg.wheeled)  # raises ConfigError naming a bad wheeled.* value
     randomize.check(cfg)
     if cfg.lidar.scan_age < 0 or cfg.lidar.sweep_time < 0:
@@ -224,6 +309,23 @@ def _check_config(cfg: config_dict.ConfigDict) -> None:
         raise ConfigError("reward.wig_t", f"must be positive, got {cfg.reward.wig_t}")
 
 
+class _Events(NamedTuple):
+    """What one control step decided for each agent (``[A]`` arrays), exactly in 2D."""
+
+    dist: jax.Array  # distance to the goal after the physics (m)
+    reached: jax.Array
+    hit_world: jax.Array
+    hit_robot: jax.Array
+    timeout: jax.Array
+    steps: jax.Array  # steps taken in the agent-episode, this one included
+    outcome: jax.Array  # OUTCOME_* code of the agent-episode this step ended
+
+    @property
+    def terminal(self) -> jax.Array:
+        """Goal or collision: the agent-episode ended by an event (timeouts are truncations)."""
+        return self.reached | self.hit_robot | self.hit_world
+
+
 class NavEnv(Env):
     """N Kobuki-like robots with 270-degree lidars navigating to goals in one world (MJX).
 
@@ -231,6 +333,8 @@ class NavEnv(Env):
       world: the world description.
       num_agents: robots in the world.
       config: the resolved configuration.
+      dynamics: the dynamics strategy (:mod:`mjnav.sim.dynamics`) chosen by ``config.dynamics``.
+      layout: the observation layout (:class:`mjnav.sim.observation.ObsLayout`).
       mj_model: the compiled MuJoCo model (C), for export, rendering and C-engine evaluation.
       mjx_model: the same model on the accelerator.
       index: integer addresses of each robot's joints, actuators and goal marker.
@@ -247,6 +351,7 @@ class NavEnv(Env):
         _apply_overrides(cfg, config_overrides or {})
         _check_config(cfg)
         self.config = cfg
+        self.dynamics = get_dynamics(cfg.dynamics)
         self.world = get_world(world)
         self.num_agents = int(num_agents if num_agents is not None else self.world.default_agents)
         self.world.validate_for(self.num_agents, cfg.robot.radius)
@@ -257,13 +362,15 @@ class NavEnv(Env):
             range_max=cfg.lidar.range_max,
             noise=cfg.lidar.noise,
         )
+        self.layout = ObsLayout(self.lidar.num_beams, cfg.frames)
+        self.sim_dt = self.dynamics.physics_dt(cfg)
         self.spec = build_spec(
             self.world,
             self.num_agents,
             dynamics=cfg.dynamics,
             lidar=self.lidar,
             lidar_sensors=cfg.lidar.backend == "mjx",
-            timestep=physics_dt(cfg),
+            timestep=self.sim_dt,
             wheel_joints=cfg.physics.wheel_joints,
             jacobian=cfg.physics.jacobian,
             wheeled=WheeledParams(**cfg.wheeled),
@@ -271,7 +378,6 @@ class NavEnv(Env):
         self.mj_model = self.spec.compile()
         self.mjx_model = mjx.put_model(self.mj_model)
         self.index = SceneIndex.from_model(self.mj_model, self.num_agents, self.lidar.num_beams)
-        self.sim_dt = physics_dt(cfg)
         self.n_substeps = int(round(cfg.ctrl_dt / self.sim_dt))
 
         # Static geometry and nodes, as device arrays closed over by the jitted functions.
@@ -303,18 +409,24 @@ class NavEnv(Env):
             [jnp.full(A, _PARK), _PARK + 3.0 * jnp.arange(A, dtype=jnp.float32)], axis=-1
         )
         self._discrete = jnp.asarray(DISCRETE_ACTIONS)
-        self._frame_size = self.lidar.num_beams + 5
 
     # ------------------------------------------------------------------------------------------
     # Brax Env interface
 
     @property
     def observation_size(self) -> int:
-        return self.config.frames * self._frame_size
+        return self.layout.size
 
     @property
     def action_size(self) -> int:
         return 2 if self.config.action_space == "continuous" else len(DISCRETE_ACTIONS)
+
+    @property
+    def action_shape(self) -> tuple[int, ...]:
+        """The shape ``step`` takes its action in: ``(A, 2)`` continuous, ``(A,)`` discrete."""
+        if self.config.action_space == "continuous":
+            return (self.num_agents, 2)
+        return (self.num_agents,)
 
     @property
     def backend(self) -> str:
@@ -330,39 +442,35 @@ class NavEnv(Env):
 
     def poses(self, data: mjx.Data) -> jax.Array:
         """``[A, 3]`` robot poses (x, y, yaw) from MJX (or C) data."""
-        q, ix = data.qpos, self.index
-        if ix.wheeled:  # free joint: position, then quaternion (w, x, y, z)
-            r = jnp.asarray(ix.qpos_root)
-            w, x, y, z = (q[r + 3 + k] for k in range(4))
-            yaw = jnp.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-            return jnp.stack([q[r], q[r + 1], yaw], -1)
-        return jnp.stack([q[ix.qpos_x], q[ix.qpos_y], q[ix.qpos_yaw]], -1)
+        return self.dynamics.poses(data.qpos, self.index)
 
     def velocities(self, data: mjx.Data, yaw: jax.Array) -> jax.Array:
         """``[A, 2]`` measured (v, omega): forward speed in the robot frame and yaw rate."""
-        v, ix = data.qvel, self.index
-        if ix.wheeled:  # free joint: world-frame linear velocity, body-frame angular velocity
-            d = jnp.asarray(ix.dof_root)
-            vx, vy, wz = v[d], v[d + 1], v[d + 5]
-        else:
-            vx, vy, wz = v[ix.dof_x], v[ix.dof_y], v[ix.dof_yaw]
-        return jnp.stack([vx * jnp.cos(yaw) + vy * jnp.sin(yaw), wz], -1)
+        return self.dynamics.velocities(data.qvel, self.index, yaw)
 
     def wheel_speeds(self, cmd: jax.Array) -> jax.Array:
         """Differential-drive inverse kinematics: (v, omega) ``[A, 2]`` -> (left, right) rad/s."""
-        half = 0.5 * KOBUKI_WHEEL_SEPARATION
-        wl = (cmd[:, 0] - half * cmd[:, 1]) / KOBUKI_WHEEL_RADIUS
-        wr = (cmd[:, 0] + half * cmd[:, 1]) / KOBUKI_WHEEL_RADIUS
-        lim = self.config.wheeled.max_wheel_speed
-        return jnp.clip(jnp.stack([wl, wr], -1), -lim, lim)
+        return wheel_speeds(cmd, self.config.wheeled.max_wheel_speed)
 
     def action_to_command(self, action: jax.Array) -> jax.Array:
-        """Map the policy's action to target (v, omega) ``[A, 2]`` within the robot's limits."""
+        """Map the policy's action to target (v, omega) ``[A, 2]`` within the robot's limits.
+
+        A NaN action (any entry) is the stop command (0, 0) for that agent: see :meth:`step`.
+        """
         r = self.config.robot
+        action = jnp.asarray(action)
         if self.config.action_space == "discrete":
-            return self._discrete[jnp.asarray(action).astype(jnp.int32).reshape(-1)]
-        a = jnp.clip(action, -1.0, 1.0)
-        return jnp.stack([(a[:, 0] + 1.0) * 0.5 * r.v_max, a[:, 1] * r.w_max], -1)
+            flat = action.reshape(-1)
+            cmd = self._discrete[flat.astype(jnp.int32)]
+        else:
+            a = jnp.clip(action, -1.0, 1.0)
+            cmd = jnp.stack([(a[:, 0] + 1.0) * 0.5 * r.v_max, a[:, 1] * r.w_max], -1)
+            flat = action
+        if jnp.issubdtype(action.dtype, jnp.floating):
+            nan = jnp.isnan(flat)
+            nan = nan.any(-1) if nan.ndim > 1 else nan
+            cmd = jnp.where(nan[:, None], 0.0, cmd)
+        return cmd
 
     @staticmethod
     def command_to_action(v: jax.Array, w: jax.Array, v_max: float = 0.6, w_max: float = 1.5):
@@ -409,7 +517,7 @@ class NavEnv(Env):
         )
 
     def _frame(self, rng, raw, poses, vel, goals, dr):
-        """One observation frame ``[A, B + 5]`` and the lidar ranges it holds.
+        """One observation frame ``[A, B + 5]`` (``self.layout``) and the lidar ranges it holds.
 
         ``dr`` (the world's randomization draw) sets the range noise, beam dropout, range bias and
         the noise on the observed goal distance and direction.
@@ -436,6 +544,7 @@ class NavEnv(Env):
             dist = jnp.maximum(dist + dr["goal_dist_noise"] * jax.random.normal(kd, (A,)), 0.0)
             da = dr["goal_dir_noise"] * jax.random.normal(ka, (A,))
             ux, uy = ux * jnp.cos(da) - uy * jnp.sin(da), ux * jnp.sin(da) + uy * jnp.cos(da)
+        # The order of mjnav.sim.observation.FIELDS: lidar, goal_dir, goal_dist, vel.
         frame = jnp.concatenate([ranges, jnp.stack([ux, uy, dist], -1), vel], axis=-1)
         return frame, ranges
 
@@ -445,21 +554,19 @@ class NavEnv(Env):
         return self._push(jnp.zeros((frame.shape[0], self.observation_size)), frame, F)
 
     def _push(self, obs: jax.Array, frame: jax.Array, n_new: int = 1) -> jax.Array:
-        """Shift ``frame [A, B + 5]`` into the observation history ``obs [A, D]`` (layout above).
+        """Shift ``frame [A, B + 5]`` into the observation history ``obs [A, D]`` (``self.layout``).
 
         The observation itself is the history (no separate buffer), which saves one copy of the
         largest array of the step. ``n_new`` frames are replaced (``frames`` for a fresh episode).
         """
-        B, F = self.lidar.num_beams, self.config.frames
-        A = obs.shape[0]
-        sizes = (B, 2, 1, 2)
-        out, start, col = [], 0, 0
-        for size in sizes:
-            part = obs[:, start : start + F * size].reshape(A, F, size)
-            new = jnp.repeat(frame[:, None, col : col + size], n_new, axis=1)
+        lay, A = self.layout, obs.shape[0]
+        F = lay.frames
+        out = []
+        for name, _ in FIELDS:
+            size = lay.width(name)
+            part = obs[:, lay.obs_slice(name)].reshape(A, F, size)
+            new = jnp.repeat(frame[:, None, lay.frame_slice(name)], n_new, axis=1)
             out.append(jnp.concatenate([part[:, n_new:], new], axis=1).reshape(A, F * size))
-            start += F * size
-            col += size
         return jnp.concatenate(out, axis=-1)
 
     def _place(self, rng, pos, goals, mask):
@@ -501,28 +608,8 @@ class NavEnv(Env):
 
     def _write_poses(self, data, pos, yaw, mask, goals):
         """Teleport the restarted agents (``mask``) and move the goal markers."""
-        ix = self.index
-        q, v = data.qpos, data.qvel
-        if ix.wheeled:
-            r, d = jnp.asarray(ix.qpos_root), jnp.asarray(ix.dof_root)
-            vals = [pos[:, 0], pos[:, 1], jnp.zeros_like(yaw), jnp.cos(yaw / 2)]
-            vals += [jnp.zeros_like(yaw), jnp.zeros_like(yaw), jnp.sin(yaw / 2)]
-            for k, val in enumerate(vals):
-                q = q.at[r + k].set(jnp.where(mask, val, q[r + k]))
-            for adr in [d + k for k in range(6)] + [ix.dof_wheel_l, ix.dof_wheel_r]:
-                v = v.at[adr].set(jnp.where(mask, 0.0, v[adr]))
-            act = data.act
-            for adr in (ix.actadr_wheel_l, ix.actadr_wheel_r):
-                act = act.at[adr].set(jnp.where(mask, 0.0, act[adr]))
-            mocap = data.mocap_pos.at[ix.mocap_goal, :2].set(goals)
-            return data.replace(qpos=q, qvel=v, act=act, mocap_pos=mocap)
-        q = q.at[ix.qpos_x].set(jnp.where(mask, pos[:, 0], q[ix.qpos_x]))
-        q = q.at[ix.qpos_y].set(jnp.where(mask, pos[:, 1], q[ix.qpos_y]))
-        q = q.at[ix.qpos_yaw].set(jnp.where(mask, yaw, q[ix.qpos_yaw]))
-        for adr in (ix.dof_x, ix.dof_y, ix.dof_yaw):
-            v = v.at[adr].set(jnp.where(mask, 0.0, v[adr]))
-        mocap = data.mocap_pos.at[ix.mocap_goal, :2].set(goals)
-        return data.replace(qpos=q, qvel=v, mocap_pos=mocap)
+        data = self.dynamics.write_poses(data, self.index, pos, yaw, mask)
+        return data.replace(mocap_pos=data.mocap_pos.at[self.index.mocap_goal, :2].set(goals))
 
     def _physics_step(self, data: mjx.Data, model: Any = None) -> mjx.Data:
         """One physics step on the configured engine (MJX, or MuJoCo C through a host callback).
@@ -563,6 +650,25 @@ class NavEnv(Env):
         )
         return data.replace(qpos=qpos, qvel=qvel, act=act, time=data.time + self.sim_dt)
 
+    def _fresh_agents(
+        self,
+        goals: jax.Array,
+        poses: jax.Array,
+        parked: jax.Array,
+        wheel: jax.Array,
+    ) -> AgentInfo:
+        """:meth:`AgentInfo.fresh` for agents standing at ``poses`` with ``goals``."""
+        dist = jnp.linalg.norm(goals - poses[:, :2], axis=-1)
+        return AgentInfo.fresh(
+            goals,
+            dist,
+            poses[:, :2],
+            parked,
+            wheel,
+            wig_window=self.config.reward.wig_t,
+            queue_len=randomize.max_latency(self.config) + 1,
+        )
+
     # ------------------------------------------------------------------------------------------
 
     def reset(self, rng: jax.Array) -> State:
@@ -578,34 +684,17 @@ class NavEnv(Env):
         raw = self.scan(data, poses)
         frame, _ = self._frame(k_noise, raw, poses, jnp.zeros((A, 2)), goals, dr)
         obs = self._obs_fresh(frame)
-        dist = jnp.linalg.norm(goals - poses[:, :2], axis=-1)
         zeros = jnp.zeros(A)
+        agent = self._fresh_agents(goals, poses, parked, jnp.zeros((A, 2)))
         info = {
+            **agent.to_info(),
             "rng": rng,
-            "goal": goals,
-            "prev_dist": dist,
-            "best_dist": dist,
-            "steps": jnp.zeros(A, jnp.int32),
-            "cmd": jnp.zeros((A, 2)),
-            "prev_w": zeros,
-            "prev_f": jnp.zeros(A, jnp.int32),
-            "wig": jnp.zeros((A, self.config.reward.wig_t)),
-            "wheel": jnp.zeros((A, 2)),
-            "parked": parked,
+            "dr": dr,
             "truncation": zeros,
             "outcome": jnp.zeros(A, jnp.int32),
             "terms": {k: zeros for k in REWARD_TERMS},
-            "end_xy": poses[:, :2],
-            "dr": dr,
-            # Commands waiting out the control latency: queue[:, k] was asked k steps ago.
-            "queue": jnp.zeros((A, randomize.max_latency(self.config) + 1, 2)),
         }
-        metrics = self._metrics(
-            info["terms"],
-            zeros,
-            jnp.zeros(A, jnp.int32),
-            parked,
-        )
+        metrics = self._metrics(info["terms"], zeros, jnp.zeros(A, jnp.int32), parked)
         return State(data, obs, zeros, zeros, metrics, info)
 
     def _metrics(self, terms, reward, outcome, parked):
@@ -616,27 +705,127 @@ class NavEnv(Env):
         m["events/parked"] = parked.sum().astype(jnp.float32)
         return m
 
+    def check_action(self, action: Any) -> jax.Array:
+        """``action`` as an array of :attr:`action_shape`; ConfigError naming both shapes otherwise.
+
+        Shapes are static under ``jit``, so the check runs once, at trace time. A discrete action
+        may also come as ``(A, 1)``.
+        """
+        action = jnp.asarray(action)
+        want = self.action_shape
+        ok = action.shape == want
+        if self.config.action_space == "discrete":
+            ok = ok or action.shape == (self.num_agents, 1)
+        if not ok:
+            what = (
+                "(agents, 2): (v, omega) in [-1, 1]"
+                if self.config.action_space == "continuous"
+                else "(agents,): indices into DISCRETE_ACTIONS"
+            )
+            raise ConfigError(
+                "action",
+                f"expected shape {want} {what}, got {tuple(action.shape)} "
+                f"(one world of {self.num_agents} agents; vmap env.step over worlds)",
+            )
+        return action
+
     def step(self, state: State, action: jax.Array) -> State:
-        """Advance all agents by one control step (``ctrl_dt``) and restart finished agents."""
-        cfg, rw, ix = self.config, self.config.reward, self.index
+        """Advance all agents by one control step (``ctrl_dt``) and restart finished agents.
+
+        Args:
+          state: the current state (from :meth:`reset`, :meth:`step` or :meth:`place`).
+          action: ``[A, 2]`` floats in ``[-1, 1]`` (continuous; clipped) or ``[A]`` indices into
+            :data:`DISCRETE_ACTIONS` (discrete). An agent whose action holds a NaN gets the stop
+            command (v, omega) = (0, 0) for this step, so one bad policy output cannot poison the
+            simulation state (Brax and Playground pass NaN through; a NaN in the physics state would
+            never recover). Check your policy's outputs if you see agents stop.
+
+        Raises:
+          ConfigError: the action has the wrong shape (checked at trace time).
+
+        The step runs, in order: :meth:`_command` (action mapping, latency queue),
+        :meth:`_simulate` (substeps), :meth:`_events` (goal, collisions, timeouts),
+        :meth:`_progress_terms` (dense reward terms from the physics), :meth:`_restart_and_observe`
+        (restart finished agents, next observation) and :meth:`_reward` (r_mld and the combination).
+        """
+        action = self.check_action(action)
         info = state.info
+        agent = AgentInfo.from_info(info)
+        dr = info["dr"]
         rng, k_place, k_noise = jax.random.split(info["rng"], 3)
-        parked = info["parked"]
+        target, queue, applied = self._command(action, agent, dr)
+        data, cmd, poses, vel, wheel = self._simulate(state.pipeline_state, agent, dr, applied)
+        ev = self._events(poses, agent)
+        dense, best, f, wig = self._progress_terms(poses, agent, ev, target)
+        carried = AgentInfo(
+            goal=agent.goal,
+            prev_dist=ev.dist,
+            best_dist=best,
+            steps=ev.steps,
+            cmd=cmd,
+            prev_w=target[:, 1],
+            prev_f=f,
+            wig=wig,
+            wheel=wheel,
+            parked=agent.parked,
+            # Where each agent stood at the end of this step's physics, before a finished agent
+            # is moved to its next start: exact path lengths for evaluation.
+            end_xy=poses[:, :2],
+            queue=queue,
+        )
+        restart = ev.terminal | ev.timeout | agent.parked
+        data, obs, ranges, new_agent = self._restart_and_observe(
+            k_place, k_noise, data, state.obs, carried, restart, vel, dr
+        )
+        reward, terms = self._reward(dense, ranges, ev, agent.parked)
+        new_info = {
+            **new_agent.to_info(),
+            "rng": rng,
+            "dr": dr,
+            "truncation": ev.timeout.astype(jnp.float32),
+            "outcome": ev.outcome,
+            "terms": terms,
+        }
+        done = (ev.terminal | ev.timeout).astype(jnp.float32)
+        metrics = self._metrics(terms, reward, ev.outcome, new_agent.parked)
+        return state.replace(
+            pipeline_state=data,
+            obs=obs,
+            reward=reward,
+            done=done,
+            metrics=metrics,
+            info=new_info,
+        )
+
+    def _command(
+        self, action: jax.Array, agent: AgentInfo, dr: dict[str, jax.Array]
+    ) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """Target command of the action, the latency queue with it, and the command executed now."""
         target = self.action_to_command(action)
-        target = jnp.where(parked[:, None], 0.0, target)
+        target = jnp.where(agent.parked[:, None], 0.0, target)
         # Control latency: the robot executes the command given latency_steps steps ago.
-        queue = jnp.concatenate([target[:, None], info["queue"][:, :-1]], axis=1)
-        applied = jnp.take(queue, jnp.minimum(info["dr"]["latency_steps"], queue.shape[1] - 1), 1)
+        queue = jnp.concatenate([target[:, None], agent.queue[:, :-1]], axis=1)
+        applied = jnp.take(queue, jnp.minimum(dr["latency_steps"], queue.shape[1] - 1), 1)
+        return target, queue, applied
+
+    def _simulate(
+        self, data: mjx.Data, agent: AgentInfo, dr: dict[str, jax.Array], applied: jax.Array
+    ) -> tuple[mjx.Data, jax.Array, jax.Array, jax.Array, jax.Array]:
+        """The physics substeps of one control step: (data, ramped cmd, poses, velocities, wheels).
+
+        The command is ramped under the acceleration limits and tracked by the dynamics model's
+        actuators.
+        """
+        cfg, ix, dyn = self.config, self.index, self.dynamics
         # Only a randomized world needs its own model; the nominal draw equals the built model.
         model = (
-            randomize.apply_to_model(self.mjx_model, ix, info["dr"], cfg.wheeled.kv)
+            randomize.apply_to_model(self.mjx_model, ix, dr, cfg.wheeled.kv)
             if cfg.randomize.enabled
             else self.mjx_model
         )
-
-        # Physics: ramp the command under the acceleration limits and track it with the actuators.
         dv = cfg.robot.accel_lin * self.sim_dt
         dw = cfg.robot.accel_ang * self.sim_dt
+        max_wheel = cfg.wheeled.max_wheel_speed
 
         def substep(_, carry):
             data, cmd = carry
@@ -647,32 +836,24 @@ class NavEnv(Env):
                 ],
                 -1,
             )
-            if ix.wheeled:  # wheel motors track the inverse kinematics of the ramped command
-                w = self.wheel_speeds(cmd)
-                ctrl = data.ctrl.at[ix.act_wheel_l].set(w[:, 0]).at[ix.act_wheel_r].set(w[:, 1])
-            else:  # planar: velocity actuators on the chassis joints
-                yaw = data.qpos[ix.qpos_yaw]
-                ctrl = data.ctrl.at[ix.act_x].set(cmd[:, 0] * jnp.cos(yaw))
-                ctrl = ctrl.at[ix.act_y].set(cmd[:, 0] * jnp.sin(yaw))
-                ctrl = ctrl.at[ix.act_yaw].set(cmd[:, 1])
+            ctrl = dyn.apply_command(data.ctrl, data.qpos, ix, cmd, max_wheel)
             return self._physics_step(data.replace(ctrl=ctrl), model), cmd
 
-        data, cmd = jax.lax.fori_loop(
-            0, self.n_substeps, substep, (state.pipeline_state, info["cmd"])
-        )
+        data, cmd = jax.lax.fori_loop(0, self.n_substeps, substep, (data, agent.cmd))
         poses = self.poses(data)
         vel = self.velocities(data, poses[:, 2])
-        # The planar model's wheels are visual: spin them with the measured motion.
+        # Display wheel angles from the measured motion (the planar model's wheels are visual).
         half = 0.5 * KOBUKI_WHEEL_SEPARATION
-        wheel = info["wheel"] + cfg.ctrl_dt / KOBUKI_WHEEL_RADIUS * jnp.stack(
+        wheel = agent.wheel + cfg.ctrl_dt / KOBUKI_WHEEL_RADIUS * jnp.stack(
             [vel[:, 0] - half * vel[:, 1], vel[:, 0] + half * vel[:, 1]], -1
         )
-        if len(ix.qpos_wheel_l) and not ix.wheeled:
-            q = data.qpos.at[ix.qpos_wheel_l].set(wheel[:, 0]).at[ix.qpos_wheel_r].set(wheel[:, 1])
-            data = data.replace(qpos=q)
+        data = data.replace(qpos=dyn.spin_wheels(data.qpos, ix, wheel))
+        return data, cmd, poses, vel, wheel
 
-        # Events, decided exactly in 2D.
-        active = ~parked
+    def _events(self, poses: jax.Array, agent: AgentInfo) -> _Events:
+        """Goal, collisions and timeouts of this step, decided exactly in 2D."""
+        cfg = self.config
+        active = ~agent.parked
         centers = poses[:, :2]
         hit_robot = (
             robot_collisions(centers, cfg.robot.radius, cfg.collision_margin, active) & active
@@ -684,94 +865,84 @@ class NavEnv(Env):
             & active
             & ~hit_robot
         )
-        goals = info["goal"]
-        dist = jnp.linalg.norm(goals - centers, axis=-1)
+        dist = jnp.linalg.norm(agent.goal - centers, axis=-1)
         reached = (dist < cfg.goal_tolerance) & active & ~hit_robot & ~hit_world
         terminal = reached | hit_robot | hit_world
-        steps = info["steps"] + 1
+        steps = agent.steps + 1
         timeout = (steps >= cfg.max_steps) & ~terminal & active
         outcome = jnp.select(
             [reached, hit_world, hit_robot, timeout],
             [OUTCOME_GOAL, OUTCOME_WORLD, OUTCOME_ROBOT, OUTCOME_TIMEOUT],
             OUTCOME_NONE,
         ).astype(jnp.int32)
+        return _Events(dist, reached, hit_world, hit_robot, timeout, steps, outcome)
 
-        # Dense reward terms (section 2.1).
-        r_dist = distance_reward(info["prev_dist"], dist, rw.d_pos, rw.d_neg)
-        r_ori = orientation_reward(poses[:, 2], centers, goals, rw.a_pos, rw.a_neg)
-        r_sd, best = shortest_distance_reward(info["best_dist"], dist, rw.l_pos)
+    def _progress_terms(
+        self, poses: jax.Array, agent: AgentInfo, ev: _Events, target: jax.Array
+    ) -> tuple[dict[str, jax.Array], jax.Array, jax.Array, jax.Array]:
+        """The dense terms the physics decides (section 2.1): r_dist, r_ori, r_sd and r_wig.
+
+        Returns the terms, and the new best distance, turn flag and wiggle window.
+        """
+        rw = self.config.reward
+        r_dist = distance_reward(agent.prev_dist, ev.dist, rw.d_pos, rw.d_neg)
+        r_ori = orientation_reward(poses[:, 2], poses[:, :2], agent.goal, rw.a_pos, rw.a_neg)
+        r_sd, best = shortest_distance_reward(agent.best_dist, ev.dist, rw.l_pos)
         r_wig, f, wig = wiggle_reward(
-            info["prev_w"], target[:, 1], info["prev_f"], info["wig"], rw.w_dir, rw.wig_n, rw.w_neg
+            agent.prev_w, target[:, 1], agent.prev_f, agent.wig, rw.w_dir, rw.wig_n, rw.w_neg
         )
+        return {"dist": r_dist, "ori": r_ori, "sd": r_sd, "wig": r_wig}, best, f, wig
 
-        # Restart finished (and parked) agents, then take the scan the next observation holds.
-        restart = terminal | timeout | parked
-        new_pos, new_yaw, new_goals, new_parked = self._place(k_place, centers, goals, restart)
+    def _restart_and_observe(
+        self,
+        k_place: jax.Array,
+        k_noise: jax.Array,
+        data: mjx.Data,
+        obs: jax.Array,
+        carried: AgentInfo,
+        restart: jax.Array,
+        vel: jax.Array,
+        dr: dict[str, jax.Array],
+    ) -> tuple[mjx.Data, jax.Array, jax.Array, AgentInfo]:
+        """Restart finished (and parked) agents, then take the scan the next observation holds.
+
+        Returns the data, the next observation, the lidar ranges of the new frame and the agents'
+        state (fresh where restarted).
+        """
+        centers = carried.end_xy
+        new_pos, new_yaw, new_goals, new_parked = self._place(
+            k_place, centers, carried.goal, restart
+        )
         data = self._write_poses(data, new_pos, new_yaw, restart, new_goals)
-        poses2 = self.poses(data)
-        vel2 = jnp.where(restart[:, None], 0.0, vel)
-        cmd = jnp.where(restart[:, None], 0.0, cmd)
-        raw = self.scan(data, poses2, vel2)
-        frame, ranges = self._frame(k_noise, raw, poses2, vel2, new_goals, info["dr"])
+        poses = self.poses(data)
+        vel = jnp.where(restart[:, None], 0.0, vel)
+        raw = self.scan(data, poses, vel)
+        frame, ranges = self._frame(k_noise, raw, poses, vel, new_goals, dr)
+        obs = jnp.where(restart[:, None], self._obs_fresh(frame), self._push(obs, frame))
+        carried = carried.replace(goal=new_goals, parked=new_parked)
+        fresh = self._fresh_agents(new_goals, poses, new_parked, carried.wheel)
+        # A restarted agent's end_xy stays where its episode ended (for path lengths).
+        fresh = fresh.replace(end_xy=carried.end_xy)
+        return data, obs, ranges, carried.restart(restart, fresh)
 
-        # Minimum laser distance, from the scan the agent observes (before its own restart).
-        r_mld = min_laser_reward(ranges.min(-1), cfg.robot.radius, rw.l_laser, rw.l_neg)
-        dense = r_dist + r_ori + r_sd + r_mld + r_wig
-        collision_r = jnp.where(hit_world, -rw.c_world, 0.0) + jnp.where(
-            hit_robot, -rw.c_robot, 0.0
+    def _reward(
+        self, dense: dict[str, jax.Array], ranges: jax.Array, ev: _Events, parked: jax.Array
+    ) -> tuple[jax.Array, dict[str, jax.Array]]:
+        """r_mld from the scan the agent observes (before its own restart), and the combination."""
+        cfg = self.config
+        r_mld = min_laser_reward(
+            ranges.min(-1), cfg.robot.radius, cfg.reward.l_laser, cfg.reward.l_neg
         )
-        reward = jnp.where(
-            reached,
-            rw.goal,
-            jnp.where(hit_world | hit_robot, collision_r, jnp.where(timeout, 0.0, dense)),
-        )
-        reward = jnp.where(parked, 0.0, reward)
-        running = active & ~terminal & ~timeout
-        terms = {
-            "dist": jnp.where(running, r_dist, 0.0),
-            "ori": jnp.where(running, r_ori, 0.0),
-            "sd": jnp.where(running, r_sd, 0.0),
-            "mld": jnp.where(running, r_mld, 0.0),
-            "wig": jnp.where(running, r_wig, 0.0),
-            "goal": jnp.where(reached, rw.goal, 0.0),
-            "collision": collision_r,
-        }
-        # Strong float32 (config constants make weak types), so the state's types never change
-        # between steps and a jitted training update is compiled once.
-        terms = {k: v.astype(jnp.float32) for k, v in terms.items()}
-
-        obs = jnp.where(restart[:, None], self._obs_fresh(frame), self._push(state.obs, frame))
-        new_dist = jnp.linalg.norm(new_goals - poses2[:, :2], axis=-1)
-        new_info = {
-            "rng": rng,
-            "goal": new_goals,
-            "prev_dist": jnp.where(restart, new_dist, dist),
-            "best_dist": jnp.where(restart, new_dist, best),
-            "steps": jnp.where(restart, 0, steps),
-            "cmd": cmd,
-            "prev_w": jnp.where(restart, 0.0, target[:, 1]),
-            "prev_f": jnp.where(restart, 0, f),
-            "wig": jnp.where(restart[:, None], 0.0, wig),
-            "wheel": wheel,
-            "parked": new_parked,
-            "truncation": timeout.astype(jnp.float32),
-            "outcome": outcome,
-            "terms": terms,
-            # Where each agent stood at the end of this step's physics, before a finished agent
-            # is moved to its next start: exact path lengths for evaluation.
-            "end_xy": centers,
-            "dr": info["dr"],
-            "queue": jnp.where(restart[:, None, None], 0.0, queue),
-        }
-        done = (terminal | timeout).astype(jnp.float32)
-        metrics = self._metrics(terms, reward, outcome, new_parked)
-        return state.replace(
-            pipeline_state=data,
-            obs=obs,
-            reward=reward.astype(jnp.float32),
-            done=done,
-            metrics=metrics,
-            info=new_info,
+        return combine_rewards(
+            {**dense, "mld": r_mld},
+            reached=ev.reached,
+            hit_world=ev.hit_world,
+            hit_robot=ev.hit_robot,
+            timeout=ev.timeout,
+            parked=parked,
+            goal=cfg.reward.goal,
+            c_world=cfg.reward.c_world,
+            c_robot=cfg.reward.c_robot,
         )
 
     def place(self, state: State, poses: jax.Array, goals: jax.Array) -> State:
@@ -787,30 +958,40 @@ class NavEnv(Env):
         rng, k_noise = jax.random.split(state.info["rng"])
         raw = self.scan(data, poses)
         frame, _ = self._frame(k_noise, raw, poses, jnp.zeros((A, 2)), goals, state.info["dr"])
-        dist = jnp.linalg.norm(goals - poses[:, :2], axis=-1)
-        info = dict(state.info)
-        info.update(
-            rng=rng,
-            goal=goals,
-            prev_dist=dist,
-            best_dist=dist,
-            steps=jnp.zeros(A, jnp.int32),
-            cmd=jnp.zeros((A, 2)),
-            prev_w=jnp.zeros(A),
-            prev_f=jnp.zeros(A, jnp.int32),
-            wig=jnp.zeros_like(state.info["wig"]),
-            parked=jnp.zeros(A, bool),
-            end_xy=poses[:, :2],
-            queue=jnp.zeros_like(state.info["queue"]),
-        )
+        agent = self._fresh_agents(goals, poses, jnp.zeros(A, bool), state.info["wheel"])
+        info = {**state.info, **agent.to_info(), "rng": rng}
         return state.replace(pipeline_state=data, obs=self._obs_fresh(frame), info=info)
 
     # ------------------------------------------------------------------------------------------
 
-    def export_spec(self, poses: np.ndarray | None = None) -> mujoco.MjSpec:
+    def start_poses(self, seed: int = 0) -> np.ndarray:
+        """``[A, 3]`` start poses (x, y, yaw) that :meth:`reset` with ``PRNGKey(seed)`` would place.
+
+        Only the placement is compiled (no scan), so this is cheap enough for writing MJCFs.
+        """
+        A = self.num_agents
+
+        def place(key: jax.Array) -> jax.Array:
+            _, k_place, _, _ = jax.random.split(key, 4)
+            mask = jnp.ones(A, bool)
+            pos, yaw, _, _ = self._place(k_place, self._park, jnp.full((A, 2), jnp.inf), mask)
+            return jnp.concatenate([pos, yaw[:, None]], -1)
+
+        return np.asarray(jax.jit(place)(jax.random.PRNGKey(seed)))
+
+    def export_spec(
+        self, poses: np.ndarray | None = None, *, seed: int | None = None
+    ) -> mujoco.MjSpec:
         """A standalone MjSpec of this scene with one rangefinder per beam (for MuJoCo C / viewer).
 
-        ``poses`` ``[A, 3]`` become the keyframe ``start`` so the viewer opens on a valid layout.
+        The model has this env's dynamics: ``planar`` (velocity actuators on x/y/yaw, no contacts) or
+        ``wheeled`` (gravity, wheel-floor and hull contacts, wheel motors).
+
+        Args:
+          poses: ``[A, 3]`` poses that become the keyframe ``start``, so the viewer opens on a
+            valid layout.
+          seed: without ``poses``, the keyframe holds :meth:`start_poses` of this seed. Neither:
+            no keyframe.
         """
         spec = build_spec(
             self.world,
@@ -821,6 +1002,8 @@ class NavEnv(Env):
             timestep=self.sim_dt,
             wheeled=WheeledParams(**self.config.wheeled),
         )
+        if poses is None and seed is not None:
+            poses = self.start_poses(seed)
         if poses is not None:
             model = spec.compile()
             data = mujoco.MjData(model)
@@ -828,10 +1011,6 @@ class NavEnv(Env):
             set_poses(model, data, ix, np.asarray(poses, np.float64))
             spec.add_key(name="start", qpos=data.qpos.tolist())
         return spec
-
-    def lidar_height(self) -> float:
-        """Height of the lidar plane (m)."""
-        return LIDAR_HEIGHT
 
 
 def make_env(
@@ -844,22 +1023,23 @@ def make_env(
 
     Overrides are dotted keys (``config_overrides={"lidar.num_beams": 64}``) or keyword arguments, where
     ``__`` stands for the dot (``lidar__num_beams=64``).
+
+    Raises:
+      ConfigError: an unknown key or a value of the wrong type (names the key, the expected type
+        and the value), or a value out of range.
+      WorldError: the world cannot be found or does not fit ``num_agents`` robots.
     """
     merged = dict(config_overrides or {})
     merged.update(overrides)
     return NavEnv(world, num_agents, config_overrides=merged)
 
 
-def episode_seconds(config: config_dict.ConfigDict) -> float:
-    """Wall-clock length of a full episode in simulated seconds."""
-    return config.max_steps * config.ctrl_dt
-
-
 __all__ = [
     "DISCRETE_ACTIONS",
     "NavEnv",
+    "OUTCOME_NAMES",
+    "TRAIN_OWNED_KEYS",
+    "check_override",
     "default_config",
     "make_env",
-    "episode_seconds",
-    "OUTCOME_NAMES",
 ]

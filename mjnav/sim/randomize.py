@@ -130,28 +130,13 @@ def sample(rng: jax.Array, cfg: config_dict.ConfigDict) -> dict[str, jax.Array]:
 
 
 def apply_to_model(model: Any, index: Any, dr: dict[str, jax.Array], kv: float) -> Any:
-    """The MJX model of one world with its draw applied (wheeled dynamics; planar is unchanged).
+    """The MJX model of one world with its draw applied, by the scene's dynamics model.
 
-    Scales the chassis mass and inertia, sets the wheel-floor friction, the wheel servo gain
-    (``kv * motor_gain_scale`` in both the gain and the velocity bias) and the set-point lag.
+    Wheeled (:meth:`mjnav.sim.dynamics.Wheeled.randomize_model`): scales the chassis mass and
+    inertia, sets the wheel-floor friction, the wheel servo gain (``kv * motor_gain_scale`` in both
+    the gain and the velocity bias) and the set-point lag. Planar: the model is unchanged.
     """
-    if not index.wheeled:
-        return model
-    base = jnp.asarray(index.body_base)
-    acts = jnp.concatenate([jnp.asarray(index.act_wheel_l), jnp.asarray(index.act_wheel_r)])
-    pairs = jnp.asarray(index.pair_wheel)
-    gain = kv * dr["motor_gain_scale"]
-    return model.replace(
-        body_mass=model.body_mass.at[base].multiply(dr["mass_scale"]),
-        body_inertia=model.body_inertia.at[base].multiply(dr["mass_scale"]),
-        pair_friction=model.pair_friction.at[pairs, 0]
-        .set(dr["wheel_friction"])
-        .at[pairs, 1]
-        .set(dr["wheel_friction"]),
-        actuator_gainprm=model.actuator_gainprm.at[acts, 0].set(gain),
-        actuator_biasprm=model.actuator_biasprm.at[acts, 2].set(-gain),
-        actuator_dynprm=model.actuator_dynprm.at[acts, 0].set(dr["motor_lag"]),
-    )
+    return index.dyn.randomize_model(model, index, dr, kv)
 
 
 __all__ = [

@@ -1,6 +1,6 @@
 """The paper's reward terms (section 2.1), one pure function each, so each can be tested by hand.
 
-All functions are elementwise over agents. ``NavEnv.step`` combines them: goal ``+goal``; collision with
+All functions are elementwise over agents; :func:`combine_rewards` combines them: goal ``+goal``; collision with
 the world ``-c_world``, with a robot ``-c_robot``; timeout ``0``; otherwise the sum of the dense terms.
 """
 
@@ -69,3 +69,47 @@ def wiggle_reward(
     n = window.sum(-1)
     T = window.shape[-1]
     return jnp.where(n > n_max, -w_neg / T * n, 0.0), f, window
+
+
+def combine_rewards(
+    dense: dict[str, jax.Array],
+    *,
+    reached: jax.Array,
+    hit_world: jax.Array,
+    hit_robot: jax.Array,
+    timeout: jax.Array,
+    parked: jax.Array,
+    goal: float,
+    c_world: float,
+    c_robot: float,
+) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """The step reward of each agent and the terms reported in ``metrics["reward/<term>"]``.
+
+    Goal ``+goal``; collision with the world ``-c_world`` and/or with a robot ``-c_robot``;
+    timeout ``0``; otherwise the sum ``r_dist + r_ori + r_sd + r_mld + r_wig`` of ``dense``. A
+    parked agent (no free start node) gets 0. Dense terms are reported only for running agents.
+
+    Args:
+      dense: the dense terms ``dist``, ``ori``, ``sd``, ``mld``, ``wig`` (``[A]`` each).
+      reached, hit_world, hit_robot, timeout, parked: ``[A]`` bools of this step's events.
+      goal, c_world, c_robot: the event rewards (Table 2).
+
+    Returns:
+      ``reward [A]`` float32 and the terms ``dist, ori, sd, mld, wig, goal, collision`` (float32).
+    """
+    total = dense["dist"] + dense["ori"] + dense["sd"] + dense["mld"] + dense["wig"]
+    collision = jnp.where(hit_world, -c_world, 0.0) + jnp.where(hit_robot, -c_robot, 0.0)
+    reward = jnp.where(
+        reached,
+        goal,
+        jnp.where(hit_world | hit_robot, collision, jnp.where(timeout, 0.0, total)),
+    )
+    reward = jnp.where(parked, 0.0, reward)
+    running = ~parked & ~(reached | hit_world | hit_robot) & ~timeout
+    terms = {k: jnp.where(running, dense[k], 0.0) for k in ("dist", "ori", "sd", "mld", "wig")}
+    terms["goal"] = jnp.where(reached, goal, 0.0)
+    terms["collision"] = collision
+    # Strong float32 (config constants make weak types), so the state's types never change
+    # between steps and a jitted training update is compiled once.
+    terms = {k: v.astype(jnp.float32) for k, v in terms.items()}
+    return reward.astype(jnp.float32), terms

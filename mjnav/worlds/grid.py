@@ -16,18 +16,39 @@ from __future__ import annotations
 import heapq
 import math
 from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 
-from mjnav.worlds.schema import World
+from mjnav.worlds.geometry import box_clearance, box_extent, circle_clearance
 
 SQRT2 = math.sqrt(2.0)
 
 Cell = tuple[int, int]
 
 
+class Arena(Protocol):
+    """What the grids need of a world (``mjnav.worlds.schema.World`` is one).
+
+    A protocol rather than ``World`` itself because the schema validates worlds with these grids:
+    importing it here would make the two modules import each other.
+    """
+
+    @property
+    def width(self) -> float: ...
+
+    @property
+    def height(self) -> float: ...
+
+    def box_array(self) -> np.ndarray: ...
+
+    def circle_array(self) -> np.ndarray: ...
+
+    def clearance(self, points: np.ndarray) -> np.ndarray: ...
+
+
 def occupancy_grid(
-    world: World, resolution: float = 0.05, inflate: float = 0.0
+    world: Arena, resolution: float = 0.05, inflate: float = 0.0
 ) -> tuple[np.ndarray, tuple[float, float], float]:
     """Rasterise a world's obstacles into an occupancy grid covering its arena.
 
@@ -51,12 +72,35 @@ def occupancy_grid(
     ny = max(1, math.ceil(world.height / resolution - 1e-9))
     xs = (np.arange(nx) + 0.5) * resolution
     ys = (np.arange(ny) + 0.5) * resolution
-    X, Y = np.meshgrid(xs, ys)
-    clear = world.clearance(np.stack([X.ravel(), Y.ravel()], axis=1)).reshape(ny, nx)
-    # ``clear <= 0`` keeps cells whose centre is inside an obstacle occupied even when inflate == 0.
-    grid = (clear < inflate) | (clear <= 0.0)
+    grid = np.zeros((ny, nx), bool)
+    reach = max(float(inflate), 0.0)
+
+    def window(x0: float, y0: float, x1: float, y1: float) -> tuple[slice, slice, np.ndarray]:
+        # Cells whose centres lie within ``reach`` of the bounds (plus a cell of slack): outside it
+        # a primitive's clearance exceeds ``reach``, so it cannot occupy them.
+        c0 = max(0, math.floor((x0 - reach) / resolution) - 1)
+        c1 = min(nx, math.ceil((x1 + reach) / resolution) + 1)
+        r0 = max(0, math.floor((y0 - reach) / resolution) - 1)
+        r1 = min(ny, math.ceil((y1 + reach) / resolution) + 1)
+        X, Y = np.meshgrid(xs[c0:c1], ys[r0:r1])
+        return slice(r0, r1), slice(c0, c1), np.stack([X.ravel(), Y.ravel()], axis=1)
+
+    # One primitive at a time over its own window: the same cells as thresholding the world's
+    # clearance (a minimum over primitives) everywhere, at a fraction of the cost on large arenas.
+    prims = [(box_extent(*b), box_clearance, tuple(b)) for b in world.box_array()]
+    prims += [
+        ((cx - r, cy - r, cx + r, cy + r), circle_clearance, (cx, cy, r))
+        for cx, cy, r in world.circle_array()
+    ]
+    for bounds, sdf, params in prims:
+        rows, cols, pts = window(*bounds)
+        if pts.size == 0:
+            continue
+        clear = sdf(pts, *params).reshape(rows.stop - rows.start, cols.stop - cols.start)
+        # ``clear <= 0`` keeps cells whose centre is inside an obstacle occupied even when inflate == 0.
+        grid[rows, cols] |= (clear < inflate) | (clear <= 0.0)
     # When the arena is not a whole number of cells the last row/column pokes out of it.
-    grid |= (X > world.width) | (Y > world.height)
+    grid |= (xs > world.width)[None, :] | (ys > world.height)[:, None]
     return grid, (0.0, 0.0), float(resolution)
 
 
@@ -85,20 +129,59 @@ def in_bounds(grid: np.ndarray, cell: Sequence[int]) -> bool:
     return 0 <= int(cell[0]) < grid.shape[0] and 0 <= int(cell[1]) < grid.shape[1]
 
 
-def _fill_runs(reached: np.ndarray, free: np.ndarray) -> np.ndarray:
-    """Spread ``reached`` along each row over the maximal runs of free cells it touches."""
+def components(grid: np.ndarray) -> np.ndarray:
+    """Label the 4-connected components of the free cells of ``grid``.
+
+    Each row is cut into maximal runs of free cells, runs that touch in vertically neighbouring rows
+    are merged by union-find, and every cell gets its run's root. The cost is one vectorised pass
+    over the cells plus a Python loop over the pairs of touching runs (a few thousand even on a
+    600 x 600 grid), independent of how winding the free space is.
+
+    Returns:
+      ``int64`` array shaped like ``grid``: ``-1`` for occupied cells, otherwise a component id in
+      ``0 .. k - 1``, numbered in order of first appearance (row by row from row 0).
+    """
+    free = ~np.asarray(grid, bool)
     ny, nx = free.shape
-    flat_free = free.ravel()
-    # A new run starts at every free cell whose left neighbour is blocked or in the previous row.
-    starts = flat_free.copy()
-    starts[1:] &= ~(flat_free[:-1] & (np.arange(1, ny * nx) % nx != 0))
-    run_id = np.cumsum(starts) - 1
-    hit = np.bincount(
-        run_id[flat_free], weights=reached.ravel()[flat_free], minlength=run_id[-1] + 1
-    )
-    out = np.zeros(ny * nx, bool)
-    out[flat_free] = hit[run_id[flat_free]] > 0
-    return out.reshape(ny, nx)
+    if not free.any():
+        return np.full((ny, nx), -1, np.int64)
+    # A run starts at every free cell whose left neighbour is blocked or off the row.
+    starts = free.copy()
+    starts[:, 1:] &= ~free[:, :-1]
+    flat, starts = free.ravel(), starts.ravel()
+    run_id = np.cumsum(starts, dtype=np.int64) - 1
+    n_runs = int(run_id[-1]) + 1
+    # Free cells with a free cell above. Along a stretch of such columns the (run below, run above)
+    # pair only changes where a run starts or the stretch begins, so only those cells are kept.
+    touch = flat[:-nx] & flat[nx:]
+    new_pair = starts[:-nx] | starts[nx:]
+    new_pair[1:] |= ~touch[:-1]
+    sel = np.flatnonzero(touch & new_pair)
+    pairs = np.unique(run_id[sel] * n_runs + run_id[sel + nx])
+    parent = list(range(n_runs))
+
+    def find(v: int) -> int:
+        while parent[v] != v:
+            parent[v] = parent[parent[v]]  # path halving keeps the trees flat
+            v = parent[v]
+        return v
+
+    for a, b in zip((pairs // n_runs).tolist(), (pairs % n_runs).tolist(), strict=True):
+        ra, rb = find(a), find(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    # Pointer jumping to the roots; a root is the smallest run of its component, so numbering the
+    # distinct roots in order numbers the components by first appearance.
+    roots = np.asarray(parent, np.int64)
+    while True:
+        nxt = roots[roots]
+        if np.array_equal(nxt, roots):
+            break
+        roots = nxt
+    _, compact = np.unique(roots, return_inverse=True)
+    labels = compact.astype(np.int64)[run_id]
+    labels[~flat] = -1
+    return labels.reshape(ny, nx)
 
 
 def reachable(grid: np.ndarray, start_cell: Sequence[int]) -> np.ndarray:
@@ -106,26 +189,38 @@ def reachable(grid: np.ndarray, start_cell: Sequence[int]) -> np.ndarray:
 
     Without corner cutting a diagonal step is only allowed when both orthogonal cells beside it are
     free, so it can always be replaced by two orthogonal steps: the reachable set equals the
-    4-connected component. That component is grown by alternately filling whole free runs along rows
-    and along columns (vectorised), which needs as many rounds as the component has turns, not cells.
+    4-connected component of the start (see :func:`components`).
 
     Returns:
       ``bool`` mask shaped like ``grid``; all False when the start is occupied or off the grid.
     """
     grid = np.asarray(grid, bool)
-    free = ~grid
-    reached = np.zeros_like(free)
     if not in_bounds(grid, start_cell) or grid[int(start_cell[0]), int(start_cell[1])]:
-        return reached
-    reached[int(start_cell[0]), int(start_cell[1])] = True
-    count = 1
-    while True:
-        reached = _fill_runs(reached, free)
-        reached = _fill_runs(reached.T.copy(), free.T.copy()).T
-        new = int(reached.sum())
-        if new == count:
-            return reached
-        count = new
+        return np.zeros(grid.shape, bool)
+    labels = components(grid)
+    return labels == labels[int(start_cell[0]), int(start_cell[1])]
+
+
+def nearest_free_cell(
+    grid: np.ndarray, cell: Sequence[int], max_cells: int = 2
+) -> tuple[int, int] | None:
+    """The free cell nearest to ``cell`` (itself when free) within ``max_cells`` rows and columns.
+
+    A node that keeps a robot radius from every obstacle can still have its cell blocked on a grid
+    inflated by that radius (the cell centre is up to half a diagonal closer to the wall); its
+    neighbouring free cell is where the robot's grid paths start. Ties go to the lowest row, then
+    column. None when every cell of the window is occupied or off the grid.
+    """
+    grid = np.asarray(grid, bool)
+    ny, nx = grid.shape
+    r0, c0 = int(cell[0]), int(cell[1])
+    best, best_d = None, math.inf
+    for dr in range(-max_cells, max_cells + 1):
+        for dc in range(-max_cells, max_cells + 1):
+            r, c = r0 + dr, c0 + dc
+            if 0 <= r < ny and 0 <= c < nx and not grid[r, c] and dr * dr + dc * dc < best_d:
+                best, best_d = (r, c), dr * dr + dc * dc
+    return best
 
 
 def astar(
@@ -298,7 +393,7 @@ def inflate_grid(grid: np.ndarray, radius_cells: float) -> np.ndarray:
 
 
 def sample_nodes(
-    world: World,
+    world: Arena,
     count: int,
     *,
     rng: np.random.Generator,
@@ -337,16 +432,10 @@ def sample_nodes(
     pts, cells = pts[ok], cells[ok]
     if len(pts) == 0:
         return []
-    component = np.full(len(pts), -1)
-    best, best_size = -1, 0
-    for i in range(len(pts)):
-        if component[i] >= 0:
-            continue
-        mask = reachable(blocked, cells[i])
-        members = (component < 0) & mask[cells[:, 0], cells[:, 1]]
-        component[members] = i
-        if members.sum() > best_size:
-            best, best_size = i, int(members.sum())
+    component = components(blocked)[cells[:, 0], cells[:, 1]]
+    labels, first, counts = np.unique(component, return_index=True, return_counts=True)
+    # The component with the most candidates; a tie goes to the one drawn first.
+    best = labels[np.lexsort((first, -counts))[0]]
     chosen: list[tuple[float, float]] = []
     for p in pts[component == best]:
         if len(chosen) == count:

@@ -25,6 +25,7 @@ import re
 import numpy as np
 
 from mjnav.errors import WorldError
+from mjnav.worlds.geometry import plain
 from mjnav.worlds.grid import occupancy_grid, reachable, sample_nodes, world_to_cell
 from mjnav.worlds.schema import Box, Circle, World, boundary_boxes
 
@@ -295,7 +296,7 @@ def generate(
     """
     name = name or f"procgen-{seed}"
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise WorldError(name, "seed", f"expected a non-negative integer, got {seed!r}")
+        raise WorldError(name, "seed", f"expected a non-negative integer, got {plain(seed)}")
     if num_agents < 1:
         raise WorldError(name, "agents", f"need at least one agent, got {num_agents}")
     if robot_radius <= 0:
@@ -379,7 +380,9 @@ def generate(
             f"{len(c_circles)} circles, {n_nodes} nodes for {num_agents} agents."
         )
         world = dataclasses.replace(world, nodes=tuple(nodes), description=desc)
-        world.validate_for(num_agents, robot_radius)
+        # The nodes were sampled on one reachable region of a grid inflated by more than the radius,
+        # so the loader's reachability check would only repeat that work.
+        world.validate_for(num_agents, robot_radius, check_reachable=False)
         return world
     raise WorldError(name, "arena", f"no valid world in {max_attempts} attempts ({last_reason})")
 

@@ -18,14 +18,23 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from PIL import Image, UnidentifiedImageError
 
 from mjnav.errors import WorldError
+from mjnav.worlds.geometry import plain, plain_point
 from mjnav.worlds.grid import inflate_grid, sample_nodes
-from mjnav.worlds.schema import Box, World, boundary_boxes
+from mjnav.worlds.schema import ROBOT_RADIUS, Box, World, boundary_boxes, read_yaml
 
 MODES = ("trinary", "scale", "raw")
+
+# The fields of a map_server map YAML; a YAML with none of a world file's ``arena`` and some of
+# these is read as a map.
+MAP_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode")
+
+
+def is_ros_map(data: Any) -> bool:
+    """Whether parsed YAML ``data`` is a ROS ``map_server`` map rather than a world file."""
+    return isinstance(data, dict) and "arena" not in data and any(k in data for k in MAP_KEYS)
 
 
 def occupied_rectangles(occupied: np.ndarray) -> list[tuple[int, int, int, int]]:
@@ -72,34 +81,29 @@ def _field(src: str, meta: dict, key: str) -> Any:
 
 def _number(src: str, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise WorldError(src, key, f"expected a finite number, got {value!r}")
+        raise WorldError(src, key, f"expected a finite number, got {plain(value)}")
     return float(value)
 
 
 def _parse_meta(path: Path) -> dict[str, Any]:
     """Read and check the map YAML; returns the normalised fields."""
     src = str(path)
-    if not path.is_file():
-        raise WorldError(src, "<file>", "no such file")
-    try:
-        meta = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise WorldError(src, "<syntax>", f"not valid YAML: {e}") from None
+    meta = read_yaml(path)
     if not isinstance(meta, dict):
         raise WorldError(src, "<root>", f"expected a mapping, got {type(meta).__name__}")
     image = _field(src, meta, "image")
     if not isinstance(image, str) or not image:
-        raise WorldError(src, "image", f"expected an image file name, got {image!r}")
+        raise WorldError(src, "image", f"expected an image file name, got {plain(image)}")
     resolution = _number(src, "resolution", _field(src, meta, "resolution"))
     if resolution <= 0:
         raise WorldError(src, "resolution", f"must be positive, got {resolution:g}")
     origin = _field(src, meta, "origin")
     if not isinstance(origin, list | tuple) or len(origin) != 3:
-        raise WorldError(src, "origin", f"expected [x, y, yaw], got {origin!r}")
+        raise WorldError(src, "origin", f"expected [x, y, yaw], got {plain(origin)}")
     origin = [_number(src, f"origin[{i}]", v) for i, v in enumerate(origin)]
     negate = meta.get("negate", 0)
     if negate not in (0, 1, True, False):
-        raise WorldError(src, "negate", f"expected 0 or 1, got {negate!r}")
+        raise WorldError(src, "negate", f"expected 0 or 1, got {plain(negate)}")
     occ_th = _number(src, "occupied_thresh", meta.get("occupied_thresh", 0.65))
     free_th = _number(src, "free_thresh", meta.get("free_thresh", 0.196))
     if not 0.0 <= occ_th <= 1.0:
@@ -110,7 +114,7 @@ def _parse_meta(path: Path) -> dict[str, Any]:
         )
     mode = meta.get("mode", "trinary")
     if mode not in MODES:
-        raise WorldError(src, "mode", f"unknown mode {mode!r} (one of {', '.join(MODES)})")
+        raise WorldError(src, "mode", f"unknown mode {plain(mode)} (one of {', '.join(MODES)})")
     image_path = Path(image) if Path(image).is_absolute() else path.parent / image
     return {
         "image": image_path,
@@ -183,9 +187,9 @@ def load_ros_map(
     name: str | None = None,
     nodes: list[tuple[float, float]] | None = None,
     agents: int | list[int] | None = None,
-    num_nodes: int = 16,
+    num_nodes: int | None = None,
     seed: int = 0,
-    robot_radius: float = 0.176,
+    robot_radius: float = ROBOT_RADIUS,
 ) -> World:
     """Import a ROS ``map_server`` map as a world with random pairing.
 
@@ -195,7 +199,8 @@ def load_ros_map(
       name: world name; default the YAML file's stem.
       nodes: start/goal nodes in the ROS map frame (as read off RViz); sampled when None.
       agents: agent count(s) the world is meant for; default ``min(8, nodes - 1)``.
-      num_nodes: number of nodes to sample when ``nodes`` is None.
+      num_nodes: number of nodes to sample when ``nodes`` is None; default 16, or
+        ``max(agents + 2, ceil(1.5 * agents))`` when that is more (for the largest agent count).
       seed: seed of the node sampling (same seed, same nodes).
       robot_radius: the nodes must be usable by robots of this radius; sampled nodes keep a
         clearance of ``robot_radius + 0.2`` m and are mutually reachable.
@@ -240,13 +245,17 @@ def load_ros_map(
         pts = []
         for i, p in enumerate(nodes):
             if not isinstance(p, list | tuple) or len(p) != 2:
-                raise WorldError(src, f"nodes[{i}]", f"expected a point [x, y], got {p!r}")
+                raise WorldError(src, f"nodes[{i}]", f"expected a point [x, y], got {plain(p)}")
             dx, dy = float(p[0]) - x0, float(p[1]) - y0
             # Inverse of p_map = R(yaw) p + origin.
             pts.append((c * dx + s * dy, -s * dx + c * dy))
         if len(pts) < 2:
             raise WorldError(src, "nodes", f"need at least 2 nodes, got {len(pts)}")
     else:
+        if num_nodes is None:
+            most = max(agents) if isinstance(agents, list | tuple) and agents else agents
+            most = most if isinstance(most, int) and not isinstance(most, bool) else 0
+            num_nodes = max(16, most + 2, math.ceil(1.5 * most))
         if num_nodes < 2:
             raise WorldError(src, "num_nodes", f"need at least 2 nodes, got {num_nodes}")
         # Inflating the map's own cells (not world.clearance over every rectangle) keeps this fast
@@ -280,7 +289,9 @@ def load_ros_map(
         counts = tuple(agents) if isinstance(agents, list | tuple) else (agents,)
         for i, a in enumerate(counts):
             if isinstance(a, bool) or not isinstance(a, int) or a < 1:
-                raise WorldError(src, f"agents[{i}]", f"expected a positive integer, got {a!r}")
+                raise WorldError(
+                    src, f"agents[{i}]", f"expected a positive integer, got {plain(a)}"
+                )
     world = World(
         name=world.name,
         width=width,
@@ -294,6 +305,16 @@ def load_ros_map(
         description=desc,
         source=src,
     )
-    for k in counts:
-        world.validate_for(k, robot_radius)
+    try:
+        for k in counts:
+            # Sampled nodes lie on one reachable region of the map's own inflated grid already.
+            world.validate_for(k, robot_radius, check_reachable=nodes is not None)
+    except WorldError as e:
+        if nodes is None or not e.field.startswith("nodes["):
+            raise
+        # Messages give world positions; name the map-frame point the user wrote as well.
+        i = int(e.field[len("nodes[") : e.field.index("]")])
+        raise WorldError(
+            e.source, e.field, f"{e.message} (map frame {plain_point(nodes[i])})"
+        ) from None
     return world

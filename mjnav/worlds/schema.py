@@ -11,6 +11,7 @@ cheaply: oriented boxes and vertical circles (a polyline becomes one thin box pe
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -19,8 +20,22 @@ import numpy as np
 import yaml
 
 from mjnav.errors import WorldError
+from mjnav.worlds.geometry import box_clearance, box_extent, circle_clearance, plain, plain_point
+from mjnav.worlds.grid import components, nearest_free_cell, occupancy_grid, world_to_cell
 
 PAIRINGS = ("random", "groups")
+
+# The robot every world is checked for when it is loaded: the Kobuki of the paper, the default of the
+# environment's ``robot.radius``. ``NavEnv`` checks again with its own radius (``validate_for``).
+ROBOT_RADIUS = 0.176
+
+# Grid of the reachability check: the 5 cm grid that the renderer plans on, inflated by the robot
+# radius as every planner here does.
+CHECK_RESOLUTION = 0.05
+
+# Worlds whose nodes passed the reachability check, by geometry and radius: tests and training load
+# the same worlds many times, and the check is the costly part of loading a world.
+_REACHABLE: set[tuple[Any, ...]] = set()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,6 +61,19 @@ class Group:
 
     starts: tuple[tuple[float, float], ...]
     goals: tuple[tuple[float, float], ...]
+
+
+class _FlowMap(dict):
+    """A mapping that YAML writes on one line, ``{type: box, center: [1.0, 2.0], ...}``."""
+
+
+class _WorldDumper(yaml.SafeDumper):
+    """The safe dumper, writing :class:`_FlowMap` in flow style."""
+
+
+_WorldDumper.add_representer(
+    _FlowMap, lambda dumper, data: dumper.represent_mapping("tag:yaml.org,2002:map", data, True)
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,43 +142,36 @@ class World:
         """Distance from each point to the nearest obstacle surface (negative inside), shape ``[n]``."""
         points = np.asarray(points, np.float64).reshape(-1, 2)
         best = np.full(len(points), np.inf)
-        for cx, cy, hx, hy, yaw in self.box_array():
-            c, s = math.cos(yaw), math.sin(yaw)
-            dx, dy = points[:, 0] - cx, points[:, 1] - cy
-            lx, ly = c * dx + s * dy, -s * dx + c * dy
-            qx, qy = np.abs(lx) - hx, np.abs(ly) - hy
-            outside = np.hypot(np.maximum(qx, 0), np.maximum(qy, 0))
-            inside = np.minimum(np.maximum(qx, qy), 0)
-            best = np.minimum(best, outside + inside)
-        for cx, cy, r in self.circle_array():
-            best = np.minimum(best, np.hypot(points[:, 0] - cx, points[:, 1] - cy) - r)
+        for box in self.box_array():
+            best = np.minimum(best, box_clearance(points, *box))
+        for circle in self.circle_array():
+            best = np.minimum(best, circle_clearance(points, *circle))
         return best
 
-    def validate_for(self, num_agents: int, robot_radius: float) -> None:
+    def validate_for(
+        self, num_agents: int, robot_radius: float, *, check_reachable: bool = True
+    ) -> None:
         """Check that ``num_agents`` robots of ``robot_radius`` fit this world's nodes.
 
+        Args:
+          num_agents: robots in one world instance.
+          robot_radius: their radius in metres.
+          check_reachable: also check that every start can reach every goal it may be given
+            (:meth:`check_reachable`); a generator whose nodes are reachable by construction
+            skips it.
+
         Raises:
-          WorldError: a node lies inside (or within a radius of) an obstacle or off the arena, or there
-            are fewer start nodes (per group) than agents.
+          WorldError: a node lies inside (or within a radius of) an obstacle or off the arena, there
+            are fewer start nodes (per group) than agents, starts overlap, or a start cannot reach
+            one of its goals.
         """
         if num_agents < 1:
             raise WorldError(self.source, "agents", f"need at least one agent, got {num_agents}")
         if robot_radius <= 0:
-            raise WorldError(self.source, "robot.radius", f"must be positive, got {robot_radius}")
-        nodes = self.all_nodes()
-        clear = self.clearance(nodes)
-        for (x, y), c in zip(nodes, clear, strict=True):
-            if not (0 < x < self.width and 0 < y < self.height):
-                raise WorldError(
-                    self.source, "nodes", f"node ({x:g}, {y:g}) lies outside the arena"
-                )
-            if c < robot_radius:
-                raise WorldError(
-                    self.source,
-                    "nodes",
-                    f"node ({x:g}, {y:g}) is {c:.3f} m from an obstacle, less than the robot radius "
-                    f"{robot_radius:g} m (a start or goal inside an obstacle)",
-                )
+            raise WorldError(
+                self.source, "robot.radius", f"must be positive, got {plain(robot_radius)}"
+            )
+        self.check_nodes(robot_radius)
         if self.pairing == "random":
             if len(self.nodes) < num_agents + 1:
                 raise WorldError(
@@ -176,9 +197,125 @@ class World:
             raise WorldError(
                 self.source,
                 "nodes",
-                f"start nodes {tuple(starts[i])} and {tuple(starts[j])} are closer than one robot "
-                f"diameter ({2 * robot_radius:g} m): robots starting there would overlap",
+                f"start nodes {plain_point(starts[i])} and {plain_point(starts[j])} are closer than "
+                f"one robot diameter ({2 * robot_radius:g} m): robots starting there would overlap",
             )
+        if check_reachable:
+            self.check_reachable(robot_radius)
+
+    def _labelled_nodes(self) -> list[tuple[str, tuple[float, float]]]:
+        """Every node with the field that holds it, e.g. ``("groups[1].goals[0]", (x, y))``."""
+        if self.pairing == "random":
+            return [(f"nodes[{i}]", p) for i, p in enumerate(self.nodes)]
+        out = []
+        for g, group in enumerate(self.groups):
+            out += [(f"groups[{g}].starts[{i}]", p) for i, p in enumerate(group.starts)]
+            out += [(f"groups[{g}].goals[{i}]", p) for i, p in enumerate(group.goals)]
+        return out
+
+    def check_nodes(self, robot_radius: float) -> None:
+        """Every node lies inside the arena and keeps ``robot_radius`` from every obstacle.
+
+        Raises:
+          WorldError: naming the node's field (e.g. ``nodes[3]``) and position.
+        """
+        labelled = self._labelled_nodes()
+        points = np.asarray([p for _, p in labelled], np.float64).reshape(-1, 2)
+        clear = self.clearance(points)
+        for (field, (x, y)), c in zip(labelled, clear, strict=True):
+            where = f"node ({x:g}, {y:g})"
+            if not (0 < x < self.width and 0 < y < self.height):
+                raise WorldError(
+                    self.source,
+                    field,
+                    f"{where} lies outside the arena [0, {self.width:g}] x [0, {self.height:g}]",
+                )
+            if c <= 0:
+                raise WorldError(self.source, field, f"{where} lies inside an obstacle")
+            if c < robot_radius:
+                raise WorldError(
+                    self.source,
+                    field,
+                    f"{where} is {c:.3f} m from an obstacle, less than the robot radius "
+                    f"{robot_radius:g} m (a start or goal inside an obstacle)",
+                )
+
+    def check_reachable(self, robot_radius: float) -> None:
+        """Every start can reach every goal it may be given, for a robot of ``robot_radius``.
+
+        Random pairing may send an agent from any node to any other, so all nodes must lie in one
+        region of free space; group pairing sends a group's agents from its starts to its goals, so
+        each group's starts and goals must. Regions are the 4-connected free components of the
+        world's 5 cm occupancy grid inflated by the radius (the grid the planners use); a node whose
+        own cell is blocked counts in the nearest free cell within two cells. A world that passed is
+        remembered, so loading it again costs nothing.
+
+        Raises:
+          WorldError: naming the first node outside the region of the others, e.g. a wall that cuts
+            the arena in two.
+        """
+        key: tuple[Any, ...] | None = (
+            self.width,
+            self.height,
+            self.boxes,
+            self.circles,
+            self.pairing,
+            self.nodes,
+            self.groups,
+            float(robot_radius),
+        )
+        try:
+            if key in _REACHABLE:
+                return
+        except TypeError:  # a hand-built World holding arrays: check it, just do not remember it
+            key = None
+        grid, origin, res = occupancy_grid(self, CHECK_RESOLUTION, inflate=robot_radius)
+        labels = components(grid)
+        labelled = self._labelled_nodes()
+
+        def region(p: tuple[float, float]) -> int:
+            cell = nearest_free_cell(grid, world_to_cell(p, origin, res))
+            return -1 if cell is None else int(labels[cell])
+
+        regions = {field: region(p) for field, p in labelled}
+        if self.pairing == "random":
+            sets = [[field for field, _ in labelled]]
+        else:
+            sets = [
+                [field for field, _ in labelled if field.startswith(f"groups[{g}].")]
+                for g in range(len(self.groups))
+            ]
+        points = dict(labelled)
+        for fields in sets:
+            for field in fields:
+                if regions[field] < 0:
+                    raise WorldError(
+                        self.source,
+                        field,
+                        f"node {plain_point(points[field])} has no free space around it for a robot "
+                        f"of radius {robot_radius:g} m",
+                    )
+            counts: dict[int, int] = {}
+            for field in fields:
+                counts[regions[field]] = counts.get(regions[field], 0) + 1
+            if len(counts) < 2:
+                continue
+            # The region holding most nodes is the world as meant; report a node outside it.
+            main = max(counts, key=lambda r: (counts[r], -fields.index(_first(fields, regions, r))))
+            ref = _first(fields, regions, main)
+            bad = next(f for f in fields if regions[f] != main)
+            what = "nodes" if self.pairing == "random" else f"the nodes of {bad.split('.')[0]}"
+            raise WorldError(
+                self.source,
+                bad,
+                f"node {plain_point(points[bad])} cannot be reached from {ref} "
+                f"{plain_point(points[ref])}: obstacles cut the free space, and {what} lie in "
+                f"{len(counts)} separate regions for a robot of radius {robot_radius:g} m",
+            )
+        if key is not None:
+            if len(_REACHABLE) > 1024:  # bounded: procedural worlds are endless
+                _REACHABLE.clear()
+            _REACHABLE.add(key)
 
     def to_dict(self) -> dict[str, Any]:
         """The world in the file schema (polylines already lowered to boxes, boundary included)."""
@@ -193,7 +330,8 @@ class World:
                     "type": "box",
                     "center": list(b.center),
                     "size": list(b.size),
-                    "angle": math.degrees(b.angle),
+                    # Rounded so that 30 degrees read from a file is written back as 30.0.
+                    "angle": round(math.degrees(b.angle), 9),
                 }
                 for b in self.boxes
             ]
@@ -212,9 +350,29 @@ class World:
             ]
         return d
 
+    def to_yaml(self) -> str:
+        """The world as YAML text in the file schema (loads back to an equal world)."""
+        d = self.to_dict()
+        d["obstacles"] = [_FlowMap(ob) for ob in d["obstacles"]]
+        # Flow style for lists of numbers keeps a point on one line (``[1.0, 2.0]``) and an obstacle
+        # is one line too: an imported map's hundreds of boxes stay readable and editable.
+        return yaml.dump(
+            d, Dumper=_WorldDumper, sort_keys=False, default_flow_style=None, width=120
+        )
+
+    def to_json(self) -> str:
+        """The world as JSON text in the file schema."""
+        return json.dumps(self.to_dict(), indent=1) + "\n"
+
     def save(self, path: str | Path) -> None:
-        """Write the world as YAML in the file schema."""
-        Path(path).write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
+        """Write the world in the file schema: JSON for a ``.json`` path, else YAML."""
+        path = Path(path)
+        path.write_text(self.to_json() if path.suffix == ".json" else self.to_yaml())
+
+
+def _first(fields: list[str], regions: dict[str, int], region: int) -> str:
+    """The first of ``fields`` whose node lies in ``region``."""
+    return next(f for f in fields if regions[f] == region)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -225,24 +383,24 @@ def _num(
     src: str, field: str, value: Any, *, positive: bool = False, nonneg: bool = False
 ) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise WorldError(src, field, f"expected a finite number, got {value!r}")
+        raise WorldError(src, field, f"expected a finite number, got {plain(value)}")
     if positive and value <= 0:
-        raise WorldError(src, field, f"must be positive, got {value!r}")
+        raise WorldError(src, field, f"must be positive, got {plain(value)}")
     if nonneg and value < 0:
-        raise WorldError(src, field, f"must not be negative, got {value!r}")
+        raise WorldError(src, field, f"must not be negative, got {plain(value)}")
     return float(value)
 
 
 def _point(src: str, field: str, value: Any) -> tuple[float, float]:
     if not isinstance(value, list | tuple) or len(value) != 2:
-        raise WorldError(src, field, f"expected a point [x, y], got {value!r}")
+        raise WorldError(src, field, f"expected a point [x, y], got {plain(value)}")
     return (_num(src, f"{field}[0]", value[0]), _num(src, f"{field}[1]", value[1]))
 
 
 def _points(src: str, field: str, value: Any, min_len: int = 1) -> tuple[tuple[float, float], ...]:
     if not isinstance(value, list | tuple) or len(value) < min_len:
         raise WorldError(
-            src, field, f"expected a list of at least {min_len} points [x, y], got {value!r}"
+            src, field, f"expected a list of at least {min_len} points [x, y], got {plain(value)}"
         )
     return tuple(_point(src, f"{field}[{i}]", p) for i, p in enumerate(value))
 
@@ -275,8 +433,31 @@ def boundary_boxes(width: float, height: float, thickness: float) -> list[Box]:
     ]
 
 
-def world_from_dict(d: Any, source: str = "<memory>") -> World:
-    """Parse and check a world in the file schema; errors name ``source`` and the field."""
+def _check_inside_arena(
+    src: str, field: str, kind: str, extent: tuple[float, ...], width: float, height: float
+) -> None:
+    """Refuse an obstacle that lies entirely outside the arena (touching its edge is fine)."""
+    x0, y0, x1, y1 = extent
+    tol = 1e-6  # the boundary walls touch the arena exactly; rounding must not push them off
+    if x1 < -tol or y1 < -tol or x0 > width + tol or y0 > height + tol:
+        raise WorldError(
+            src,
+            field,
+            f"{kind} spans x {x0:g}..{x1:g}, y {y0:g}..{y1:g} m, entirely outside the arena "
+            f"[0, {width:g}] x [0, {height:g}] m",
+        )
+
+
+def world_from_dict(
+    d: Any, source: str = "<memory>", *, robot_radius: float | None = ROBOT_RADIUS
+) -> World:
+    """Parse and check a world in the file schema; errors name ``source`` and the field.
+
+    Besides the schema, the world must make sense: no obstacle entirely outside the arena, and,
+    unless ``robot_radius`` is None, :meth:`World.validate_for` each of its agent counts with that
+    radius (nodes inside the arena and clear of obstacles, enough starts, every start able to
+    reach its goals).
+    """
     src = source
     if not isinstance(d, dict):
         raise WorldError(src, "<root>", f"expected a mapping, got {type(d).__name__}")
@@ -296,10 +477,12 @@ def world_from_dict(d: Any, source: str = "<memory>") -> World:
         raise WorldError(src, unknown[0], f"unknown field (known: {', '.join(sorted(known))})")
     name = d.get("name") or Path(source).stem
     if not isinstance(name, str):
-        raise WorldError(src, "name", f"expected a string, got {name!r}")
+        raise WorldError(src, "name", f"expected a string, got {plain(name)}")
     arena = _require(src, d, "arena")
     if not isinstance(arena, dict):
-        raise WorldError(src, "arena", f"expected a mapping with width and height, got {arena!r}")
+        raise WorldError(
+            src, "arena", f"expected a mapping with width and height, got {plain(arena)}"
+        )
     width = _num(src, "arena.width", _require(src, arena, "width", "arena."), positive=True)
     height = _num(src, "arena.height", _require(src, arena, "height", "arena."), positive=True)
     wall_t = _num(src, "arena.wall_thickness", arena.get("wall_thickness", 0.1), positive=True)
@@ -309,40 +492,53 @@ def world_from_dict(d: Any, source: str = "<memory>") -> World:
     circles: list[Circle] = []
     obstacles = d.get("obstacles", []) or []
     if not isinstance(obstacles, list):
-        raise WorldError(src, "obstacles", f"expected a list, got {obstacles!r}")
+        raise WorldError(src, "obstacles", f"expected a list, got {plain(obstacles)}")
     for i, ob in enumerate(obstacles):
         f = f"obstacles[{i}]"
         if not isinstance(ob, dict):
-            raise WorldError(src, f, f"expected a mapping, got {ob!r}")
+            raise WorldError(src, f, f"expected a mapping, got {plain(ob)}")
         kind = ob.get("type")
         if kind == "box":
             center = _point(src, f"{f}.center", _require(src, ob, "center", f"{f}."))
             size = _point(src, f"{f}.size", _require(src, ob, "size", f"{f}."))
             if size[0] <= 0 or size[1] <= 0:
-                raise WorldError(src, f"{f}.size", f"sizes must be positive, got {list(size)}")
+                raise WorldError(src, f"{f}.size", f"sizes must be positive, got {plain(size)}")
             angle = math.radians(_num(src, f"{f}.angle", ob.get("angle", 0.0)))
+            ext = box_extent(*center, size[0] / 2, size[1] / 2, angle)
+            _check_inside_arena(src, f, "box", ext, width, height)
             boxes.append(Box(center, size, angle))
         elif kind == "circle":
             center = _point(src, f"{f}.center", _require(src, ob, "center", f"{f}."))
             radius = _num(src, f"{f}.radius", _require(src, ob, "radius", f"{f}."), positive=True)
+            ext = (center[0] - radius, center[1] - radius, center[0] + radius, center[1] + radius)
+            _check_inside_arena(src, f, "circle", ext, width, height)
             circles.append(Circle(center, radius))
         elif kind in ("polyline", "polygon"):
             pts = _points(src, f"{f}.points", _require(src, ob, "points", f"{f}."), min_len=2)
             thick = _num(src, f"{f}.thickness", ob.get("thickness", 0.1), positive=True)
             closed = kind == "polygon" or bool(ob.get("closed", False))
             seq = list(pts) + ([pts[0]] if closed else [])
-            for a, b in zip(seq[:-1], seq[1:], strict=True):
-                if a != b:
-                    boxes.append(segment_box(a, b, thick))
+            pieces = [
+                segment_box(a, b, thick) for a, b in zip(seq[:-1], seq[1:], strict=True) if a != b
+            ]
+            if pieces:
+                exts = np.asarray(
+                    [box_extent(*b.center, b.size[0] / 2, b.size[1] / 2, b.angle) for b in pieces]
+                )
+                ext = (*exts[:, :2].min(0).tolist(), *exts[:, 2:].max(0).tolist())
+                _check_inside_arena(src, f, kind, ext, width, height)
+            boxes += pieces
         else:
             raise WorldError(
-                src, f"{f}.type", f"unknown obstacle type {kind!r} (box, circle, polyline, polygon)"
+                src,
+                f"{f}.type",
+                f"unknown obstacle type {plain(kind)} (box, circle, polyline, polygon)",
             )
 
     pairing = d.get("pairing", "groups" if "groups" in d else "random")
     if pairing not in PAIRINGS:
         raise WorldError(
-            src, "pairing", f"unknown pairing {pairing!r} (one of {', '.join(PAIRINGS)})"
+            src, "pairing", f"unknown pairing {plain(pairing)} (one of {', '.join(PAIRINGS)})"
         )
     nodes: tuple[tuple[float, float], ...] = ()
     groups: list[Group] = []
@@ -351,10 +547,12 @@ def world_from_dict(d: Any, source: str = "<memory>") -> World:
     else:
         raw = _require(src, d, "groups")
         if not isinstance(raw, list) or not raw:
-            raise WorldError(src, "groups", f"expected a non-empty list of groups, got {raw!r}")
+            raise WorldError(
+                src, "groups", f"expected a non-empty list of groups, got {plain(raw)}"
+            )
         for g, gr in enumerate(raw):
             if not isinstance(gr, dict):
-                raise WorldError(src, f"groups[{g}]", f"expected a mapping, got {gr!r}")
+                raise WorldError(src, f"groups[{g}]", f"expected a mapping, got {plain(gr)}")
             starts = _points(
                 src, f"groups[{g}].starts", _require(src, gr, "starts", f"groups[{g}].")
             )
@@ -370,9 +568,11 @@ def world_from_dict(d: Any, source: str = "<memory>") -> World:
             raise WorldError(src, "agents", "expected an agent count or a list of counts")
         for i, a in enumerate(agents):
             if isinstance(a, bool) or not isinstance(a, int) or a < 1:
-                raise WorldError(src, f"agents[{i}]", f"expected a positive integer, got {a!r}")
+                raise WorldError(
+                    src, f"agents[{i}]", f"expected a positive integer, got {plain(a)}"
+                )
         counts = tuple(agents)
-    return World(
+    world = World(
         name=name,
         width=width,
         height=height,
@@ -386,15 +586,30 @@ def world_from_dict(d: Any, source: str = "<memory>") -> World:
         wall_height=wall_height,
         source=source,
     )
+    if robot_radius is not None:
+        for k in counts:
+            world.validate_for(k, robot_radius)
+    return world
 
 
-def load_world_file(path: str | Path) -> World:
-    """Read a world file (YAML or JSON)."""
+# libyaml's parser when PyYAML was built with it: the same documents, several times faster than the
+# pure-Python one, which was most of the cost of loading a world.
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def read_yaml(path: str | Path) -> Any:
+    """The parsed content of a YAML (or JSON) file; a missing file or bad syntax is a WorldError."""
     path = Path(path)
     if not path.is_file():
         raise WorldError(str(path), "<file>", "no such file")
     try:
-        data = yaml.safe_load(path.read_text())
+        return yaml.load(path.read_text(), Loader=_SAFE_LOADER)  # noqa: S506 (a safe loader)
     except yaml.YAMLError as e:
         raise WorldError(str(path), "<syntax>", f"not valid YAML/JSON: {e}") from None
-    return world_from_dict(data, source=str(path))
+    except (OSError, UnicodeDecodeError) as e:
+        raise WorldError(str(path), "<file>", f"cannot read: {e}") from None
+
+
+def load_world_file(path: str | Path, *, robot_radius: float | None = ROBOT_RADIUS) -> World:
+    """Read a world file (YAML or JSON) and check it as :func:`world_from_dict` does."""
+    return world_from_dict(read_yaml(path), source=str(path), robot_radius=robot_radius)

@@ -1,0 +1,45 @@
+"""``mjnav bench``: environment throughput with random actions (optionally against a peer)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from mjnav.cli.args import positive_int
+from mjnav.cli.evaluation import progress_line
+
+
+def cmd_bench(args: argparse.Namespace) -> None:
+    """Measure environment throughput with random actions."""
+    from mjnav.eval.bench import format_report, run_bench
+
+    result = run_bench(
+        args.world,
+        args.agents,
+        args.worlds,
+        args.steps,
+        num_beams=args.beams,
+        lidar_backend=args.lidar_backend,
+        peer=args.peer,
+        repeats=args.repeats,
+        progress=progress_line,
+    )
+    print(format_report(result))
+
+
+def register(sub: Any) -> None:
+    """Add this group's commands to the ``mjnav`` sub-parsers."""
+    s = sub.add_parser(
+        "bench", help="environment throughput benchmark", description=cmd_bench.__doc__
+    )
+    s.add_argument("--world", default="swap")
+    s.add_argument("--agents", type=positive_int, default=None)
+    s.add_argument("--worlds", type=positive_int, default=4096, help="parallel world instances")
+    s.add_argument("--steps", type=positive_int, default=100, help="steps per timed run")
+    s.add_argument("--beams", type=positive_int, default=1081)
+    s.add_argument("--lidar-backend", choices=("caster", "mjx"), default="caster")
+    s.add_argument(
+        "--peer", choices=("jaxnav",), default=None, help="also measure a peer simulator"
+    )
+    s.add_argument("--repeats", type=positive_int, default=3)
+    s.set_defaults(func=cmd_bench)

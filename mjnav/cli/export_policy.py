@@ -1,0 +1,40 @@
+"""``mjnav export-policy``: a trained run's policy as a JAX-free numpy ``.npz``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from mjnav.cli.outputs import check_output_file
+
+
+def cmd_export_policy(args: argparse.Namespace) -> None:
+    """Export a trained run's deterministic policy as a numpy ``.npz`` for a robot computer."""
+    from mjnav.errors import MjnavError
+    from mjnav.export import NumpyPolicy, export_numpy
+
+    if not Path(args.run_dir).is_dir():
+        raise MjnavError(f"{args.run_dir}: policy directory not found")
+    out = check_output_file(args.output, force=args.force)
+    out = export_numpy(args.run_dir, out)
+    policy = NumpyPolicy.load(out)  # read back, so a bad export fails here and not on the robot
+    lay = policy.layout
+    print(
+        f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB): {lay.num_beams} beams x {lay.frames} "
+        f"frames, fov {lay.fov_deg:g} deg, v in [0, {lay.v_max:g}] m/s, "
+        f"omega in [-{lay.w_max:g}, {lay.w_max:g}] rad/s"
+    )
+
+
+def register(sub: Any) -> None:
+    """Add this group's commands to the ``mjnav`` sub-parsers."""
+    s = sub.add_parser(
+        "export-policy",
+        help="export a trained policy as a numpy .npz",
+        description=cmd_export_policy.__doc__,
+    )
+    s.add_argument("run_dir", metavar="RUN_DIR", help="a training run directory")
+    s.add_argument("-o", "--output", required=True, help="output .npz path")
+    s.add_argument("--force", action="store_true", help="replace an existing output file")
+    s.set_defaults(func=cmd_export_policy)

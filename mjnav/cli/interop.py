@@ -1,0 +1,34 @@
+"""``mjnav export-onnx``: the interfaces of neighbouring tools on the command line (docs/interop.md)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+
+def cmd_export_onnx(args: argparse.Namespace) -> None:
+    """Export a trained run's (or shipped policy's) deterministic policy as ONNX for onnxruntime."""
+    from mjnav.interop.onnx import check_output_path, export_onnx, model_layout
+
+    check_output_path(args.output, args.force)  # before reading the run: fail fast
+    out = export_onnx(args.run_dir, args.output, force=args.force)
+    lay = model_layout(out)
+    print(
+        f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB): input 'obs' [N, "
+        f"{lay['frames'] * (lay['num_beams'] + 5)}] ({lay['num_beams']} beams x {lay['frames']} "
+        f"frames, fov {lay['fov_deg']:g} deg), output 'action' [N, 2] in [-1, 1]: "
+        f"v = (a0 + 1) / 2 * {lay['v_max']:g} m/s, omega = a1 * {lay['w_max']:g} rad/s"
+    )
+
+
+def register(sub: Any) -> None:
+    """Add this group's commands to the ``mjnav`` sub-parsers."""
+    s = sub.add_parser(
+        "export-onnx",
+        help="export a trained policy as ONNX (observation in, action out)",
+        description=cmd_export_onnx.__doc__,
+    )
+    s.add_argument("run_dir", metavar="RUN", help="a training run or shipped policy directory")
+    s.add_argument("-o", "--output", required=True, help="output .onnx path")
+    s.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    s.set_defaults(func=cmd_export_onnx)

@@ -1,0 +1,38 @@
+"""``mjnav plot``: learning curves of run directories as PNG."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from mjnav.cli.args import positive_int
+from mjnav.cli.outputs import check_output_file
+
+
+def cmd_plot(args: argparse.Namespace) -> None:
+    """Learning curves as PNG: ``algos`` (Figure 3: PPO vs A2C vs DDQN over seeds) or ``worlds``."""
+    from mjnav.errors import MjnavError
+    from mjnav.eval.plots import plot_algorithms, plot_worlds, png_path
+
+    out = check_output_file(png_path(args.out))  # the path written: p7 -> p7.png
+    if args.kind == "worlds":
+        if len(args.runs) != 1:
+            raise MjnavError("plot worlds takes one run directory")
+        labels = plot_worlds(args.runs[0], out, smooth=args.smooth)
+        print(f"wrote {out} ({len(labels)} worlds)")
+    else:
+        counts = plot_algorithms(args.runs, out, key=args.metric, smooth=args.smooth)
+        print(f"wrote {out} ({', '.join(f'{k}: {v} runs' for k, v in sorted(counts.items()))})")
+
+
+def register(sub: Any) -> None:
+    """Add this group's commands to the ``mjnav`` sub-parsers."""
+    s = sub.add_parser(
+        "plot", help="learning-curve PNGs from run directories", description=cmd_plot.__doc__
+    )
+    s.add_argument("kind", choices=("algos", "worlds"))
+    s.add_argument("runs", nargs="+", help="run directories (with progress.jsonl)")
+    s.add_argument("-o", "--out", required=True, help="output PNG (.png added if no suffix)")
+    s.add_argument("--metric", default="episode/goal_rate", help="curve key for `algos`")
+    s.add_argument("--smooth", type=positive_int, default=5, help="moving average over updates")
+    s.set_defaults(func=cmd_plot)

@@ -1,0 +1,89 @@
+"""``mjnav render`` and ``mjnav show``: a rollout video and a world map."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from mjnav.cli.args import nonneg_int, positive_int, seed
+from mjnav.cli.outputs import check_output_file
+
+
+def cmd_render(args: argparse.Namespace) -> None:
+    """Render a rollout of one world as an MP4 or GIF (trails, goals, outcome marks, lidar, A*)."""
+    import jax
+
+    from mjnav.eval.evaluate import check_policy_arg, policy_beams, policy_from_arg
+    from mjnav.eval.render import VIDEO_SUFFIXES, gl_backend, render_rollout
+    from mjnav.sim.env import make_env
+
+    out = check_output_file(args.output, suffixes=VIDEO_SUFFIXES)
+    check_policy_arg(args.policy)
+    backend = gl_backend()  # no GL (or a bad MUJOCO_GL) is said before the rollout, not after
+    beams = args.beams or policy_beams(args.policy) or 1081
+    env = make_env(args.world, args.agents, lidar__num_beams=beams, max_steps=args.max_steps)
+    policy = policy_from_arg(args.policy, env, deterministic=not args.stochastic)
+    frames = render_rollout(
+        env,
+        policy,
+        jax.random.PRNGKey(args.seed),
+        args.steps,
+        out,
+        width=args.width,
+        height=args.height,
+        show_lidar_of=args.lidar,
+        astar_of=args.astar,
+        fps=args.fps,
+    )
+    h, w = frames[0].shape[:2]
+    print(f"wrote {out} ({len(frames)} frames {w}x{h}, GL {backend})")
+
+
+def cmd_show(args: argparse.Namespace) -> None:
+    """Draw a world's map with its start and goal nodes as a PNG (the paper's Figure 2)."""
+    from mjnav.eval.plots import png_path
+    from mjnav.eval.render import show_world
+
+    out = check_output_file(png_path(args.output))  # the path written: map -> map.png
+    out = show_world(args.world, out, size=args.size)
+    print(f"wrote {out}")
+
+
+def register(sub: Any) -> None:
+    """Add this group's commands to the ``mjnav`` sub-parsers."""
+    s = sub.add_parser(
+        "render", help="render a rollout video (MP4 or GIF)", description=cmd_render.__doc__
+    )
+    s.add_argument("--policy", default="scripted", help="run directory, 'scripted' or 'random'")
+    s.add_argument("--world", default="swap", help="world name or file (default: swap)")
+    s.add_argument(
+        "--agents", type=positive_int, default=None, help="robots (default: the world's)"
+    )
+    s.add_argument("-o", "--output", required=True, help="output .mp4 or .gif path")
+    s.add_argument("--steps", type=positive_int, default=200, help="control steps (0.25 s each)")
+    s.add_argument("--max-steps", type=positive_int, default=500, help="steps before a timeout")
+    s.add_argument("--lidar", type=nonneg_int, default=None, metavar="ROBOT", help="draw its rays")
+    s.add_argument(
+        "--astar", type=nonneg_int, default=None, metavar="ROBOT", help="draw its A* path"
+    )
+    s.add_argument(
+        "--beams", type=positive_int, default=None, help="lidar beams (default: policy's)"
+    )
+    s.add_argument(
+        "--width", type=positive_int, default=None, help="pixels (default: from the world's aspect)"
+    )
+    s.add_argument(
+        "--height", type=positive_int, default=None, help="pixels (default: 640 on the longer side)"
+    )
+    s.add_argument("--fps", type=float, default=None, help="frame rate (default: real time)")
+    s.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
+    s.add_argument("--seed", type=seed, default=0, help="random seed")
+    s.set_defaults(func=cmd_render)
+
+    s = sub.add_parser(
+        "show", help="draw a world map with its nodes (PNG)", description=cmd_show.__doc__
+    )
+    s.add_argument("world", help="world name or world file")
+    s.add_argument("-o", "--output", required=True, help="output .png path")
+    s.add_argument("--size", type=positive_int, default=800, help="pixels on the longer side")
+    s.set_defaults(func=cmd_show)

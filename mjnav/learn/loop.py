@@ -1,0 +1,412 @@
+"""The training loops: PPO/A2C (resumable, Orbax checkpoints, best-by-success, TensorBoard) and DDQN.
+
+:func:`train` owns the outer loop around :mod:`mjnav.learn.ppo`'s compiled update: it validates the
+configuration and builds the worlds before writing anything, resumes from the newest intact checkpoint
+(a damaged one is set aside), logs one curve record per update, keeps the best windowed training
+success as its own checkpoint, and stops on the budget, the paper's success criterion or a time limit
+with a checkpoint either way. The environment state is not saved: a resumed run resets its worlds with
+a key from the saved RNG. Every file goes through :mod:`mjnav.learn.runs`.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import json
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjnav.errors import ConfigError
+from mjnav.learn import runs
+from mjnav.learn.config import TrainConfig, check_resume
+from mjnav.learn.networks import default_network_spec
+from mjnav.learn.ppo import TrainState, make_trainer, shard_over_devices
+
+
+class SuccessTracker:
+    """The paper's stopping criterion: the mean over worlds of each world's success rate.
+
+    Each world's rate pools the goals and ended agent-episodes of its last ``window`` updates
+    (``world/<label>/goals`` and ``world/<label>/ended`` of the update metrics); a world with no
+    ended episode in the window counts as 0, so the criterion never passes on no evidence.
+    """
+
+    def __init__(self, labels: list[str], window: int) -> None:
+        if window < 1:
+            raise ConfigError("success_window", f"must be at least 1, got {window}")
+        self.labels = list(labels)
+        self._hist: dict[str, collections.deque] = {
+            k: collections.deque(maxlen=window) for k in self.labels
+        }
+
+    def add(self, metrics: dict[str, float]) -> None:
+        """Add one update's metrics (missing worlds add nothing)."""
+        for k in self.labels:
+            if f"world/{k}/ended" in metrics:
+                self._hist[k].append((metrics[f"world/{k}/goals"], metrics[f"world/{k}/ended"]))
+
+    def rates(self) -> dict[str, float]:
+        """Each world's success rate over the window (0 where nothing ended)."""
+        out = {}
+        for k, h in self._hist.items():
+            ended = sum(e for _, e in h)
+            out[k] = sum(g for g, _ in h) / ended if ended else 0.0
+        return out
+
+    def mean(self) -> float:
+        """The mean over worlds of the windowed success rates."""
+        r = self.rates()
+        return float(np.mean(list(r.values()))) if r else 0.0
+
+    def reached(self, target: float) -> bool:
+        """Whether the mean over worlds has reached ``target``."""
+        return self.mean() >= target
+
+    def metrics(self) -> dict[str, float]:
+        """``world/<label>/goal_rate`` (windowed) and ``success/mean_over_worlds``."""
+        m = {f"world/{k}/goal_rate": v for k, v in self.rates().items()}
+        m["success/mean_over_worlds"] = self.mean()
+        return m
+
+
+def start_from_policy(state: TrainState, spec: dict[str, Any], source: str | Path) -> TrainState:
+    """``state`` with the normaliser and policy (and value, if saved) of the run or policy ``source``.
+
+    The optimizer state is kept as initialised (Adam's moments are zero whatever the weights).
+    Leaves are cast to the dtypes of ``state`` so the jitted update does not recompile.
+
+    Raises:
+      ConfigError: ``source``'s network differs from ``spec`` (beams, frames, action space, ...).
+      MjnavError: ``source`` is not a readable run or policy directory.
+    """
+    if not Path(source).is_dir():
+        raise ConfigError("init_from", f"{source}: no such run or policy directory")
+    # The networks are compared before any weights are read: a policy of another beam count,
+    # frame count or head is named as such, not reported as unreadable weights.
+    source_spec = runs.load_spec(source)
+    if runs.is_ddqn_spec(source_spec):
+        raise ConfigError("init_from", f"{source}: a DDQN Q-network, not a PPO/A2C policy")
+    # Keys an older spec lacks take today's defaults; the arithmetic dtype is not part of the
+    # weights (a float32 policy may fine-tune in bfloat16).
+    base = default_network_spec()
+    source_spec, spec = {**base, **source_spec}, {**base, **spec}
+    differ = {
+        k: (source_spec.get(k), spec.get(k))
+        for k in set(spec) | set(source_spec)
+        if k != "compute_dtype" and source_spec.get(k) != spec.get(k)
+    }
+    if differ:
+        detail = ", ".join(f"{k}: {a!r} there, {b!r} here" for k, (a, b) in sorted(differ.items()))
+        raise ConfigError("init_from", f"{source}: network differs from this run's ({detail})")
+    _, _, loaded = runs.load_run(source)
+
+    def like(ref: Any, new: Any) -> Any:
+        return jax.tree.map(lambda r, x: jnp.asarray(x, r.dtype).reshape(r.shape), ref, new)
+
+    try:
+        params = state.params.replace(policy=like(state.params.policy, loaded[1]))
+        if len(loaded) > 2:
+            params = params.replace(value=like(state.params.value, loaded[2]))
+        normalizer = like(state.normalizer_params, loaded[0])
+    except (ValueError, TypeError) as e:  # same spec keys, other shapes (a hand-edited folder)
+        raise ConfigError("init_from", f"{source}: weights do not fit this network: {e}") from None
+    return state.replace(params=params, normalizer_params=normalizer)
+
+
+def _prepare_out(cfg: TrainConfig, resume: bool, log: Callable[[str], None]) -> TrainConfig:
+    """Check ``cfg.out`` before any work: a fresh run refuses a folder with a run that has learned
+    something and takes over one a failed start left behind; a resume needs the run and refuses
+    changed settings. Returns the config to run (with the saved provenance of ``init_from``)."""
+    out = runs.check_output_dir(cfg.out)
+    if resume:
+        if not (out / "config.json").is_file():
+            raise ConfigError("out", f"{out} holds no run to resume")
+        saved = runs.load_config(out)
+        check_resume(saved, cfg, f"{out}/config.json")
+        if saved.num_timesteps != cfg.num_timesteps:
+            log(f"budget: {saved.num_timesteps:,} -> {cfg.num_timesteps:,} agent-steps")
+        if cfg.init_from is None and saved.init_from:
+            # Keep the first session's provenance in the config.json rewritten below.
+            cfg = dataclasses.replace(cfg, init_from=saved.init_from)
+    elif (out / "config.json").is_file():
+        if not runs.is_half_made(out):
+            raise ConfigError("out", f"{out} already holds a run; pass --resume to continue it")
+        removed = runs.clear_half_made(out)
+        log(f"{out}: replacing a run that never reached a checkpoint ({' '.join(removed)})")
+    return cfg
+
+
+def _header(cfg: TrainConfig, env: Any) -> str:
+    return (
+        f"training {cfg.algo} preset {cfg.preset} on {', '.join(cfg.worlds)} ({env.num_envs} agents) "
+        f"for {cfg.num_timesteps:,} agent-steps ({jax.default_backend()}) -> {cfg.out}"
+    )
+
+
+def train(
+    cfg: TrainConfig,
+    *,
+    resume: bool = False,
+    checkpoint_every: int = 10,
+    time_limit_s: float | None = None,
+    log: Callable[[str], None] = print,
+    progress_bar: bool = True,
+) -> tuple[TrainState, dict[str, Any], list[dict[str, float]]]:
+    """Run (or resume) PPO/A2C for ``cfg.num_timesteps`` agent-steps; returns (state, spec, curve).
+
+    Stops early once ``cfg.success_target`` is met (see :class:`SuccessTracker`) or after
+    ``time_limit_s`` seconds of this process (a checkpoint is written either way, so ``resume``
+    continues a time-limited run).
+
+    Nothing is written until the worlds are built, the program is compiled and the starting weights
+    (``init_from`` or the checkpoint) are loaded; a run that fails before its first checkpoint
+    removes what it wrote, so the corrected retry is not blocked. Writes into ``cfg.out``:
+    ``config.json``, ``network.json``, ``checkpoints/`` (Orbax, the last 3), ``best/`` and
+    ``best.json`` (the best ``success/mean_over_worlds`` so far), ``progress.jsonl`` (one line per
+    update, appended), ``devices.jsonl``, ``tb/`` (TensorBoard scalars) and the final
+    ``params.msgpack`` (the brax ``(normalizer, policy, value)`` tuple, as :func:`runs.save_run`).
+    """
+    import orbax.checkpoint as ocp
+    from tensorboardX import SummaryWriter
+    from tqdm import tqdm
+
+    if cfg.algo == "ddqn":
+        raise ConfigError("algo", "ddqn is trained by train_ddqn, not the PPO loop")
+    cfg = _prepare_out(cfg, resume, log)
+    out = Path(cfg.out)
+    env, spec, _, init, update = make_trainer(cfg)  # builds every world: bad names fail here
+    log(_header(cfg, env))
+    state = init(jax.random.PRNGKey(cfg.seed))
+    resumed_step = None
+    if resume:
+        state, resumed_step = runs.restore_latest_intact(out, state, log)
+    if resumed_step is not None:
+        log(f"resumed from update {resumed_step} at {int(state.env_steps):,} agent-steps")
+        runs.truncate_curve(out / "progress.jsonl", resumed_step)
+    elif cfg.init_from:
+        state = start_from_policy(state, spec, cfg.init_from)
+        log(f"policy and normaliser start from {cfg.init_from}")
+    fresh = resumed_step is None  # nothing learned is in the folder yet
+    saved_any = False
+    try:
+        runs.write_run_header(out, cfg, spec)
+        manager = runs.checkpoint_manager(out / "checkpoints")
+        best_manager = runs.checkpoint_manager(out / "best", max_to_keep=1)
+        state, records, stop_reason, saved_any = _run_updates(
+            cfg,
+            out,
+            env,
+            update,
+            state,
+            manager,
+            best_manager,
+            checkpoint_every,
+            time_limit_s,
+            log,
+            progress_bar,
+            ocp,
+            SummaryWriter,
+            tqdm,
+        )
+    except BaseException:
+        # A start that never reached a checkpoint leaves nothing that could block the retry.
+        if fresh and not saved_any and not runs.has_checkpoint(out):
+            runs.clear_half_made(out)
+        raise
+    log(f"stopped after {int(state.env_steps):,} agent-steps: {stop_reason}")
+    params = (state.normalizer_params, state.params.policy, state.params.value)
+    runs.save_run(out, cfg, params, spec, None, env)
+    return state, spec, records
+
+
+def _run_updates(
+    cfg: TrainConfig,
+    out: Path,
+    env: Any,
+    update: Callable[..., Any],
+    state: TrainState,
+    manager: Any,
+    best_manager: Any,
+    checkpoint_every: int,
+    time_limit_s: float | None,
+    log: Callable[[str], None],
+    progress_bar: bool,
+    ocp: Any,
+    summary_writer: Any,
+    tqdm: Any,
+) -> tuple[TrainState, list[dict[str, float]], str, bool]:
+    """The update loop of :func:`train`: (state, new curve records, stop reason, checkpointed)."""
+    per_update = cfg.unroll_length * env.num_envs
+    done_updates = int(state.env_steps) // per_update
+    rng_env = jax.random.fold_in(state.rng, 7)
+    env_state = jax.jit(env.reset)(jax.random.split(rng_env, env.num_envs))
+    state, env_state, n_dev = shard_over_devices(state, env_state, env)
+    if n_dev > 1:
+        log(f"data-parallel over {n_dev} devices: {env.num_envs // n_dev} agents each")
+    # How this session split the batch (a resumed run may use another device count).
+    with (out / "devices.jsonl").open("a") as f:
+        split = {s.label: s.num_worlds // n_dev for s in env.slots}
+        rec = {"devices": n_dev, "platform": jax.default_backend(), "from_update": done_updates}
+        f.write(
+            json.dumps({**rec, "agents_per_device": env.num_envs // n_dev, "worlds": split}) + "\n"
+        )
+
+    total_updates = max(1, -(-cfg.num_timesteps // per_update))
+    writer = summary_writer(str(out / "tb"))
+    records: list[dict[str, float]] = []
+    tracker = SuccessTracker([s.label for s in env.slots], cfg.success_window)
+    wall_before = 0.0
+    if done_updates:  # carry the curve's wall clock and the criterion's window over a resume
+        for rec in runs.read_curve(out / "progress.jsonl"):
+            wall_before = rec.get("time/wall_s", wall_before)
+            tracker.add(rec)
+    best = runs.read_best(out) if done_updates else None
+    # The first update is the best so far by definition: best/ exists from then on.
+    best_success = best["success"] if best else -1.0
+    bar = None
+    t_start = t_last = time.time()
+    stop_reason = "num_timesteps reached"
+    saved_any = False
+    with (out / "progress.jsonl").open("a") as curve:
+        for u in range(done_updates, total_updates):
+            state, env_state, metrics = update(state, env_state)
+            metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+            now = time.time()
+            metrics["perf/agent_steps_per_s"] = per_update / max(now - t_last, 1e-9)
+            metrics["time/wall_s"] = wall_before + now - t_start
+            t_last = now
+            tracker.add(metrics)
+            metrics.update(tracker.metrics())
+            steps = int(state.env_steps)
+            rec = {"update": u + 1, "agent_steps": steps, **metrics}
+            records.append(rec)
+            curve.write(json.dumps(rec) + "\n")
+            curve.flush()
+            for k, v in metrics.items():
+                writer.add_scalar(k, v, steps)
+            if bar is None:
+                # Made after the first update, so its rate and ETA do not count the compilation.
+                bar = tqdm(
+                    total=total_updates * per_update,
+                    initial=(u + 1) * per_update,
+                    unit="agent-step",
+                    unit_scale=True,
+                    disable=not progress_bar,
+                    dynamic_ncols=True,
+                )
+            else:
+                bar.update(per_update)
+            success = metrics["success/mean_over_worlds"]
+            bar.set_postfix(success=f"{metrics['episode/goal_rate']:.3f}", worlds=f"{success:.3f}")
+            if success > best_success:
+                # The best point of the run survives a later decay (Orbax keeps only the last 3).
+                for stale in best_manager.all_steps():
+                    # A best saved after the checkpoint a resume started from was worse than
+                    # this one (else success would not exceed it); Orbax keeps the highest step.
+                    if stale >= u + 1:
+                        best_manager.delete(stale)
+                best_manager.save(u + 1, args=ocp.args.StandardSave(state), force=True)
+                best_manager.wait_until_finished()
+                runs.write_best(out, {"update": u + 1, "agent_steps": steps, "success": success})
+                best_success = success
+            stop = None
+            if cfg.success_target is not None and tracker.reached(cfg.success_target):
+                stop = f"success target {cfg.success_target} reached"
+            elif time_limit_s is not None and now - t_start >= time_limit_s:
+                stop = f"time limit of {time_limit_s:.0f} s reached"
+            if stop or (u + 1) % checkpoint_every == 0 or u + 1 == total_updates:
+                manager.save(u + 1, args=ocp.args.StandardSave(state))
+                manager.wait_until_finished()
+                saved_any = True
+            if stop:
+                stop_reason = stop
+                break
+    if bar is not None:
+        bar.close()
+    writer.close()
+    return state, records, stop_reason, saved_any
+
+
+def ddqn_config_for(cfg: TrainConfig, batch: int) -> Any:
+    """The DDQN hyperparameters of a run: Table 1's (the DDQNConfig defaults), the run's beams and
+    budget, and ``cfg.num_evals`` log intervals of whole batched steps (about ``num_timesteps``
+    agent-steps in all, never a fixed 1000-step chunk)."""
+    from mjnav.learn import ddqn
+
+    steps = max(1, math.ceil(cfg.num_timesteps / batch))
+    per_log = max(1, min(1000, math.ceil(steps / cfg.num_evals)))
+    defaults = ddqn.DDQNConfig()
+    return ddqn.DDQNConfig(
+        num_beams=cfg.num_beams,
+        num_timesteps=cfg.num_timesteps,
+        steps_per_log=per_log,
+        buffer_size=max(defaults.buffer_size, batch),
+    )
+
+
+def train_ddqn(
+    cfg: TrainConfig, *, resume: bool = False, log: Callable[[str], None] = print
+) -> tuple[Any, dict[str, Any], list[dict[str, float]]]:
+    """Train DDQN on the discrete actions (Table 1: Adam 5e-5, gamma 0.95, batch 64, target every
+    250) and write a run that evaluates, ships and loads like a PPO run; returns (state, spec, curve).
+
+    ``progress.jsonl`` gets one record per log interval with the PPO loop's curve keys
+    (``agent_steps``, ``episode/goal_rate``, ``loss/total_loss``), so ``mjnav plot algos`` compares.
+
+    Raises:
+      ConfigError: ``resume`` (a DDQN run keeps no replay buffer to continue from), a bad ``out``.
+    """
+    from mjnav.learn import ddqn
+    from mjnav.learn.agent_batch import build_batch_env
+
+    if resume:
+        raise ConfigError(
+            "resume", "DDQN runs cannot be resumed (no replay buffer is saved); start a new --out"
+        )
+    cfg = _prepare_out(cfg, False, log)
+    out = Path(cfg.out)
+    env = build_batch_env(cfg)
+    dcfg = ddqn_config_for(cfg, env.num_envs)
+    spec = runs.ddqn_network_spec(dcfg)
+    log(_header(cfg, env))
+    records: list[dict[str, float]] = []
+    t0 = time.time()
+    try:
+        runs.write_run_header(out, cfg, spec)
+        with (out / "progress.jsonl").open("w") as curve:
+
+            def progress(steps: int, m: dict[str, float]) -> None:
+                log(
+                    f"  {steps:>12,} agent-steps  loss {m['loss']:.4f}  epsilon "
+                    f"{m['epsilon']:.2f}  episodes {m['episodes']:.0f}  success {m['goal_rate']:.3f}"
+                )
+                rec = {
+                    "update": len(records) + 1,
+                    "agent_steps": steps,
+                    "time/wall_s": time.time() - t0,
+                    "episode/goal_rate": m["goal_rate"],
+                    "loss/total_loss": m["loss"],
+                    **{f"ddqn/{k}": v for k, v in m.items()},
+                }
+                records.append(rec)
+                curve.write(json.dumps(rec) + "\n")
+                curve.flush()
+
+            state, _ = ddqn.train(env, dcfg, jax.random.PRNGKey(cfg.seed), progress)
+        runs.save_ddqn_run(out, cfg, dcfg, state, env)
+    except BaseException:
+        if not runs.has_checkpoint(out):
+            runs.clear_half_made(out)
+        raise
+    log(f"stopped after {int(state.env_steps):,} agent-steps")
+    return state, spec, records
+
+
+__all__ = ["SuccessTracker", "start_from_policy", "train", "train_ddqn", "ddqn_config_for"]

@@ -1,0 +1,610 @@
+"""Every file of a training run, read and written in one place (PPO, A2C and DDQN alike).
+
+A run directory holds:
+
+* ``config.json`` (:class:`~mjnav.learn.config.TrainConfig`) and ``network.json`` (the network spec:
+  :func:`mjnav.learn.networks.default_network_spec` for PPO/A2C, :func:`ddqn_network_spec` for DDQN),
+  written once the run has really started;
+* ``checkpoints/<update>/`` (Orbax, the last three full train states) and ``best/<update>/`` with
+  ``best.json`` (the state of the best windowed training success so far);
+* ``progress.jsonl`` (one curve record per update or log interval), ``devices.jsonl``, ``tb/``;
+* ``params.msgpack``: the acting weights at the end (PPO ``(normalizer, policy, value)``, DDQN
+  ``(normalizer, q)``), and the trained worlds as MJCF.
+
+A shipped policy (:func:`ship_policy`) holds ``config.json``, ``network.json``, ``policy.msgpack`` (no
+value network) and ``card.json``. Every file is written through :func:`atomic_write`, so a crash never
+leaves half a file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import tarfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from mjnav.errors import ConfigError, MjnavError
+from mjnav.learn import ddqn
+from mjnav.learn.config import TrainConfig
+from mjnav.learn.networks import network_factory_from_spec, observation_size_for
+
+DDQN_SPEC_NAME = "mjnav.lidar_ddqn"
+# Files that make a run directory a run; what a failed start may leave and a retry may replace.
+RUN_FILES = ("config.json", "network.json", "progress.jsonl", "devices.jsonl", "best.json")
+RUN_DIRS = ("checkpoints", "best", "tb")
+
+
+def atomic_write(path: str | Path, data: bytes | str) -> Path:
+    """Write ``data`` to ``path`` through a temporary file and a rename: readers see the old file or
+    the whole new one, never half of it (a crash leaves at most ``<name>.tmp``).
+
+    Creates the parent directories. Raises MjnavError naming ``path`` if it cannot be written.
+    """
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if isinstance(data, str):
+            tmp.write_text(data)
+        else:
+            tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except OSError as e:
+        if tmp.parent.is_dir():
+            tmp.unlink(missing_ok=True)
+        raise MjnavError(f"{path}: cannot be written ({e.strerror or e})") from None
+    return path
+
+
+def check_output_dir(out: str | Path, field: str = "out") -> Path:
+    """``out`` as a directory that can be made: refuse a file, or a parent that is a file, up front."""
+    out = Path(out)
+    for p in (out, *out.parents):  # the nearest folder that exists decides
+        if p.exists():
+            if not p.is_dir():
+                raise ConfigError(field, f"{out}: {p} is a file, not a directory")
+            if not os.access(p, os.W_OK):
+                raise ConfigError(field, f"{out}: {p} is not writable")
+            break
+    return out
+
+
+# ---------------------------------------------------------------------------------------- specs
+
+
+def ddqn_network_spec(config: ddqn.DDQNConfig) -> dict[str, Any]:
+    """The ``network.json`` of a DDQN run: the Q-network and the acting settings of ``config``."""
+    return {
+        "name": DDQN_SPEC_NAME,
+        "version": 1,
+        "action_space": "discrete",
+        **dataclasses.asdict(config),
+    }
+
+
+def ddqn_config_from_spec(spec: dict[str, Any]) -> ddqn.DDQNConfig:
+    """The :class:`~mjnav.learn.ddqn.DDQNConfig` a DDQN ``network.json`` describes."""
+    fields = {f.name for f in dataclasses.fields(ddqn.DDQNConfig)}
+    try:
+        return ddqn.DDQNConfig(**{k: v for k, v in spec.items() if k in fields})
+    except TypeError as e:
+        raise MjnavError(f"DDQN network spec cannot be read: {e}") from None
+
+
+def is_ddqn_spec(spec: dict[str, Any]) -> bool:
+    """Whether a ``network.json`` describes a DDQN Q-network (else the PPO networks)."""
+    return spec.get("name") == DDQN_SPEC_NAME
+
+
+def spec_observation_size(spec: dict[str, Any]) -> int:
+    """The flat observation length a network spec expects."""
+    return observation_size_for(int(spec["num_beams"]), int(spec.get("frames", 4)))
+
+
+def param_template(factory: Callable[..., Any], obs_size: int) -> Any:
+    """Abstract (normalizer, policy, value) PPO params of the network, for deserialisation."""
+    from brax.training.acme import running_statistics, specs
+
+    nets = factory(obs_size, 2, preprocess_observations_fn=running_statistics.normalize)
+    key = jax.random.PRNGKey(0)
+    normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.dtype("float32")))
+    return (normalizer, nets.policy_network.init(key), nets.value_network.init(key))
+
+
+def _spec_template(spec: dict[str, Any]) -> Any:
+    """The params template of any spec: PPO ``(norm, policy, value)`` or DDQN ``(norm, q)``."""
+    from brax.training.acme import running_statistics, specs
+
+    obs_size = spec_observation_size(spec)
+    if is_ddqn_spec(spec):
+        dcfg = ddqn_config_from_spec(spec)
+        normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.dtype("float32")))
+        return (normalizer, ddqn.make_network(dcfg).init(jax.random.PRNGKey(0)))
+    return param_template(network_factory_from_spec(spec), obs_size)
+
+
+def make_policy(
+    spec: dict[str, Any], params: Any, observation_size: int, deterministic: bool = True
+) -> Callable[[jax.Array, jax.Array], jax.Array]:
+    """A policy ``(obs [A, D], rng) -> action`` from saved ``params`` and their network ``spec``.
+
+    PPO/A2C: the Gaussian (or categorical) head, its mode when ``deterministic``. DDQN: greedy on the
+    Q-values when ``deterministic``, else epsilon-greedy; actions are discrete indices.
+    """
+    if is_ddqn_spec(spec):
+        act = ddqn.make_policy(ddqn_config_from_spec(spec))(
+            tuple(params[:2]), deterministic=deterministic
+        )
+        return lambda obs, rng: act(obs, rng)[0]
+
+    from brax.training.acme import running_statistics
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    factory = network_factory_from_spec(spec)
+    nets = factory(observation_size, 2, preprocess_observations_fn=running_statistics.normalize)
+    inference = ppo_networks.make_inference_fn(nets)(params, deterministic=deterministic)
+
+    def policy(obs: jax.Array, rng: jax.Array) -> jax.Array:
+        return inference(obs, rng)[0]
+
+    return policy
+
+
+# ---------------------------------------------------------------------------- run files
+
+
+def load_config(run: str | Path) -> TrainConfig:
+    """A run's ``config.json`` (MjnavError naming the file if missing or corrupt)."""
+    f = Path(run) / "config.json"
+    try:
+        return TrainConfig(**json.loads(f.read_text()))
+    except OSError as e:
+        raise MjnavError(f"{f}: cannot be read ({e.strerror or e})") from None
+    except (json.JSONDecodeError, TypeError) as e:
+        raise MjnavError(f"{f}: corrupt run file: {e}") from None
+
+
+def load_spec(run: str | Path) -> dict[str, Any]:
+    """A run's ``network.json`` (MjnavError naming the file if missing or corrupt)."""
+    f = Path(run) / "network.json"
+    try:
+        return json.loads(f.read_text())
+    except OSError as e:
+        raise MjnavError(f"{f}: cannot be read ({e.strerror or e})") from None
+    except json.JSONDecodeError as e:
+        raise MjnavError(f"{f}: corrupt run file: {e}") from None
+
+
+def write_run_header(out: str | Path, cfg: TrainConfig, spec: dict[str, Any]) -> None:
+    """Write ``config.json`` and ``network.json``: the run has started (its settings are fixed)."""
+    out = Path(out)
+    atomic_write(out / "config.json", cfg.to_json())
+    atomic_write(out / "network.json", json.dumps(spec, indent=1))
+
+
+def save_params(out: str | Path, params: Any, name: str = "params.msgpack") -> Path:
+    """Write a params tuple as flax msgpack."""
+    from flax import serialization
+
+    return atomic_write(Path(out) / name, serialization.to_bytes(jax.device_get(params)))
+
+
+def save_run(
+    out: str | Path,
+    cfg: TrainConfig,
+    params: Any,
+    spec: dict[str, Any],
+    records: list[dict[str, Any]] | None,
+    env: Any = None,
+) -> Path:
+    """Write params (msgpack), network spec, resolved config, curve and world MJCFs into ``out``.
+
+    ``records`` None keeps the ``progress.jsonl`` the training loop appended; ``env`` (an agent batch)
+    adds each trained world as MJCF, so it can be reopened in the MuJoCo viewer.
+    """
+    out = Path(out)
+    save_params(out, params)
+    write_run_header(out, cfg, spec)
+    if records is not None:
+        atomic_write(out / "progress.jsonl", "".join(json.dumps(r) + "\n" for r in records))
+    if env is not None:
+        for slot in env.slots:
+            e = slot.env
+            xml = e.export_spec(seed=cfg.seed).to_xml()  # with the keyframe 'start'
+            atomic_write(out / f"world_{e.world.name}_{e.num_agents}.xml", xml)
+    return out
+
+
+def load_run(path: str | Path) -> tuple[TrainConfig, dict[str, Any], Any]:
+    """Read a saved run or shipped policy: (config, network spec, params).
+
+    A training run holds ``params.msgpack`` (PPO: normalizer, policy, value; DDQN: normalizer, Q); a
+    shipped policy only ``policy.msgpack`` (normalizer and policy), which is all acting needs.
+
+    Raises:
+      MjnavError: a file is missing or cannot be read (names the file).
+    """
+    from flax import serialization
+
+    path = Path(path)
+    if not path.is_dir():
+        raise MjnavError(f"{path}: policy directory not found")
+    weights = "params.msgpack" if (path / "params.msgpack").is_file() else "policy.msgpack"
+    for name in ("config.json", "network.json", weights):
+        if not (path / name).is_file():
+            hint = ""
+            if name == weights and (path / "checkpoints").is_dir():
+                hint = "; the run has checkpoints: `mjnav ship-policy` takes its latest"
+            raise MjnavError(
+                f"{path / name}: missing (a policy directory holds config.json, network.json and "
+                f"params.msgpack or policy.msgpack{hint})"
+            )
+    cfg, spec = load_config(path), load_spec(path)
+    try:
+        template = _spec_template(spec)
+    except ConfigError as e:
+        raise MjnavError(f"{path / 'network.json'}: {e}") from None
+    if weights == "policy.msgpack":
+        template = template[:2]
+    try:
+        params = serialization.from_bytes(template, (path / weights).read_bytes())
+    except Exception as e:  # msgpack raises several types for corrupt or mismatched data
+        raise MjnavError(
+            f"{path / weights}: cannot be read as this network's params: {e}"
+        ) from None
+    return cfg, spec, params
+
+
+def has_checkpoint(out: str | Path) -> bool:
+    """Whether ``out`` holds learning worth keeping: a checkpoint or final params."""
+    out = Path(out)
+    ckpt = out / "checkpoints"
+    steps = ckpt.is_dir() and any(p.name.isdigit() for p in ckpt.iterdir())
+    return bool(steps) or (out / "params.msgpack").is_file()
+
+
+def is_half_made(out: str | Path) -> bool:
+    """Whether ``out`` holds a run that started and never reached a checkpoint (killed, or crashed
+    before its first one): readable config.json and network.json of a run, nothing learned."""
+    out = Path(out)
+    if has_checkpoint(out):
+        return False
+    try:
+        cfg = json.loads((out / "config.json").read_text())
+        json.loads((out / "network.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    return isinstance(cfg, dict) and {"algo", "worlds", "num_timesteps"} <= set(cfg)
+
+
+def clear_half_made(out: str | Path) -> list[str]:
+    """Remove the files of a run that never reached a checkpoint (a failed or killed start), so
+    the corrected retry can use the folder. Never touches a run with a checkpoint or final params,
+    nor files that are not a run's. Returns the names removed."""
+    out = Path(out)
+    if has_checkpoint(out):
+        raise MjnavError(f"{out}: holds checkpoints; refusing to clear it")
+    removed = []
+    for name in RUN_FILES:
+        if (out / name).is_file():
+            (out / name).unlink()
+            removed.append(name)
+    for name in RUN_DIRS:
+        if (out / name).is_dir():
+            shutil.rmtree(out / name)
+            removed.append(name + "/")
+    for f in out.glob("world_*.xml"):
+        f.unlink()
+        removed.append(f.name)
+    return removed
+
+
+def read_curve(path: str | Path) -> list[dict[str, Any]]:
+    """The records of a ``progress.jsonl`` (a line cut by a crash is skipped)."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    recs = []
+    for line in path.read_text().splitlines():
+        try:
+            recs.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return recs
+
+
+def truncate_curve(path: str | Path, last_update: int) -> None:
+    """Drop curve lines written after the checkpoint a run resumes from (they are recomputed)."""
+    path = Path(path)
+    if not path.exists():
+        return
+    keep = [r for r in read_curve(path) if r.get("update", 0) <= last_update]
+    atomic_write(path, "".join(json.dumps(r) + "\n" for r in keep))
+
+
+# ---------------------------------------------------------------------------- checkpoints
+
+
+def checkpoint_manager(directory: str | Path, max_to_keep: int = 3) -> Any:
+    """The Orbax manager of a run's ``checkpoints/`` (or ``best/``) folder."""
+    import orbax.checkpoint as ocp
+
+    return ocp.CheckpointManager(
+        Path(directory).resolve(),
+        options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True),
+    )
+
+
+def clean_checkpoint_tmp(directory: str | Path) -> list[str]:
+    """Delete ``*.orbax-checkpoint-tmp*`` folders a kill left in the middle of a save (Orbax renames
+    a checkpoint into place only when it is complete, so these never hold a usable state)."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        return []
+    removed = []
+    for p in directory.glob("*.orbax-checkpoint-tmp*"):
+        shutil.rmtree(p) if p.is_dir() else p.unlink()
+        removed.append(p.name)
+    return removed
+
+
+def _short(e: Exception, limit: int = 200) -> str:
+    """The first line of a storage library's (often very long) error, cut to ``limit`` characters."""
+    text = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def restore_latest_intact(
+    out: str | Path, target: Any, log: Callable[[str], None] = print
+) -> tuple[Any, int | None]:
+    """Restore the newest readable checkpoint of ``out/checkpoints`` into the structure of ``target``.
+
+    A checkpoint that cannot be read while an older one can is damaged (files truncated by a kill or
+    a full disk): it is said so, moved to ``out/damaged/<step>`` (kept, not deleted), and the older
+    one is used. Returns ``(state, step)``, ``(target, None)`` if there is no checkpoint.
+
+    Raises:
+      MjnavError: no checkpoint can be restored (another network's, or all damaged; names the step).
+    """
+    import orbax.checkpoint as ocp
+
+    out = Path(out)
+    ckpt = out / "checkpoints"
+    for name in clean_checkpoint_tmp(ckpt):
+        log(f"removed {ckpt / name} (a checkpoint save cut off by a kill)")
+    manager = checkpoint_manager(ckpt)
+    steps = sorted(manager.all_steps(), reverse=True)
+    if not steps:
+        return target, None
+    failures: list[tuple[int, Exception]] = []
+    for step in steps:
+        try:
+            state = manager.restore(step, args=ocp.args.StandardRestore(target))
+        except Exception as e:  # damaged or foreign files: try the next older checkpoint
+            failures.append((step, e))
+            continue
+        for bad, e in failures:
+            dest = out / "damaged" / str(bad)
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            shutil.move(str(ckpt / str(bad)), str(dest))
+            log(
+                f"{ckpt / str(bad)}: damaged checkpoint ({_short(e)}); moved to {dest}, "
+                f"resuming from update {step}"
+            )
+        return state, step
+    step, e = failures[0]
+    raise MjnavError(
+        f"{ckpt / str(step)}: cannot restore into this network (damaged, or another network's "
+        f"checkpoint; no older one restores either): {_short(e)}"
+    )
+
+
+def params_from_checkpoint(
+    run: str | Path, step: int | None = None, folder: str = "checkpoints"
+) -> tuple[Any, Any, Any]:
+    """``(normalizer, policy, value)`` params of a run's Orbax checkpoint (default: the latest).
+
+    For runs still training or stopped before their final ``params.msgpack``; ``folder="best"``
+    reads the best-by-success checkpoint. The checkpoint is read without building the environment
+    (the network spec gives the structure).
+    """
+    import orbax.checkpoint as ocp
+    from flax import serialization
+
+    run = Path(run)
+    spec = load_spec(run)
+    directory = run / folder
+    if not directory.is_dir():
+        raise MjnavError(f"{directory}: no such checkpoint folder")
+    manager = checkpoint_manager(directory)
+    step = manager.latest_step() if step is None else step
+    if step is None:
+        raise MjnavError(f"{directory}: no checkpoint")
+    try:
+        raw = manager.restore(step, args=ocp.args.StandardRestore())
+        template = _spec_template(spec)
+        return (
+            serialization.from_state_dict(template[0], raw["normalizer_params"]),
+            serialization.from_state_dict(template[1], raw["params"]["policy"]),
+            serialization.from_state_dict(template[2], raw["params"]["value"]),
+        )
+    except Exception as e:  # corrupt or foreign checkpoint: one line naming it
+        raise MjnavError(
+            f"{directory / str(step)}: cannot be read as this network: {_short(e)}"
+        ) from None
+
+
+def read_best(out: str | Path) -> dict[str, Any] | None:
+    """``best.json`` of a run (``update``, ``agent_steps``, ``success``), None if it has none."""
+    f = Path(out) / "best.json"
+    try:
+        return json.loads(f.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def write_best(out: str | Path, record: dict[str, Any]) -> None:
+    """Write ``best.json`` (after the best checkpoint it describes is complete)."""
+    atomic_write(Path(out) / "best.json", json.dumps(record, indent=1))
+
+
+# ------------------------------------------------------------------------- DDQN runs
+
+
+def save_ddqn_run(
+    out: str | Path, cfg: TrainConfig, dcfg: ddqn.DDQNConfig, state: ddqn.TrainState, env: Any
+) -> Path:
+    """Write a finished DDQN run: its acting weights ``(normalizer, q)`` as ``params.msgpack``, the
+    Q-network spec as ``network.json`` and the config, so eval, ship-policy and load_run read it
+    like a PPO run (the curve is appended by the loop)."""
+    params = (state.normalizer_params, state.params)
+    return save_run(out, cfg, params, ddqn_network_spec(dcfg), None, env)
+
+
+# ------------------------------------------------------------------------- shipping, packing
+
+
+def _refuse_existing(dest: Path, force: bool, what: str) -> None:
+    if dest.exists() and not dest.is_dir():
+        raise ConfigError("out", f"{dest}: is a file, not a folder")
+    if dest.is_dir() and any(dest.iterdir()) and not force:
+        raise ConfigError(
+            "out", f"{dest}: already holds {what}; choose another folder or pass --force"
+        )
+
+
+def ship_policy(
+    run: str | Path,
+    dest: str | Path,
+    card: dict[str, Any] | None = None,
+    *,
+    force: bool = False,
+    best: bool = False,
+) -> Path:
+    """Copy a run's acting part into ``dest``: config, network spec, ``policy.msgpack`` (normalizer
+    and policy, no value network: half the size) and ``card.json`` (where it came from).
+
+    ``best`` ships the best-by-success checkpoint (``best/``) instead of the final weights. A run
+    still training (no ``params.msgpack``) ships its latest checkpoint. The card holds ``card`` plus
+    the run's curve record of the weights shipped (agent-steps, wall time, success).
+
+    Raises:
+      ConfigError: ``dest`` is not empty and ``force`` is off (nothing is overwritten).
+      MjnavError: the run or its files are missing or corrupt (names the file).
+    """
+    run, dest = Path(run), Path(dest)
+    _refuse_existing(dest, force, "files (a policy?)")
+    upto: int | None = None
+    if best:
+        info_best = read_best(run)
+        if info_best is None or not (run / "best").is_dir():
+            raise MjnavError(f"{run}: has no best checkpoint (best.json and best/)")
+        cfg, spec = load_config(run), load_spec(run)
+        upto = int(info_best["update"])
+        params = params_from_checkpoint(run, upto, folder="best")
+    elif not (run / "params.msgpack").is_file() and (run / "checkpoints").is_dir():
+        cfg, spec = load_config(run), load_spec(run)
+        upto = checkpoint_manager(run / "checkpoints").latest_step()
+        params = params_from_checkpoint(run, upto)
+    else:
+        cfg, spec, params = load_run(run)
+    save_params(dest, tuple(params[:2]), "policy.msgpack")
+    write_run_header(dest, cfg, spec)
+    info: dict[str, Any] = {"source_run": str(run)}
+    if best:
+        info["best"] = read_best(run)
+    recs = read_curve(run / "progress.jsonl")
+    if upto is not None:  # the record of the checkpoint shipped
+        recs = [r for r in recs if r.get("update", 0) <= upto]
+        info["checkpoint"] = upto
+    if recs:
+        keep = ("update", "agent_steps", "time/wall_s", "episode/goal_rate")
+        info["last_update"] = {
+            k: v for k, v in recs[-1].items() if k in keep or k.startswith(("world/", "success/"))
+        }
+    info.update(card or {})
+    atomic_write(dest / "card.json", json.dumps(info, indent=1))
+    return dest
+
+
+def pack_run(run: str | Path, dest: str | Path) -> tuple[Path, list[str]]:
+    """Pack what continuing ``run`` elsewhere needs into one ``.tar.gz``: config.json, network.json,
+    progress.jsonl, devices.jsonl, best.json, params.msgpack, the latest checkpoint and the best one.
+
+    Members sit under the run's folder name, so ``tar xzf FILE -C DIR`` gives ``DIR/<run name>``,
+    which ``mjnav train --out DIR/<run name> --resume`` continues (on any device count).
+    Returns ``(archive, members)``.
+
+    Raises:
+      ConfigError: ``dest`` exists (nothing is overwritten) or its folder cannot be written.
+      MjnavError: ``run`` has no config.json or no checkpoint.
+    """
+    run, dest = Path(run), Path(dest)
+    if dest.exists():
+        raise ConfigError("out", f"{dest}: already exists; choose another file")
+    check_output_dir(dest.parent)
+    if not (run / "config.json").is_file():
+        raise MjnavError(f"{run}: not a training run (no config.json)")
+    latest = (
+        checkpoint_manager(run / "checkpoints").latest_step()
+        if (run / "checkpoints").is_dir()
+        else None
+    )
+    if latest is None:
+        raise MjnavError(f"{run}/checkpoints: no checkpoint to pack")
+    members = [n for n in (*RUN_FILES, "params.msgpack") if (run / n).is_file()]
+    members.append(f"checkpoints/{latest}")
+    best = read_best(run)
+    if best is not None and (run / "best" / str(best["update"])).is_dir():
+        members.append(f"best/{best['update']}")
+    top = run.resolve().name
+    tmp = dest.with_name(dest.name + ".tmp")
+    try:
+        with tarfile.open(tmp, "w:gz") as tar:
+            for m in members:
+                tar.add(run / m, arcname=f"{top}/{m}")
+        os.replace(tmp, dest)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise ConfigError("out", f"{dest}: cannot be written ({e.strerror or e})") from None
+    return dest, members
+
+
+__all__ = [
+    "DDQN_SPEC_NAME",
+    "atomic_write",
+    "check_output_dir",
+    "checkpoint_manager",
+    "clean_checkpoint_tmp",
+    "clear_half_made",
+    "ddqn_config_from_spec",
+    "ddqn_network_spec",
+    "has_checkpoint",
+    "is_half_made",
+    "is_ddqn_spec",
+    "load_config",
+    "load_run",
+    "load_spec",
+    "make_policy",
+    "pack_run",
+    "param_template",
+    "params_from_checkpoint",
+    "read_best",
+    "read_curve",
+    "restore_latest_intact",
+    "save_ddqn_run",
+    "save_params",
+    "save_run",
+    "ship_policy",
+    "spec_observation_size",
+    "truncate_curve",
+    "write_best",
+    "write_run_header",
+]
