@@ -79,3 +79,18 @@ def test_installed_wheel_finds_worlds_robot_and_policy(wheel: Path, tmp_path: Pa
     )
     assert r.returncode == 0, r.stderr[-2000:]
     assert int(r.stdout.split()[-1]) >= 10
+
+
+def test_python_api_prints_no_optional_backend_noise(tmp_path: Path):
+    # mujoco.mjx prints "Failed to import warp" when its optional backend is missing; the CLI and
+    # the Python API import it quietly first, whichever stage module is imported first.
+    for code in (
+        "import mjnav; mjnav.make_env('tube', 2, lidar__num_beams=8)",
+        "from mjnav.learn import networks",
+        "from mjnav.eval import rollout",
+    ):
+        r = subprocess.run(
+            [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True
+        )
+        assert r.returncode == 0, r.stderr[-2000:]
+        assert "Failed to import" not in r.stdout + r.stderr, (code, r.stdout, r.stderr)

@@ -30,7 +30,7 @@ RUNTIME = Path(__file__).resolve().parents[1] / "mjnav" / "export.py"
 
 
 def load_runtime(path: Path = RUNTIME) -> ModuleType:
-    """Import ``policy_export.py`` from its file, without the ``mjnav`` package."""
+    """Import ``mjnav/export.py`` (with ``mjnav/sim/observation.py`` beside it) from its file, without the ``mjnav`` package."""
     spec = importlib.util.spec_from_file_location("mjnav_policy_runtime", path)
     if spec is None or spec.loader is None:
         raise SystemExit(f"cannot load the policy runtime {path}")
@@ -47,7 +47,7 @@ def corridor_scan(
     """A LaserScan of a robot centred in a corridor of walls at ``y = +-half_width``.
 
     Args:
-        runtime: the loaded ``policy_export`` module.
+        runtime: the loaded ``export`` module.
         layout: the policy's ``PolicyLayout`` (beam count and field of view to match).
         half_width: distance from the robot to either wall (m).
         scan_range_max: the sensor's reported maximum; farther walls read ``inf``.

@@ -71,7 +71,7 @@ class TrainConfig:
         (parameters, heads and losses stay float32; about half the SGD time on a GPU).
       lidar_pool: the network's lidar front end: every beam is cast and observed, the torso sees
         the minimum over windows of this many adjacent beams (1 = the paper's full scan; 8 turns
-        1081 beams into 136 positions, a ~6x smaller torso for CPU training).
+        1081 beams into 136 positions, a 5x smaller policy network for CPU training).
       num_evals: DDQN: progress lines (log intervals) over the run; PPO logs every update.
       success_target: stop once the mean over the trained worlds of each world's success rate
         (over the last ``success_window`` updates) reaches this; the paper stops ``known`` at 0.995.

@@ -18,8 +18,8 @@ observed, but the torso first takes the minimum over windows of ``k`` adjacent b
 same convolutions on ``ceil(num_beams / k)`` positions. The last window is padded with its own last
 beam, which leaves its minimum unchanged. The minimum is taken on the normalised scan (brax normalises
 the flat observation before the network; neighbouring beams have nearly the same statistics). At
-1081 beams and ``k = 8`` the lidar feature shrinks from 5696 to 640 entries and the torso from ~1.59 M
-to ~0.25 M parameters: the cheaper input for CPU training.
+1081 beams and ``k = 8`` the lidar feature shrinks from 5696 to 640 entries and the policy network
+from 1.59 M to 0.30 M parameters: the cheaper input for CPU training.
 
 Both convolutions use VALID padding (no zero-padding of the scan ends): the paper does not say,
 the beams at the two ends of a 270 degree scan are not neighbours of anything beyond them, and
@@ -95,7 +95,8 @@ def check_lidar_pool(num_beams: int, lidar_pool: Any) -> None:
     """Raises ConfigError unless ``lidar_pool`` is a window size the torso can use."""
     if isinstance(lidar_pool, bool) or not isinstance(lidar_pool, int) or lidar_pool < 1:
         raise ConfigError("lidar_pool", f"must be a positive integer, got {lidar_pool!r}")
-    if pooled_beams(num_beams, lidar_pool) < MIN_CONV_BEAMS:
+    # 1 is the paper's network, whatever the beam count (tests run it on a few beams).
+    if lidar_pool > 1 and pooled_beams(num_beams, lidar_pool) < MIN_CONV_BEAMS:
         raise ConfigError(
             "lidar_pool",
             f"{lidar_pool} leaves {pooled_beams(num_beams, lidar_pool)} positions of {num_beams} "

@@ -33,6 +33,11 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, NamedTuple
 
+# isort: off
+# First, quietly: mujoco.mjx prints "Failed to import warp" on import, and brax imports it.
+import mjnav.sim._mjx  # noqa: F401
+
+# isort: on
 import jax
 import jax.numpy as jnp
 import mujoco
