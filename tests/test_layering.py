@@ -1,7 +1,7 @@
 """The package's stages import one way: worlds <- sim <- learn <- eval <- cli, with no cycles.
 
 Every import counts, function-local ones too (a lazy import backwards is still a backwards
-dependency). ``errors`` and ``paths`` are shared leaves that import nothing of mjnav; ``export``
+dependency). ``errors``, ``paths`` and ``files`` are shared leaves; ``export``
 (the numpy policy and its writer) sits with ``eval``; the package ``__init__`` only loads names
 lazily and is not a stage.
 """
@@ -15,6 +15,7 @@ PKG = Path(__file__).resolve().parents[1] / "mjnav"
 RANK = {
     "errors": 0,
     "paths": 0,
+    "files": 0,
     "worlds": 1,
     "sim": 2,
     "learn": 3,

@@ -25,10 +25,9 @@ def progress_line(line: str) -> None:
 
 def write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file, so a failure leaves no partial file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    from mjnav.files import atomic_write
+
+    atomic_write(path, text)
 
 
 def cmd_eval(args: argparse.Namespace) -> None:

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from mjnav.cli.args import positive_int, seed
+from mjnav.files import atomic_write
 
 
 class _RawWithDefaults(
@@ -89,10 +90,8 @@ def cmd_import_map(args: argparse.Namespace) -> None:
             "# Obstacles are the map's occupied and unknown cells merged into boxes.\n"
         )
     )
-    # Write beside the target and rename, so an interrupted run leaves no half-written world.
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(header + text)
-    tmp.replace(out)
+    # Written beside the target and renamed, so an interrupted run leaves no half-written world.
+    atomic_write(out, header + text)
     back = load_world_file(out)
     print(
         f"wrote {out}: {world.width:g} x {world.height:g} m, {len(back.boxes)} boxes, "

@@ -436,36 +436,33 @@ def write_video(out_path: str | Path, frames: list[np.ndarray], fps: float) -> P
     Written to a temporary name in the same folder and renamed at the end, so a failure leaves no
     empty or partial file under the name asked for (and keeps an existing one intact).
     """
+    from mjnav.files import atomic_path
+
     out = check_video_path(out_path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.partial{out.suffix}")  # the suffix tells ffmpeg the format
-    try:
-        if out.suffix.lower() == ".gif":
-            from PIL import Image
+    # The temporary name keeps the suffix, which tells ffmpeg the format.
+    with atomic_path(out) as tmp:
+        try:
+            if out.suffix.lower() == ".gif":
+                from PIL import Image
 
-            images = [Image.fromarray(np.asarray(f, np.uint8)) for f in frames]
-            images[0].save(
-                tmp,
-                format="GIF",
-                save_all=True,
-                append_images=images[1:],
-                duration=max(20, round(1000.0 / fps)),  # ms per frame; GIF counts in 10 ms
-                loop=0,
-            )
-        else:
-            import mediapy
+                images = [Image.fromarray(np.asarray(f, np.uint8)) for f in frames]
+                images[0].save(
+                    tmp,
+                    format="GIF",
+                    save_all=True,
+                    append_images=images[1:],
+                    duration=max(20, round(1000.0 / fps)),  # ms per frame; GIF counts in 10 ms
+                    loop=0,
+                )
+            else:
+                import mediapy
 
-            _set_ffmpeg()
-            mediapy.write_video(str(tmp), frames, fps=fps)
-        if not tmp.is_file() or tmp.stat().st_size == 0:
-            raise MjnavError(f"{out}: the video writer produced no data")
-        tmp.replace(out)
-    except MjnavError:
-        tmp.unlink(missing_ok=True)
-        raise
-    except Exception as e:  # ffmpeg and PIL raise several types
-        tmp.unlink(missing_ok=True)
-        raise MjnavError(f"{out}: cannot write the video: {e}") from None
+                _set_ffmpeg()
+                mediapy.write_video(str(tmp), frames, fps=fps)
+        except MjnavError:
+            raise
+        except Exception as e:  # ffmpeg and PIL raise several types
+            raise MjnavError(f"{out}: cannot write the video: {e}") from None
     return out
 
 

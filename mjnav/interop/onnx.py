@@ -309,14 +309,10 @@ def export_onnx(
                 f"{run_dir}: the ONNX graph deviates from the numpy policy by {deviation:.2e} "
                 f"(> {VERIFY_ATOL:g}); nothing written"
             )
-    tmp_out = out.with_name(out.name + ".tmp")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
+    from mjnav.files import atomic_path
+
+    with atomic_path(out) as tmp_out:
         onnx.save_model(model, str(tmp_out))
-        tmp_out.replace(out)
-    except OSError as e:
-        tmp_out.unlink(missing_ok=True)
-        raise MjnavError(f"{out}: cannot write the ONNX file: {e}") from None
     return out
 
 

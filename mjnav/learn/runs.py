@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 
 from mjnav.errors import ConfigError, MjnavError
+from mjnav.files import atomic_write
 from mjnav.learn import ddqn
 from mjnav.learn.config import TrainConfig
 from mjnav.learn.networks import network_factory_from_spec, observation_size_for
@@ -39,28 +40,6 @@ DDQN_SPEC_NAME = "mjnav.lidar_ddqn"
 # Files that make a run directory a run; what a failed start may leave and a retry may replace.
 RUN_FILES = ("config.json", "network.json", "progress.jsonl", "devices.jsonl", "best.json")
 RUN_DIRS = ("checkpoints", "best", "tb")
-
-
-def atomic_write(path: str | Path, data: bytes | str) -> Path:
-    """Write ``data`` to ``path`` through a temporary file and a rename: readers see the old file or
-    the whole new one, never half of it (a crash leaves at most ``<name>.tmp``).
-
-    Creates the parent directories. Raises MjnavError naming ``path`` if it cannot be written.
-    """
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        if isinstance(data, str):
-            tmp.write_text(data)
-        else:
-            tmp.write_bytes(data)
-        os.replace(tmp, path)
-    except OSError as e:
-        if tmp.parent.is_dir():
-            tmp.unlink(missing_ok=True)
-        raise MjnavError(f"{path}: cannot be written ({e.strerror or e})") from None
-    return path
 
 
 def check_output_dir(out: str | Path, field: str = "out") -> Path:
