@@ -9,13 +9,15 @@ from typing import Any
 def cmd_export_onnx(args: argparse.Namespace) -> None:
     """Export a trained run's (or shipped policy's) deterministic policy as ONNX for onnxruntime."""
     from mjnav.interop.onnx import check_output_path, export_onnx, model_layout
+    from mjnav.sim.observation import ObsLayout
 
     check_output_path(args.output, args.force)  # before reading the run: fail fast
     out = export_onnx(args.run_dir, args.output, force=args.force)
     lay = model_layout(out)
     print(
         f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB): input 'obs' [N, "
-        f"{lay['frames'] * (lay['num_beams'] + 5)}] ({lay['num_beams']} beams x {lay['frames']} "
+        f"{ObsLayout(lay['num_beams'], lay['frames']).size}] ({lay['num_beams']} beams x "
+        f"{lay['frames']} "
         f"frames, fov {lay['fov_deg']:g} deg), output 'action' [N, 2] in [-1, 1]: "
         f"v = (a0 + 1) / 2 * {lay['v_max']:g} m/s, omega = a1 * {lay['w_max']:g} rad/s"
     )

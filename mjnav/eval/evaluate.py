@@ -111,27 +111,31 @@ def check_policy_spec(arg: str, spec: dict, env: NavEnv) -> None:
         )
 
 
+def _network_spec(arg: str) -> dict:
+    """A policy directory's ``network.json`` as a dict; empty for the built-in policies or an
+    unreadable spec (``policy_from_arg`` reports the missing or corrupt file)."""
+    if arg in BUILTIN_POLICIES:
+        return {}
+    try:
+        spec = json.loads((Path(arg) / "network.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return spec if isinstance(spec, dict) else {}
+
+
 def policy_action_space(arg: str) -> str:
     """The action space a policy argument acts in: its ``network.json``'s (a DDQN run is
     ``discrete``), ``continuous`` for the built-in policies or an unreadable spec."""
-    if arg in BUILTIN_POLICIES:
-        return "continuous"
-    try:
-        space = json.loads((Path(arg) / "network.json").read_text()).get("action_space")
-    except (OSError, ValueError, AttributeError):
-        return "continuous"  # policy_from_arg reports the missing or corrupt file
+    space = _network_spec(arg).get("action_space")
     return space if space in ("continuous", "discrete") else "continuous"
 
 
 def policy_beams(arg: str) -> int | None:
     """The lidar beam count a policy argument needs (``None`` for scripted/random: any)."""
-    if arg in BUILTIN_POLICIES:
-        return None
-    f = Path(arg) / "network.json"
     try:
-        return int(json.loads(f.read_text())["num_beams"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None  # policy_from_arg reports the missing or corrupt file
+        return int(_network_spec(arg)["num_beams"])
+    except (KeyError, TypeError, ValueError):
+        return None
 
 
 # --------------------------------------------------------------------------------------------------

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from mjnav.errors import MjnavError
+from mjnav.sim.observation import ObsLayout
 
 FORMAT_NAME = "mjnav.onnx_policy"
 # ONNX operator set and IR version of the written model: opset 17 and IR 8 are read by every
@@ -44,8 +45,6 @@ OPSET = 17
 IR_VERSION = 8
 INPUT_NAME = "obs"
 OUTPUT_NAME = "action"
-# Non-lidar entries of one frame: goal_dir (2) + goal_dist (1) + vel (2) (mjnav.sim.env).
-_NON_LIDAR = 5
 # Largest action difference between the ONNX graph and the numpy policy export_onnx accepts
 # (float32 sums in another order differ by ~1e-6).
 VERIFY_ATOL = 1e-4
@@ -172,7 +171,7 @@ def build_model(arrays: Mapping[str, np.ndarray], *, producer: str = "mjnav") ->
     onnx = _onnx()
     lay = _layout(arrays)
     B, F = int(lay["num_beams"]), int(lay["frames"])
-    D = F * (B + _NON_LIDAR)
+    D = ObsLayout(B, F).size
     g = GraphBuilder()
     try:
         # Division, not a multiply by 1/std: the float32 rounding matches brax's normaliser.

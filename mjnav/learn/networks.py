@@ -191,6 +191,19 @@ class LidarTorso(nn.Module):
         return nn.relu(dense(384, name="merge_dense")(merged)).astype(jnp.float32)
 
 
+def _torso(head: Any) -> LidarTorso:
+    """The torso of a policy/value/Q module, from the module's own torso fields (named ``torso`` in
+    the params, which checkpoints and the exports read)."""
+    return LidarTorso(
+        head.num_beams,
+        head.frames,
+        head.kernel_init,
+        getattr(head, "compute_dtype", "float32"),
+        head.lidar_pool,
+        name="torso",
+    )
+
+
 def _inverse_softplus(y: float) -> float:
     """x with softplus(x) == y (y > 0), to initialise a softplus-parameterised std."""
     return math.log(math.expm1(y))
@@ -227,14 +240,7 @@ class PolicyModule(nn.Module):
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         """Returns ``[..., param_size]`` distribution parameters."""
-        h = LidarTorso(
-            self.num_beams,
-            self.frames,
-            self.kernel_init,
-            self.compute_dtype,
-            self.lidar_pool,
-            name="torso",
-        )(obs)
+        h = _torso(self)(obs)
         # A small output gain starts the policy near uniform / zero mean (baselines: 0.01).
         head_init = _kernel_init(self.kernel_init, 0.01)
         if self.action_space == "discrete":
@@ -275,14 +281,7 @@ class ValueModule(nn.Module):
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         """Returns the state value with a trailing axis of 1."""
-        h = LidarTorso(
-            self.num_beams,
-            self.frames,
-            self.kernel_init,
-            self.compute_dtype,
-            self.lidar_pool,
-            name="torso",
-        )(obs)
+        h = _torso(self)(obs)
         return nn.Dense(1, kernel_init=_kernel_init(self.kernel_init, 1.0), name="value")(h)
 
 
@@ -306,9 +305,7 @@ class QModule(nn.Module):
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         """Returns Q(obs, a) for every action a."""
-        h = LidarTorso(
-            self.num_beams, self.frames, self.kernel_init, lidar_pool=self.lidar_pool, name="torso"
-        )(obs)
+        h = _torso(self)(obs)
         return nn.Dense(
             self.num_actions, kernel_init=_kernel_init(self.kernel_init, 1.0), name="q"
         )(h)
