@@ -21,3 +21,14 @@ class ConfigError(MjnavError):
     def __init__(self, key: str, message: str) -> None:
         self.key, self.message = key, message
         super().__init__(f"config {key}: {message}")
+
+
+def plural(count: int, word: str, words: str | None = None) -> str:
+    """``"1 world"``, ``"2 worlds"``: a count with its noun in the right number, for messages.
+
+    Args:
+      count: the number.
+      word: the singular noun.
+      words: the plural noun where it is not ``word + "s"``.
+    """
+    return f"{count} {word if count == 1 else (words or word + 's')}"

@@ -38,3 +38,16 @@ def test_lines_are_rate_limited_and_silent_without_emit():
     bar.update(60, final=True)  # stopped early (step limit): a last line all the same
     assert len(lines) == 2 and "60/100 episodes" in lines[-1]
     assert Progress(3, "x", "y", None).update(1) is not None  # the line, though nothing printed
+
+
+def test_a_target_count_says_what_was_collected_and_what_the_target_is():
+    # Episodes come in whole chunks, so the count passes the target: never print "260/200".
+    clock, lines = FakeClock(), []
+    bar = Progress(200, "agent-episodes", "swap", lines.append, clock=clock, at_least=True)
+    clock.t = 40.0
+    bar.update(120)
+    assert "120 agent-episodes collected, target at least 200" in lines[-1]
+    clock.t = 43.0
+    bar.update(260)
+    assert "260 agent-episodes collected, target at least 200" in lines[-1]
+    assert "260/200" not in lines[-1] and "ETA" not in lines[-1]

@@ -98,7 +98,8 @@ def test_evaluate_scripted_small_world(tiny_env):
     # One chunk of 120 steps (the program evaluate(..., 120) runs), asked for at least one episode.
     r = evaluate_episodes(tiny_env, pol, jax.random.PRNGKey(0), 2, 1, 120, progress=lines.append)
     assert r.episodes > 0 and r.steps == 120
-    assert len(lines) == 1 and lines[0].startswith("tiny x2 x 2 worlds: ")
+    assert len(lines) == 1 and lines[0].startswith("tiny, 2 agents x 2 worlds: ")
+    assert f"{r.episodes} agent-episodes collected, target at least 1" in lines[0]
     assert "compile included" in lines[0]
     assert "reward/total" in r.step_metrics and math.isfinite(r.step_metrics["reward/total"])
     rates = r.rates()

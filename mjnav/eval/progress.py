@@ -26,12 +26,15 @@ class Progress:
     """Report ``done`` of ``total`` units through ``emit`` (no-op when ``emit`` is None).
 
     Args:
-      total: units of work (episodes, rows, timed runs).
+      total: units of work (episodes, rows, timed runs), or with ``at_least`` the target count.
       unit: their name, for the line (``"episodes"``).
       label: what is running (``"eval swap x16"``).
       emit: where lines go (``print``), or None for silence (the library default).
       every_s: at most one line per this many seconds, besides the first and the last unit.
       clock: seconds (tests pass a fake one).
+      at_least: ``total`` is a target to reach, not a fixed amount: the work comes in chunks, so
+        more than ``total`` units may be collected. The line then says what was collected and what
+        the target is (``260 agent-episodes collected, target at least 200``), never ``260/200``.
     """
 
     def __init__(
@@ -42,8 +45,10 @@ class Progress:
         emit: Emit | None,
         every_s: float = 5.0,
         clock: Callable[[], float] = time.perf_counter,
+        at_least: bool = False,
     ) -> None:
         self.total, self.unit, self.label, self.emit = int(total), unit, label, emit
+        self.at_least = at_least
         self.every_s, self.clock = every_s, clock
         self.t0 = clock()
         self.first: tuple[float, int] | None = None  # (time, done) when the first unit finished
@@ -68,7 +73,12 @@ class Progress:
         if not (first or last or now - self.last_emit >= self.every_s):
             return None
         elapsed = now - self.t0
-        parts = [f"{self.label}: {done}/{self.total} {self.unit}", f"{_duration(elapsed)}"]
+        count = (
+            f"{done} {self.unit} collected, target at least {self.total}"
+            if self.at_least
+            else f"{done}/{self.total} {self.unit}"
+        )
+        parts = [f"{self.label}: {count}", f"{_duration(elapsed)}"]
         if first:
             parts[-1] += " (compile included)"
         eta = self.eta(done)

@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjnav.errors import MjnavError
+from mjnav.errors import MjnavError, plural
 from mjnav.eval.progress import Emit, Progress
 from mjnav.eval.stats import (
     json_number,
@@ -357,8 +357,14 @@ def evaluate_episodes(
     if min_episodes is not None and min_episodes < 1:
         raise MjnavError(f"episodes must be positive, got {min_episodes}")
     limit = max_steps_total or 100 * env.config.max_steps
-    label = f"{env.world.name} x{env.num_agents} x {num_worlds} worlds"
-    bar = Progress(min_episodes or 1, "episodes", label, progress if min_episodes else None)
+    label = f"{env.world.name}, {plural(env.num_agents, 'agent')} x {plural(num_worlds, 'world')}"
+    bar = Progress(
+        min_episodes or 1,
+        "agent-episodes",
+        label,
+        progress if min_episodes else None,
+        at_least=True,
+    )
     init, run = _make_runner(env, policy, num_worlds, chunk_steps)
     k_reset, rng = jax.random.split(rng)
     carry = init(k_reset)
