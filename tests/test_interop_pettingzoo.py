@@ -171,3 +171,48 @@ def test_render_without_gl_is_a_clear_error() -> None:
     line = next(ln for ln in p.stdout.splitlines() if ln.startswith("MJNAV_ERROR"))
     # One line naming the setting at fault (the wording is mjnav.eval.render.gl_backend's).
     assert "MUJOCO_GL" in line and "bogus" in line and "Traceback" not in p.stdout
+
+
+_EXIT = """
+import sys
+sys.path.insert(0, sys.argv[1])
+from conftest import small_world_dict
+from mjnav.errors import MjnavError
+from mjnav.interop.pettingzoo import MjnavParallelEnv
+from mjnav.worlds.schema import world_from_dict
+
+world = world_from_dict(small_world_dict(), source="small.yaml")
+closed, kept = (
+    MjnavParallelEnv(world, 2, render_mode="rgb_array", config_overrides={"lidar.num_beams": 16},
+                     width=32, height=32)
+    for _ in range(2)
+)
+try:
+    for env in (closed, kept):
+        env.reset(seed=0)
+        env.render()
+except MjnavError as e:
+    print("NO_GL", e)
+    sys.exit(0)
+closed.close()
+closed.close()  # twice is fine
+assert closed._renderer is None
+assert closed.render().shape == (32, 32, 3)  # a closed env renders again with a new renderer
+closed.close()
+print("RENDERED")
+# `kept` is never closed: the env releases its renderer itself at exit, without a word.
+"""
+
+
+def test_renderer_is_released_by_close_and_at_exit() -> None:
+    # A fresh interpreter, so that its exit (where unreleased EGL renderers used to print two
+    # ignored Renderer.__del__ exceptions) is under test.
+    tests_dir = os.path.dirname(os.path.abspath(__file__))
+    p = subprocess.run(
+        [sys.executable, "-c", _EXIT, tests_dir], capture_output=True, text=True, timeout=300
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    if "NO_GL" in p.stdout:
+        pytest.skip(f"no GL backend: {p.stdout.strip()}")
+    assert "RENDERED" in p.stdout
+    assert "Exception ignored" not in p.stderr and "Traceback" not in p.stderr, p.stderr[-2000:]

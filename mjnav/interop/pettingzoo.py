@@ -32,7 +32,9 @@ adapter, :mod:`mjnav.interop.jaxmarl`) directly.
 
 from __future__ import annotations
 
+import atexit
 import functools
+import weakref
 from pathlib import Path
 from typing import Any
 
@@ -77,6 +79,25 @@ def _move_away(env: NavEnv, data: Any, gone: jax.Array) -> Any:
         for adr in (ix.dof_x, ix.dof_y, ix.dof_yaw):
             v = v.at[adr].set(jnp.where(gone, 0.0, v[adr]))
     return data.replace(qpos=q, qvel=v)
+
+
+def _releaser(owner: Any, renderer: Any) -> weakref.finalize:
+    """Close ``renderer`` once: when the returned finalizer is called (``close()``), when ``owner``
+    is collected, or at interpreter exit.
+
+    The exit hook is registered now, after MuJoCo's EGL module registered its ``eglTerminate``, so
+    it runs before that and before the modules are torn down: an unreleased renderer otherwise
+    prints two "Exception ignored in Renderer.__del__ ... eglGetCurrentContext" tracebacks at exit.
+    """
+
+    def release() -> None:
+        atexit.unregister(release)
+        renderer.close()  # idempotent in MuJoCo
+
+    atexit.register(release)
+    finalizer = weakref.finalize(owner, release)
+    finalizer.atexit = False  # the atexit hook above does it, in the right order
+    return finalizer
 
 
 class MjnavParallelEnv(ParallelEnv):
@@ -136,6 +157,7 @@ class MjnavParallelEnv(ParallelEnv):
         self._gone = np.zeros(n, bool)
         self._renderer: Any = None
         self._render_data: Any = None
+        self._release_renderer: weakref.finalize | None = None
 
         nav, W = self.nav, self.num_worlds
 
@@ -306,6 +328,7 @@ class MjnavParallelEnv(ParallelEnv):
                 raise MjnavError(
                     f"cannot create a {backend} GL context for render(): {e}"
                 ) from None
+            self._release_renderer = _releaser(self, self._renderer)
             self._render_data = mujoco.MjData(model)
             self._render_opt = mujoco.MjvOption()
             self._render_opt.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = 0
@@ -321,10 +344,14 @@ class MjnavParallelEnv(ParallelEnv):
         return self._renderer.render().copy()
 
     def close(self) -> None:
-        """Release the renderer (the env can still be reset and stepped)."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        """Release the renderer and its GL context (the env can still be reset, stepped and
+        rendered again: ``render()`` then makes a new one). Also done at interpreter exit for an
+        env that was not closed."""
+        if self._release_renderer is not None:
+            self._release_renderer()  # calls the renderer's close() once, and only once
+            self._release_renderer = None
+        self._renderer = None
+        self._render_data = None
 
 
 def parallel_env(**kwargs: Any) -> MjnavParallelEnv:
