@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +73,14 @@ def _resume_config(args: argparse.Namespace, out: Path):
     )
 
 
+def _curve_update(out: Path) -> int:
+    """The last update in a run's curve (0 without one)."""
+    from mjnav.learn.runs import read_curve
+
+    recs = read_curve(out / "progress.jsonl") if (out / "progress.jsonl").is_file() else []
+    return int(recs[-1].get("update", 0)) if recs else 0
+
+
 def cmd_train(args: argparse.Namespace) -> None:
     """Train a shared policy with PPO, A2C or DDQN (resumable PPO/A2C, Orbax checkpoints, TensorBoard)."""
     import jax
@@ -83,9 +92,34 @@ def cmd_train(args: argparse.Namespace) -> None:
     from mjnav.learn.runs import load_run, make_policy
     from mjnav.sim.env import make_env
 
+    from mjnav.learn import increment
+    from mjnav.learn.runs import check_output_dir, read_curve
+
     out = Path(args.out or f"runs/{args.preset or 'smoke'}")
+    check_output_dir(out)  # an unwritable --out is refused before anything is built or printed
+    clock = increment.PhaseClock(lambda s: print(s, flush=True))
+    clock.mark("imports")
+    cache = args.compile_cache or os.environ.get("MJNAV_COMPILE_CACHE") or None
+    if cache:
+        increment.enable_compile_cache(cache)
+    if args.state and increment.has_compact_state(args.state):
+        meta = increment.read_compact_meta(args.state)
+        if not (out / "config.json").is_file() or _curve_update(out) < meta["update"]:
+            # A fresh machine (or an older run folder): the state's run files make the run.
+            names = increment.unpack_run_files(args.state, out)
+            print(f"run files of update {meta['update']} from {args.state}: {' '.join(names)}")
+        args.resume = True
     if args.resume:
         cfg = _resume_config(args, out)
+        done = read_curve(out / "progress.jsonl")
+        if done and cfg.num_timesteps <= int(done[-1].get("agent_steps", 0)):
+            from mjnav.errors import ConfigError
+
+            raise ConfigError(
+                "timesteps",
+                f"{cfg.num_timesteps:,} agent-steps: the run in {out} has already trained "
+                f"{int(done[-1]['agent_steps']):,}; give a larger --timesteps",
+            )
     else:
         cfg = _train_config(
             args,
@@ -105,7 +139,12 @@ def cmd_train(args: argparse.Namespace) -> None:
             checkpoint_every=args.checkpoint_every,
             time_limit_s=None if args.max_minutes is None else 60.0 * args.max_minutes,
             log=log,
+            state_dir=args.state,
+            compile_cache=cache,
+            clock=clock,
         )
+    if args.no_eval:
+        return
     _, spec, params = load_run(out)
     name = cfg.worlds[0].split(":")[0]
     env = make_env(
@@ -203,7 +242,26 @@ def register(sub: Any) -> None:
         "--max-minutes",
         type=positive_float,
         default=None,
-        help="stop (with a checkpoint) after this many minutes; --resume continues",
+        help="stop (with a checkpoint) after this many minutes of training, counted from the end "
+        "of the first update (start-up and compilation are not counted); --resume continues",
+    )
+    s.add_argument(
+        "--state",
+        default=None,
+        metavar="DIR",
+        help="keep the compact run state here (weights, Adam moments in bfloat16, run files, the "
+        "compile cache: 4 files, under 48 MiB), rewritten at every checkpoint; if DIR already "
+        "holds one, the run continues from it (GPU increments, see docs/training.md)",
+    )
+    s.add_argument(
+        "--compile-cache",
+        default=None,
+        metavar="DIR",
+        help="JAX's persistent compilation cache folder (default: $MJNAV_COMPILE_CACHE, else none); "
+        "a second start on the same card loads the compiled update instead of compiling it",
+    )
+    s.add_argument(
+        "--no-eval", action="store_true", help="skip the evaluation table after training"
     )
     s.set_defaults(func=cmd_train)
 

@@ -23,8 +23,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjnav.errors import ConfigError
-from mjnav.learn import runs
+from mjnav.errors import ConfigError, MjnavError
+from mjnav.learn import increment, runs
 from mjnav.learn.config import TrainConfig, check_resume
 from mjnav.learn.networks import default_network_spec
 from mjnav.learn.ppo import TrainState, make_trainer, shard_over_devices
@@ -158,12 +158,22 @@ def train(
     time_limit_s: float | None = None,
     log: Callable[[str], None] = print,
     progress_bar: bool = True,
+    state_dir: str | Path | None = None,
+    compile_cache: str | Path | None = None,
+    clock: increment.PhaseClock | None = None,
 ) -> tuple[TrainState, dict[str, Any], list[dict[str, float]]]:
     """Run (or resume) PPO/A2C for ``cfg.num_timesteps`` agent-steps; returns (state, spec, curve).
 
     Stops early once ``cfg.success_target`` is met (see :class:`SuccessTracker`) or after
-    ``time_limit_s`` seconds of this process (a checkpoint is written either way, so ``resume``
+    ``time_limit_s`` seconds of training counted from the end of the first update, so the
+    compilation does not eat the budget (a checkpoint is written either way, so ``resume``
     continues a time-limited run).
+
+    ``state_dir`` keeps the run's compact state (:mod:`mjnav.learn.increment`) there, rewritten at
+    every checkpoint; a resume takes the newer of it and the newest intact checkpoint, so a run
+    whose ``checkpoints/`` is gone (a fresh device machine) continues from it. ``compile_cache``
+    is the folder of JAX's persistent compilation cache, packed into ``state_dir`` after the first
+    update. ``clock`` logs each start-up phase with its seconds.
 
     Nothing is written until the worlds are built, the program is compiled and the starting weights
     (``init_from`` or the checkpoint) are loaded; a run that fails before its first checkpoint
@@ -179,17 +189,22 @@ def train(
 
     if cfg.algo == "ddqn":
         raise ConfigError("algo", "ddqn is trained by train_ddqn, not the PPO loop")
+    clock = clock or increment.PhaseClock(log)
     cfg = _prepare_out(cfg, resume, log)
     out = Path(cfg.out)
     env, spec, _, init, update = make_trainer(cfg)  # builds every world: bad names fail here
+    clock.mark("worlds built", f"{len(env.slots)} worlds, {env.num_envs} agents")
     log(_header(cfg, env))
     state = init(jax.random.PRNGKey(cfg.seed))
+    jax.block_until_ready(state)
+    clock.mark("weights initialised")
     resumed_step = None
     if resume:
-        state, resumed_step = runs.restore_latest_intact(out, state, log)
+        state, resumed_step = _restore(cfg, out, state, state_dir, log)
     if resumed_step is not None:
         log(f"resumed from update {resumed_step} at {int(state.env_steps):,} agent-steps")
         runs.truncate_curve(out / "progress.jsonl", resumed_step)
+        _drop_stale_best(out, resumed_step, log)
     elif cfg.init_from:
         state = start_from_policy(state, spec, cfg.init_from)
         log(f"policy and normaliser start from {cfg.init_from}")
@@ -214,6 +229,7 @@ def train(
             ocp,
             SummaryWriter,
             tqdm,
+            _Increment(state_dir, compile_cache, increment.config_digest(cfg), clock, log),
         )
     except BaseException:
         # A start that never reached a checkpoint leaves nothing that could block the retry.
@@ -224,6 +240,93 @@ def train(
     params = (state.normalizer_params, state.params.policy, state.params.value)
     runs.save_run(out, cfg, params, spec, None, env)
     return state, spec, records
+
+
+def _restore(
+    cfg: TrainConfig,
+    out: Path,
+    target: TrainState,
+    state_dir: str | Path | None,
+    log: Callable[[str], None],
+) -> tuple[TrainState, int]:
+    """The newest of the run's intact checkpoint and its compact state (``state_dir``).
+
+    Raises:
+      ConfigError: there is neither (a resume from nothing would silently start from fresh
+        weights and append a second curve; the message says what to do instead).
+    """
+    state, step = runs.restore_latest_intact(out, target, log)
+    if increment.has_compact_state(state_dir):
+        meta = increment.read_compact_meta(state_dir)
+        if step is None or meta["update"] > step:
+            state, step = increment.load_compact_state(
+                state_dir, target, increment.config_digest(cfg)
+            )
+            log(f"compact state of update {step} read from {state_dir}")
+    if step is None and (out / "best").is_dir():
+        best = runs.read_best(out)
+        steps = runs.checkpoint_manager(out / "best", max_to_keep=1).all_steps()
+        if best is not None and steps:
+            import orbax.checkpoint as ocp
+
+            manager = runs.checkpoint_manager(out / "best", max_to_keep=1)
+            step = max(steps)
+            state = manager.restore(step, args=ocp.args.StandardRestore(target))
+            log(f"{out}/checkpoints: none left; resuming from the best checkpoint (update {step})")
+    if step is None:
+        raise ConfigError(
+            "out",
+            f"{out}: holds no checkpoint, best checkpoint or compact state to resume; "
+            "start a new --out (with --init-from to keep its policy)",
+        )
+    return state, step
+
+
+def _drop_stale_best(out: Path, step: int, log: Callable[[str], None]) -> None:
+    """After resuming from update ``step``, a best checkpoint of a later update belongs to the
+    discarded timeline: it is removed with its best.json, so the next update sets a new best."""
+    best = runs.read_best(out)
+    if best is None or int(best["update"]) <= step:
+        return
+    manager = runs.checkpoint_manager(out / "best", max_to_keep=1)
+    for stale in manager.all_steps():
+        if stale > step:
+            manager.delete(stale)
+    (out / "best.json").unlink(missing_ok=True)
+    log(
+        f"{out}/best.json: its update {best['update']} is past the resumed update {step}; "
+        "removed (a new best is kept from the next update)"
+    )
+
+
+@dataclasses.dataclass
+class _Increment:
+    """What the update loop does for increments: compact state at checkpoints, the compile cache
+    packed once after the first update, phase times."""
+
+    state_dir: str | Path | None
+    compile_cache: str | Path | None
+    digest: str
+    clock: increment.PhaseClock
+    log: Callable[[str], None]
+
+    def checkpoint(self, out: Path, state: TrainState, update: int) -> None:
+        if self.state_dir is not None:
+            increment.save_compact_state(self.state_dir, out, state, update, self.digest)
+
+    def first_update_done(self) -> None:
+        if self.state_dir is None or self.compile_cache is None:
+            return
+        dest = Path(self.state_dir) / increment.cache_archive_name()
+        n = increment.count_cache_entries(self.compile_cache)
+        try:
+            increment.pack_compile_cache(
+                self.compile_cache, dest, limit=increment.RETURN_LIMITS["file_bytes"]
+            )
+            mib = dest.stat().st_size / 2**20
+            self.clock.mark("compile cache packed", f"{n} entries, {mib:.1f} MiB -> {dest}")
+        except MjnavError as e:  # too large to come back: training goes on without it
+            self.log(f"compile cache not kept: {e}")
 
 
 def _run_updates(
@@ -241,12 +344,15 @@ def _run_updates(
     ocp: Any,
     summary_writer: Any,
     tqdm: Any,
+    inc: _Increment,
 ) -> tuple[TrainState, list[dict[str, float]], str, bool]:
     """The update loop of :func:`train`: (state, new curve records, stop reason, checkpointed)."""
     per_update = cfg.unroll_length * env.num_envs
     done_updates = int(state.env_steps) // per_update
     rng_env = jax.random.fold_in(state.rng, 7)
     env_state = jax.jit(env.reset)(jax.random.split(rng_env, env.num_envs))
+    jax.block_until_ready(env_state)
+    inc.clock.mark("worlds reset", f"{env.num_envs} agents")
     state, env_state, n_dev = shard_over_devices(state, env_state, env)
     if n_dev > 1:
         log(f"data-parallel over {n_dev} devices: {env.num_envs // n_dev} agents each")
@@ -272,6 +378,7 @@ def _run_updates(
     best_success = best["success"] if best else -1.0
     bar = None
     t_start = t_last = time.time()
+    t_trained = None  # the time limit counts from the end of the first (compiling) update
     stop_reason = "num_timesteps reached"
     saved_any = False
     with (out / "progress.jsonl").open("a") as curve:
@@ -279,6 +386,13 @@ def _run_updates(
             state, env_state, metrics = update(state, env_state)
             metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
             now = time.time()
+            if t_trained is None:
+                t_trained = now
+                inc.clock.mark("first update (compile + run)", f"{per_update:,} agent-steps")
+                inc.first_update_done()
+                t_trained = time.time()
+            elif u == done_updates + 1:
+                inc.clock.mark("second update (run only)")
             metrics["perf/agent_steps_per_s"] = per_update / max(now - t_last, 1e-9)
             metrics["time/wall_s"] = wall_before + now - t_start
             t_last = now
@@ -319,12 +433,13 @@ def _run_updates(
             stop = None
             if cfg.success_target is not None and tracker.reached(cfg.success_target):
                 stop = f"success target {cfg.success_target} reached"
-            elif time_limit_s is not None and now - t_start >= time_limit_s:
-                stop = f"time limit of {time_limit_s:.0f} s reached"
+            elif time_limit_s is not None and time.time() - t_trained >= time_limit_s:
+                stop = f"time limit of {time_limit_s:.0f} s of training reached"
             if stop or (u + 1) % checkpoint_every == 0 or u + 1 == total_updates:
                 manager.save(u + 1, args=ocp.args.StandardSave(state))
                 manager.wait_until_finished()
                 saved_any = True
+                inc.checkpoint(out, state, u + 1)
             if stop:
                 stop_reason = stop
                 break

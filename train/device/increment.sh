@@ -1,27 +1,33 @@
 #!/usr/bin/env bash
 # One GPU increment of a resumable training run, on the device machine (run from the repo root there):
-#   bash train/device/increment.sh MINUTES PRESET [extra `mjnav train` options...]
-# carry [".gpu"] (site.tar.xz from make_site.sh, and the previous increment's pack in .gpu/state/).
-# It resumes the run from /tmp/runs/PRESET (warm machine) or from .gpu/state/PRESET.tar.gz (fresh
-# machine), trains for MINUTES (stopping with a checkpoint), and packs the run (settings, curve,
-# latest and best checkpoint) into $OUT/PRESET.tar.gz, split in 15 MiB parts, for the next increment.
+#   bash train/device/increment.sh MINUTES PRESET [--init-from DIR] [extra `mjnav train` options...]
+# carry [".gpu"]: .gpu/site.tar.xz (train/device/make_site.sh), .gpu/state/ (the compact state the
+# last increment returned: state.msgpack, opt.msgpack, run.tar.gz) and .gpu/cache/xla-<card>.tar.xz
+# (that card's XLA compile cache). Here, after the call: bash train/device/collect.sh FILES_AT.
+#
+# The state is written straight into $OUT at every checkpoint (and the compile cache after the first
+# update), so a command stopped at its time limit still returns the newest state: at most 4 files of
+# 15 MiB. Training needs no GL: MUJOCO_GL is unset.
 set -uo pipefail
-MIN=$1; PRESET=$2; shift 2
-tar xJf .gpu/site.tar.xz -C /tmp || { echo "no .gpu/site.tar.xz: run train/device/make_site.sh"; exit 3; }
-export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 MUJOCO_GL=egl
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
-RUN=/tmp/runs/$PRESET
-if [ ! -d "$RUN/checkpoints" ] && ls .gpu/state/$PRESET.tar.gz* >/dev/null 2>&1; then
-  mkdir -p /tmp/runs && cat .gpu/state/$PRESET.tar.gz* | tar xzf - -C /tmp/runs && echo "unpacked the carried run"
+MIN=${1:?minutes}; PRESET=${2:?preset}; shift 2
+OUT=${OUT:?OUT is set by the device tool}
+if [ ! -f .gpu/state/run.tar.gz ] && ! printf '%s\n' "$@" | grep -qx -- --init-from; then
+  echo "increment: no carried state in .gpu/state/ and no --init-from DIR: nothing to start from"; exit 2
 fi
-RESUME=; [ -n "$(ls "$RUN/checkpoints" 2>/dev/null)" ] && RESUME=--resume
-# The time limit counts from the first update; leave room for start-up and packing.
-timeout $((${MIN%.*} * 60 + 180)) python3 -m mjnav train --preset "$PRESET" --out "$RUN" \
-  --checkpoint-every 5 --max-minutes "$MIN" $RESUME "$@"
-echo "train rc $?"
-rm -f /tmp/$PRESET.tar.gz
-python3 -m mjnav pack-run "$RUN" -o /tmp/$PRESET.tar.gz && split -b 15M -d /tmp/$PRESET.tar.gz "$OUT/$PRESET.tar.gz.part"
-cp "$RUN/progress.jsonl" "$OUT/$PRESET.progress.jsonl" 2>/dev/null
+tar xJf .gpu/site.tar.xz -C /tmp || { echo "increment: no .gpu/site.tar.xz: run train/device/make_site.sh here"; exit 3; }
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 TF_CPP_MIN_LOG_LEVEL=3
+unset MUJOCO_GL
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
+CARD=$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1 | tr 'A-Z' 'a-z' | sed -E 's/[^a-z0-9]+/-/g; s/^-+|-+$//g')
+XLA=/tmp/xla-$CARD
+if [ ! -d "$XLA" ] && [ -f ".gpu/cache/xla-$CARD.tar.xz" ]; then
+  mkdir -p "$XLA" && tar xJf ".gpu/cache/xla-$CARD.tar.xz" -C "$XLA" && echo "increment: compile cache of $CARD: $(find "$XLA" -type f | wc -l) entries"
+fi
+# $OUT starts empty: the carried state goes there first, so it comes back even if nothing trains.
+cp .gpu/state/state.msgpack .gpu/state/opt.msgpack .gpu/state/run.tar.gz "$OUT"/ 2>/dev/null
+RUN=/tmp/runs/$PRESET
+# The time limit counts from the end of the first update; `timeout` leaves room for start-up.
+timeout --signal=INT $(( ${MIN%.*} * 60 + 240 )) python3 -m mjnav train --preset "$PRESET" --out "$RUN" \
+  --state "$OUT" --compile-cache "$XLA" --checkpoint-every 10 --max-minutes "$MIN" --no-eval "$@"
+echo "increment: train rc $?"
 ls -la "$OUT"
-# Here, after the call: replace .gpu/state/ with the returned parts, e.g.
-#   rm -f .gpu/state/*; cp FILES_AT/PRESET.tar.gz.part* .gpu/state/
