@@ -87,13 +87,11 @@ def cmd_train(args: argparse.Namespace) -> None:
 
     from mjnav.eval.policies import random_policy
     from mjnav.eval.rollout import evaluate, markdown_table
+    from mjnav.learn import increment
     from mjnav.learn.config import parse_env_override
     from mjnav.learn.loop import train, train_ddqn
-    from mjnav.learn.runs import load_run, make_policy
+    from mjnav.learn.runs import check_output_dir, load_run, make_policy, read_curve
     from mjnav.sim.env import make_env
-
-    from mjnav.learn import increment
-    from mjnav.learn.runs import check_output_dir, read_curve
 
     out = Path(args.out or f"runs/{args.preset or 'smoke'}")
     check_output_dir(out)  # an unwritable --out is refused before anything is built or printed

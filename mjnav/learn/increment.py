@@ -39,7 +39,12 @@ from mjnav.errors import ConfigError, MjnavError
 from mjnav.files import atomic_write
 
 STATE_FORMAT = 1
-STATE_FILE, OPT_FILE, RUN_ARCHIVE, STATE_META = "state.msgpack", "opt.msgpack", "run.tar.gz", "state.json"
+STATE_FILE, OPT_FILE, RUN_ARCHIVE, STATE_META = (
+    "state.msgpack",
+    "opt.msgpack",
+    "run.tar.gz",
+    "state.json",
+)
 # The small run files carried in run.tar.gz (the weights travel as the two msgpack files).
 SMALL_RUN_FILES = ("config.json", "network.json", "progress.jsonl", "best.json", "devices.jsonl")
 # What one device call brings back for the next one: at most 4 files of 15 MiB, 48 MiB together.
@@ -359,7 +364,9 @@ def state_to_run(directory: str | Path, dest: str | Path) -> Path:
     meta = read_compact_meta(directory)
     unpack_run_files(directory, dest)
     spec = runs.load_spec(dest)
-    template = runs.param_template(network_factory_from_spec(spec), runs.spec_observation_size(spec))
+    template = runs.param_template(
+        network_factory_from_spec(spec), runs.spec_observation_size(spec)
+    )
     raw = serialization.msgpack_restore((directory / STATE_FILE).read_bytes())
     try:
         params = (

@@ -15,7 +15,9 @@ if [ ! -f .gpu/state/run.tar.gz ] && ! printf '%s\n' "$@" | grep -qx -- --init-f
   echo "increment: no carried state in .gpu/state/ and no --init-from DIR: nothing to start from"; exit 2
 fi
 tar xJf .gpu/site.tar.xz -C /tmp || { echo "increment: no .gpu/site.tar.xz: run train/device/make_site.sh here"; exit 3; }
-export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 TF_CPP_MIN_LOG_LEVEL=3
+# .gpu/src (git archive of a commit) keeps half-edited files of the working tree out of the run.
+SRC=$PWD; [ -d .gpu/src/mjnav ] && SRC=$PWD/.gpu/src
+export PYTHONPATH=/tmp/site:$SRC PYTHONUNBUFFERED=1 TF_CPP_MIN_LOG_LEVEL=3
 unset MUJOCO_GL
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 CARD=$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1 | tr 'A-Z' 'a-z' | sed -E 's/[^a-z0-9]+/-/g; s/^-+|-+$//g')
