@@ -25,7 +25,7 @@ $(VENV)/.installed: pyproject.toml constraints.txt
 install: $(VENV)/.installed
 
 demo: $(VENV)/.installed sysdeps
-	$(BIN)/mjnav demo
+	$(BIN)/mjnav demo --force
 
 test: $(VENV)/.installed sysdeps
 	$(BIN)/python -m pytest -q tests

@@ -125,7 +125,7 @@ def test_mismatched_policy_is_refused_and_nothing_is_overwritten(capsys, tmp_pat
     out = tmp_path / "result.json"
     out.write_text('{"kept": true}')
     argv = ["eval", "--policy", str(run), "--world", "tube", "--beams", "16", "--json", str(out)]
-    err = _err(capsys, argv)
+    err = _err(capsys, [*argv, "--force"])  # past the output check, to the policy's
     assert "24 lidar beams" in err and "16" in err
     assert json.loads(out.read_text()) == {"kept": True}
 

@@ -54,7 +54,7 @@ def test_import_map_refuses_to_overwrite(
     out = tmp_path / "w.yaml"
     out.write_text("keep me")
     err = _fails(capsys, ["import-map", str(EXAMPLE), "-o", str(out)])
-    assert "already exists (pass --force" in err and out.read_text() == "keep me"
+    assert "already exists; pass --force" in err and out.read_text() == "keep me"
     assert main(["import-map", str(EXAMPLE), "-o", str(out), "--force"]) == 0
     assert load_world_file(out).nodes == load_ros_map(EXAMPLE).nodes
     assert not list(tmp_path.glob(".*.tmp"))
@@ -71,11 +71,11 @@ def test_import_map_checks_the_output_before_the_work(
     blocker = tmp_path / "file"
     blocker.write_text("")
     err = _fails(capsys, ["import-map", str(EXAMPLE), "-o", str(blocker / "w.yaml")])
-    assert "is not a folder" in err
+    assert "is a file, not a folder" in err
     err = _fails(capsys, ["import-map", str(EXAMPLE), "-o", str(tmp_path / "w.xml")])
     assert ".yaml, .yml or .json" in err
     err = _fails(capsys, ["import-map", str(EXAMPLE), "-o", str(EXAMPLE), "--force"])
-    assert "is the input map" in err
+    assert "is an input of this command" in err
     assert not (tmp_path / "w.xml").exists()
 
 

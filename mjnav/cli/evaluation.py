@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from mjnav.cli.args import positive_int, seed
-from mjnav.cli.outputs import check_output_dir, check_output_file
+from mjnav.cli.outputs import add_force_option, check_output_dir, check_output_file
 from mjnav.paths import DEFAULT_POLICY
 
 
@@ -42,7 +42,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
     from mjnav.sim.env import make_env
 
     check_policy_arg(args.policy)
-    out = check_output_file(args.json, option="--json") if args.json else None
+    out = check_output_file(args.json, force=args.force, option="--json") if args.json else None
     beams = args.beams or policy_beams(args.policy) or 1081
     env = make_env(
         args.world,
@@ -94,7 +94,7 @@ def cmd_paper(args: argparse.Namespace) -> None:
     """Run one of the paper's tables (3 known, 4 unknown, 5 multi) and print it beside the paper's."""
     from mjnav.eval.evaluate import paper_tables
 
-    out = check_output_file(args.output) if args.output else None
+    out = check_output_file(args.output, force=args.force) if args.output else None
     quick = dict(num_worlds=4, num_steps=200) if args.quick else {}
     text = paper_tables(
         args.table,
@@ -117,9 +117,9 @@ def cmd_transfer(args: argparse.Namespace) -> None:
     domain randomization; print the table of success, collision and timeout per world."""
     from mjnav.eval.transfer import markdown, transfer_study
 
-    out = check_output_file(args.output) if args.output else None
+    out = check_output_file(args.output, force=args.force) if args.output else None
     if out is not None:
-        check_output_file(out.with_suffix(".json"))
+        check_output_file(out.with_suffix(".json"), force=args.force)
     rows = transfer_study(
         args.policy,
         args.worlds,
@@ -158,6 +158,13 @@ def cmd_demo(args: argparse.Namespace) -> None:
     folder = check_output_dir(args.out) if args.out else None
     beams = policy_beams(args.policy) or 1081
     env = make_env(args.world, args.agents, lidar__num_beams=beams)
+    if (
+        folder is not None
+    ):  # the files it will write, refused now if they exist (before any rollout)
+        png = check_output_file(folder / f"{env.world.name}.png", force=args.force, option="--out")
+        video = check_output_file(
+            folder / f"{env.world.name}_{env.num_agents}.mp4", force=args.force, option="--out"
+        )
     trained = policy_from_arg(args.policy, env)  # a mismatched policy fails here, before any work
     print(
         f"world {args.world}: {env.num_agents} agents x {args.worlds} worlds, policy {args.policy} "
@@ -190,10 +197,9 @@ def cmd_demo(args: argparse.Namespace) -> None:
         return
     from mjnav.eval.render import render_rollout, show_world
 
-    png = show_world(env.world, folder / f"{env.world.name}.png")
+    png = show_world(env.world, png)
     print(f"world map: {png}")
     try:
-        video = folder / f"{env.world.name}_{env.num_agents}.mp4"
         render_rollout(
             env, trained, jax.random.PRNGKey(args.seed), args.video_steps, video, show_lidar_of=0
         )
@@ -234,6 +240,7 @@ def register(sub: Any) -> None:
     s.add_argument("--seed", type=seed, default=0, help="random seed")
     s.add_argument("--json", default=None, help="also write the summary as JSON here")
     s.add_argument("--per-episode", action="store_true", help="include every episode in the JSON")
+    add_force_option(s)
     s.set_defaults(func=cmd_eval)
 
     s = sub.add_parser(
@@ -252,6 +259,7 @@ def register(sub: Any) -> None:
     s.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
     s.add_argument("--seed", type=seed, default=0, help="random seed")
     s.add_argument("-o", "--output", default=None, help="also write the Markdown here")
+    add_force_option(s)
     s.set_defaults(func=cmd_paper)
 
     s = sub.add_parser(
@@ -268,6 +276,7 @@ def register(sub: Any) -> None:
     s.add_argument("--max-steps", type=positive_int, default=500)
     s.add_argument("--seed", type=seed, default=0, help="random seed")
     s.add_argument("-o", "--output", default=None, help="write the Markdown (and .json) here")
+    add_force_option(s)
     s.set_defaults(func=cmd_transfer)
 
     s = sub.add_parser(
@@ -291,4 +300,5 @@ def register(sub: Any) -> None:
     s.add_argument(
         "--video-steps", type=positive_int, default=120, help="control steps in the video"
     )
+    add_force_option(s)
     s.set_defaults(func=cmd_demo)

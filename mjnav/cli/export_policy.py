@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from mjnav.cli.outputs import check_output_file
+from mjnav.cli.outputs import add_force_option, check_output_file
 
 
 def cmd_export_policy(args: argparse.Namespace) -> None:
@@ -36,5 +36,5 @@ def register(sub: Any) -> None:
     )
     s.add_argument("run_dir", metavar="RUN_DIR", help="a training run directory")
     s.add_argument("-o", "--output", required=True, help="output .npz path")
-    s.add_argument("--force", action="store_true", help="replace an existing output file")
+    add_force_option(s)
     s.set_defaults(func=cmd_export_policy)

@@ -5,13 +5,15 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from mjnav.cli.outputs import add_force_option, check_output_file
+
 
 def cmd_export_onnx(args: argparse.Namespace) -> None:
     """Export a trained run's (or shipped policy's) deterministic policy as ONNX for onnxruntime."""
-    from mjnav.interop.onnx import check_output_path, export_onnx, model_layout
+    from mjnav.interop.onnx import export_onnx, model_layout
     from mjnav.sim.observation import ObsLayout
 
-    check_output_path(args.output, args.force)  # before reading the run: fail fast
+    check_output_file(args.output, force=args.force)  # before reading the run: fail fast
     out = export_onnx(args.run_dir, args.output, force=args.force)
     lay = model_layout(out)
     print(
@@ -32,5 +34,5 @@ def register(sub: Any) -> None:
     )
     s.add_argument("run_dir", metavar="RUN", help="a training run or shipped policy directory")
     s.add_argument("-o", "--output", required=True, help="output .onnx path")
-    s.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    add_force_option(s)
     s.set_defaults(func=cmd_export_onnx)

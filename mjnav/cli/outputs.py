@@ -3,6 +3,7 @@ path that cannot be written (stdlib only)."""
 
 from __future__ import annotations
 
+import argparse
 import os
 import tempfile
 from collections.abc import Sequence
@@ -30,37 +31,55 @@ def _probe_writable(folder: Path, shown: str) -> None:
     os.unlink(name)
 
 
+def _one_of(suffixes: Sequence[str]) -> str:
+    """``(".yaml", ".yml", ".json")`` -> ``".yaml, .yml or .json"``."""
+    return suffixes[0] if len(suffixes) == 1 else f"{', '.join(suffixes[:-1])} or {suffixes[-1]}"
+
+
 def check_output_file(
     path: str | Path,
     *,
-    force: bool = True,
+    force: bool,
     suffixes: Sequence[str] | None = None,
     option: str = "-o",
+    inputs: Sequence[str | Path] = (),
 ) -> Path:
     """``path`` as a Path once it is known that a file can be written there; else an MjnavError.
 
+    The one rule of every command that writes a file, applied before the command does any work
+    (no rollout, no compilation): an existing file is refused unless ``--force``, and so is a path
+    that cannot be written (a folder, a path under a file, a folder without write permission).
+
     Args:
       path: the file the command will write (its folders may not exist yet).
-      force: whether an existing file may be replaced (commands without ``--force`` keep the
-        behaviour they had; ``export-policy`` refuses unless ``--force``).
+      force: whether an existing file may be replaced (the command's ``--force``).
       suffixes: accepted suffixes (lower case, with the dot), or None for any.
       option: the option that named the path, for the message.
+      inputs: files the command reads, which the output must not be (even with ``--force``).
     """
     out = Path(path)
     if suffixes is not None and out.suffix.lower() not in suffixes:
         raise MjnavError(
-            f"{option} {out}: expected a {' or '.join(suffixes)} file, got "
-            f"{out.suffix or 'no suffix'}"
+            f"{option} {out}: expected a {_one_of(suffixes)} file, got {out.suffix or 'no suffix'}"
         )
+    if any(out.resolve() == Path(p).resolve() for p in inputs):
+        raise MjnavError(f"{option} {out}: is an input of this command; choose another path")
     if out.is_dir():
         raise MjnavError(f"{option} {out}: is a directory, expected a file name")
     if out.exists() and not force:
-        raise MjnavError(f"{option} {out}: exists; pass --force to replace it")
+        raise MjnavError(f"{option} {out}: already exists; pass --force to replace it")
     base = _first_existing(out.parent)
     if not base.is_dir():
         raise MjnavError(f"{option} {out}: {base} is a file, not a folder")
     _probe_writable(base, f"{option} {out}")
     return out
+
+
+def add_force_option(parser: argparse.ArgumentParser) -> None:
+    """The ``--force`` option of a command that writes files (see :func:`check_output_file`)."""
+    parser.add_argument(
+        "--force", action="store_true", help="replace output files that already exist"
+    )
 
 
 def check_output_dir(path: str | Path, *, option: str = "--out") -> Path:
@@ -75,4 +94,4 @@ def check_output_dir(path: str | Path, *, option: str = "--out") -> Path:
     return out
 
 
-__all__ = ["check_output_dir", "check_output_file"]
+__all__ = ["add_force_option", "check_output_dir", "check_output_file"]

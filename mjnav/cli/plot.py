@@ -6,7 +6,7 @@ import argparse
 from typing import Any
 
 from mjnav.cli.args import positive_int
-from mjnav.cli.outputs import check_output_file
+from mjnav.cli.outputs import add_force_option, check_output_file
 
 
 def cmd_plot(args: argparse.Namespace) -> None:
@@ -14,7 +14,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
     from mjnav.errors import MjnavError
     from mjnav.eval.plots import plot_algorithms, plot_worlds, png_path
 
-    out = check_output_file(png_path(args.out))  # the path written: p7 -> p7.png
+    out = check_output_file(png_path(args.out), force=args.force)  # the path written: p7 -> p7.png
     if args.kind == "worlds":
         if len(args.runs) != 1:
             raise MjnavError("plot worlds takes one run directory")
@@ -35,4 +35,5 @@ def register(sub: Any) -> None:
     s.add_argument("-o", "--out", required=True, help="output PNG (.png added if no suffix)")
     s.add_argument("--metric", default="episode/goal_rate", help="curve key for `algos`")
     s.add_argument("--smooth", type=positive_int, default=5, help="moving average over updates")
+    add_force_option(s)
     s.set_defaults(func=cmd_plot)

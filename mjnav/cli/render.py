@@ -6,7 +6,7 @@ import argparse
 from typing import Any
 
 from mjnav.cli.args import nonneg_int, positive_int, seed
-from mjnav.cli.outputs import check_output_file
+from mjnav.cli.outputs import add_force_option, check_output_file
 
 
 def cmd_render(args: argparse.Namespace) -> None:
@@ -17,7 +17,7 @@ def cmd_render(args: argparse.Namespace) -> None:
     from mjnav.eval.render import VIDEO_SUFFIXES, gl_backend, render_rollout
     from mjnav.sim.env import make_env
 
-    out = check_output_file(args.output, suffixes=VIDEO_SUFFIXES)
+    out = check_output_file(args.output, force=args.force, suffixes=VIDEO_SUFFIXES)
     check_policy_arg(args.policy)
     backend = gl_backend()  # no GL (or a bad MUJOCO_GL) is said before the rollout, not after
     beams = args.beams or policy_beams(args.policy) or 1081
@@ -44,7 +44,8 @@ def cmd_show(args: argparse.Namespace) -> None:
     from mjnav.eval.plots import png_path
     from mjnav.eval.render import show_world
 
-    out = check_output_file(png_path(args.output))  # the path written: map -> map.png
+    # The path written (map -> map.png), checked before the world is even read.
+    out = check_output_file(png_path(args.output), force=args.force)
     out = show_world(args.world, out, size=args.size)
     print(f"wrote {out}")
 
@@ -78,6 +79,7 @@ def register(sub: Any) -> None:
     s.add_argument("--fps", type=float, default=None, help="frame rate (default: real time)")
     s.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
     s.add_argument("--seed", type=seed, default=0, help="random seed")
+    add_force_option(s)
     s.set_defaults(func=cmd_render)
 
     s = sub.add_parser(
@@ -86,4 +88,5 @@ def register(sub: Any) -> None:
     s.add_argument("world", help="world name or world file")
     s.add_argument("-o", "--output", required=True, help="output .png path")
     s.add_argument("--size", type=positive_int, default=800, help="pixels on the longer side")
+    add_force_option(s)
     s.set_defaults(func=cmd_show)

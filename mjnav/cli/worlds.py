@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 from typing import Any
 
 from mjnav.cli.args import positive_int, seed
+from mjnav.cli.outputs import add_force_option, check_output_file
 from mjnav.files import atomic_write
 
 
@@ -44,27 +44,6 @@ Wherever a command takes a world, it also accepts:
                               `mjnav import-map MAP.yaml -o world.yaml` turns one into a world file"""
 
 
-def _check_output(out: Path, force: bool, inputs: tuple[Path, ...]) -> None:
-    """Refuse an output path that cannot be written, or would overwrite data, before any work."""
-    from mjnav.errors import MjnavError
-
-    if out.suffix not in (".yaml", ".yml", ".json"):
-        raise MjnavError(f"{out}: a world file ends in .yaml, .yml or .json")
-    if any(out.resolve() == p.resolve() for p in inputs):
-        raise MjnavError(f"{out}: is the input map; choose another output path")
-    if out.is_dir():
-        raise MjnavError(f"{out}: is a folder")
-    if out.exists() and not force:
-        raise MjnavError(f"{out}: already exists (pass --force to overwrite it)")
-    parent = out.parent
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
-    if not parent.is_dir():
-        raise MjnavError(f"{out}: {parent} is not a folder")
-    if not os.access(parent, os.W_OK):
-        raise MjnavError(f"{out}: {parent} is not writable")
-
-
 def cmd_import_map(args: argparse.Namespace) -> None:
     """Import a ROS map_server map (YAML + image) as a world file you can edit and use as --world.
 
@@ -75,12 +54,14 @@ def cmd_import_map(args: argparse.Namespace) -> None:
     from mjnav.worlds.ros_map import is_ros_map, load_ros_map
     from mjnav.worlds.schema import load_world_file, read_yaml
 
-    src, out = Path(args.map), Path(args.output)
-    _check_output(out, args.force, (src,))
+    src = Path(args.map)
+    # Before the map is even read; the input map itself is refused, --force or not.
+    out = check_output_file(
+        args.output, force=args.force, suffixes=(".yaml", ".yml", ".json"), inputs=(src,)
+    )
     if not is_ros_map(read_yaml(src)):
         raise MjnavError(f"{src}: not a ROS map_server map (no image/resolution/origin fields)")
     world = load_ros_map(src, agents=args.agents, num_nodes=args.nodes, seed=args.seed)
-    out.parent.mkdir(parents=True, exist_ok=True)
     text = world.to_yaml() if out.suffix != ".json" else world.to_json()
     header = (
         ""
@@ -107,14 +88,13 @@ def cmd_export(args: argparse.Namespace) -> None:
     hull contacts, and two wheel motors per robot; ``planar`` (the default) has velocity actuators on
     x, y and yaw and no contacts. Either way the keyframe ``start`` holds a valid start layout.
     """
-    from mjnav.cli.outputs import check_output_file
     from mjnav.sim.env import make_env
 
-    out = check_output_file(args.output, suffixes=(".xml",))  # before the work, not after it
+    # Before the work, not after it.
+    out = check_output_file(args.output, force=args.force, suffixes=(".xml",))
     env = make_env(args.world, args.agents, lidar__num_beams=args.beams, dynamics=args.dynamics)
     spec = env.export_spec(seed=args.seed)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(spec.to_xml())
+    atomic_write(out, spec.to_xml())
     print(
         f"wrote {out} ({env.num_agents} robots x {env.lidar.num_beams} rangefinders, "
         f"{args.dynamics} dynamics, keyframe 'start')"
@@ -149,7 +129,7 @@ def register(sub: Any) -> None:
         help="nodes to sample (default: 16, more for many agents)",
     )
     s.add_argument("--seed", type=seed, default=0, help="seed of the node sampling")
-    s.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    add_force_option(s)
     s.set_defaults(func=cmd_import_map)
 
     s = sub.add_parser(
@@ -171,4 +151,5 @@ def register(sub: Any) -> None:
         "(gravity, contacts, wheel motors)",
     )
     s.add_argument("-o", "--output", required=True, help="output .xml path")
+    add_force_option(s)
     s.set_defaults(func=cmd_export)
