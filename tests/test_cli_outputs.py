@@ -38,6 +38,7 @@ def _commands(tmp: Path) -> dict[str, tuple[list[str], str, str]]:
         "import-map": (["import-map", str(tmp / "no_such_map.yaml")], "-o", "w.yaml"),
         "export-policy": (["export-policy", str(empty)], "-o", "p.npz"),
         "export-onnx": (["export-onnx", missing], "-o", "p.onnx"),
+        "bench": (["bench", "--world", "no-such-world"], "--json", "bench.json"),
     }
 
 

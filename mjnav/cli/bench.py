@@ -6,13 +6,17 @@ import argparse
 from typing import Any
 
 from mjnav.cli.args import positive_int
-from mjnav.cli.evaluation import progress_line
+from mjnav.cli.evaluation import progress_line, write_text
+from mjnav.cli.outputs import add_force_option, check_output_file
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
-    """Measure environment throughput with random actions."""
+    """Measure environment throughput with random actions; the report ends with the result as one
+    JSON line (``--json`` also writes that line to a file)."""
     from mjnav.eval.bench import format_report, run_bench
 
+    # Before the measurement, as for every command that writes a file.
+    out = check_output_file(args.json, force=args.force, option="--json") if args.json else None
     result = run_bench(
         args.world,
         args.agents,
@@ -24,7 +28,11 @@ def cmd_bench(args: argparse.Namespace) -> None:
         repeats=args.repeats,
         progress=progress_line,
     )
-    print(format_report(result))
+    report = format_report(result)
+    print(report)
+    if out is not None:  # the report's last line, as `bench-train --json` writes it
+        write_text(out, report.splitlines()[-1] + "\n")
+        progress_line(f"wrote {out}")  # stderr: stdout still ends with the JSON line
 
 
 def register(sub: Any) -> None:
@@ -42,4 +50,6 @@ def register(sub: Any) -> None:
         "--peer", choices=("jaxnav",), default=None, help="also measure a peer simulator"
     )
     s.add_argument("--repeats", type=positive_int, default=3)
+    s.add_argument("--json", default=None, help="also write the result as one JSON line here")
+    add_force_option(s)
     s.set_defaults(func=cmd_bench)
