@@ -162,6 +162,7 @@ def test_policy_from_arg_errors(tmp_path, tiny_env):
 def test_paper_tables_tiny():
     # Table 5's world replaced by the tiny one and its 24 agents capped at 2: a smoke test of the rows.
     w = world_from_dict(tiny_world_dict("multi"))
+    seen: list[tuple[str, int, int]] = []
     text = paper_tables(
         "multi",
         "scripted",
@@ -170,10 +171,48 @@ def test_paper_tables_tiny():
         num_beams=8,
         worlds={"multi": w},
         max_agents=2,
+        on_row=lambda text, done, total: seen.append((text, done, total)),
     )
     rows = [line for line in text.splitlines() if line.startswith("| multi |")]
     assert len(rows) == len(PAPER_TABLES["multi"][1]) == 2
     assert "87.38 %" in text and "93.32 %" in text and "24 (ran 2)" in rows[0]
+    # The table so far after every row (what `paper -o` rewrites its file with).
+    assert [(d, t) for _, d, t in seen] == [(1, 2), (2, 2)] and seen[-1][0] == text
+    assert seen[0][0].count("| multi |") == 1 and "Only" not in text
+
+
+def test_paper_quick_rows_and_a_subset_of_rows(monkeypatch):
+    import mjnav.eval.evaluate as ev
+    from mjnav.eval.rollout import EvalResult
+
+    assert [PAPER_TABLES["known"][1][i][0] for i in ev.quick_rows("known")] == [
+        "tube",
+        "room",
+        "four_rooms",
+    ]
+    assert [PAPER_TABLES["unknown"][1][i][:2] for i in ev.quick_rows("unknown")] == [
+        ("hall", 1),
+        ("roblab", 1),
+    ]
+    assert ev.quick_rows("multi") == [0]
+
+    def one_goal(env, policy, rng, num_worlds, num_steps):  # no rollout: one episode, a goal
+        one = np.ones(1)
+        return EvalResult(
+            "multi", env.num_agents, num_worlds, num_steps, 0.25, 500,
+            np.ones(1, np.int32), one, one, np.zeros((1, 2)), np.ones((1, 2)), one,
+        )  # fmt: skip
+
+    monkeypatch.setattr(ev, "evaluate", one_goal)
+    w = world_from_dict(tiny_world_dict("multi"))
+    kw = dict(num_worlds=1, num_steps=5, num_beams=8, worlds={"multi": w}, max_agents=2)
+    text = paper_tables("multi", "scripted", rows=[1], **kw)
+    assert [ln.split("|")[3].strip() for ln in text.splitlines() if ln.startswith("| multi")] == [
+        "1000"
+    ]
+    assert "Only 1 of the table's 2 rows" in text and "1 world per row" in text
+    with pytest.raises(MjnavError, match="rows 0 to 1, got"):
+        paper_tables("multi", "scripted", rows=[2], **kw)
 
 
 def test_paper_tables_unknown_kind():

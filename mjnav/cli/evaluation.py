@@ -92,23 +92,32 @@ def jax_key(seed: int) -> Any:
 
 def cmd_paper(args: argparse.Namespace) -> None:
     """Run one of the paper's tables (3 known, 4 unknown, 5 multi) and print it beside the paper's."""
-    from mjnav.eval.evaluate import paper_tables
+    from mjnav.eval.evaluate import QUICK_STEPS, QUICK_WORLDS, paper_tables, quick_rows
 
     out = check_output_file(args.output, force=args.force) if args.output else None
-    quick = dict(num_worlds=4, num_steps=200) if args.quick else {}
+    # --quick sets the defaults of --worlds and --steps; either given beside it is honoured.
+    worlds = args.worlds or (QUICK_WORLDS if args.quick else 16)
+    steps = args.steps or (QUICK_STEPS if args.quick else None)
+
+    def write_rows(text: str, done: int, total: int) -> None:
+        # After every row, so a stopped run keeps the rows it finished (an atomic rewrite).
+        note = "" if done == total else f"\n\n_{done} of {total} rows so far (stopped or running)._"
+        write_text(out, text + note + "\n")
+
     text = paper_tables(
         args.table,
         args.policy,
-        num_worlds=quick.get("num_worlds", args.worlds),
-        num_steps=quick.get("num_steps", args.steps),
+        num_worlds=worlds,
+        num_steps=steps,
         num_beams=args.beams,
         seed=args.seed,
         deterministic=not args.stochastic,
         progress=progress_line,
+        rows=quick_rows(args.table) if args.quick else None,
+        on_row=write_rows if out is not None else None,
     )
     print(text)
     if out is not None:
-        write_text(out, text + "\n")
         print(f"wrote {out}")
 
 
@@ -210,7 +219,7 @@ def cmd_demo(args: argparse.Namespace) -> None:
 
 def register(sub: Any) -> None:
     """Add this group's commands to the ``mjnav`` sub-parsers."""
-    from mjnav.eval.evaluate import PAPER_TABLES
+    from mjnav.eval.evaluate import PAPER_TABLES, QUICK_ROWS, QUICK_STEPS, QUICK_WORLDS
     from mjnav.eval.transfer import SETTINGS
 
     s = sub.add_parser(
@@ -248,17 +257,34 @@ def register(sub: Any) -> None:
     )
     s.add_argument("table", choices=tuple(PAPER_TABLES), help="known (3), unknown (4), multi (5)")
     s.add_argument("--policy", required=True, help="run directory, 'scripted' or 'random'")
-    s.add_argument("--quick", action="store_true", help="4 worlds x 200 steps per row")
-    s.add_argument("--worlds", type=positive_int, default=16, help="parallel worlds per row")
     s.add_argument(
-        "--steps", type=positive_int, default=None, help="steps per row (default 4 x timeout)"
+        "--quick",
+        action="store_true",
+        help=f"a smoke run: the first row of each world (at most {QUICK_ROWS} rows), "
+        f"{QUICK_WORLDS} worlds x {QUICK_STEPS} steps per row unless --worlds or --steps are "
+        "given; about 1.5 min on 2 CPU cores for known (each row compiles its own world; the "
+        "full table is up to 11 rows of 16 worlds x 4 timeouts of steps)",
+    )
+    s.add_argument(
+        "--worlds",
+        type=positive_int,
+        default=None,
+        help=f"parallel worlds per row (default: 16, {QUICK_WORLDS} with --quick)",
+    )
+    s.add_argument(
+        "--steps",
+        type=positive_int,
+        default=None,
+        help=f"steps per row (default: 4 x the row's timeout, {QUICK_STEPS} with --quick)",
     )
     s.add_argument(
         "--beams", type=positive_int, default=None, help="lidar beams (default: policy's)"
     )
     s.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
     s.add_argument("--seed", type=seed, default=0, help="random seed")
-    s.add_argument("-o", "--output", default=None, help="also write the Markdown here")
+    s.add_argument(
+        "-o", "--output", default=None, help="also write the Markdown here (after every row)"
+    )
     add_force_option(s)
     s.set_defaults(func=cmd_paper)
 

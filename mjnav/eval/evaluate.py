@@ -15,11 +15,12 @@ from __future__ import annotations
 import difflib
 import json
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import jax
 
-from mjnav.errors import MjnavError
+from mjnav.errors import MjnavError, plural
 from mjnav.eval.progress import Emit, Progress
 from mjnav.eval.rollout import (
     EvalResult,
@@ -186,6 +187,29 @@ PAPER_TABLES: dict[str, tuple[str, list[PaperRow]]] = {
 }
 
 
+# ``paper --quick``: a smoke run of a table, a few minutes on 2 CPU cores (each row compiles its own
+# environment, which is most of a row's time): the first row of each world, at most QUICK_ROWS of
+# them, with QUICK_WORLDS parallel worlds for QUICK_STEPS steps.
+QUICK_ROWS = 3
+QUICK_WORLDS = 2
+QUICK_STEPS = 200
+
+
+def quick_rows(kind: str) -> list[int]:
+    """Indices of the rows ``paper --quick`` runs: the first row of each world, at most
+    :data:`QUICK_ROWS` (known: tube, room, four_rooms; unknown: hall 1, roblab 1; multi: 500)."""
+    if kind not in PAPER_TABLES:
+        raise MjnavError(f"unknown table {kind!r} (one of {', '.join(PAPER_TABLES)})")
+    seen: dict[str, int] = {}
+    for i, row in enumerate(PAPER_TABLES[kind][1]):
+        seen.setdefault(row[0], i)
+    return sorted(seen.values())[:QUICK_ROWS]
+
+
+# Called after every finished row with the table so far, the rows done and the rows in all.
+RowCallback = Callable[[str, int, int], None]
+
+
 def paper_tables(
     kind: str,
     policy_arg: str,
@@ -199,6 +223,8 @@ def paper_tables(
     max_agents: int | None = None,
     deterministic: bool = True,
     progress: Emit | None = None,
+    rows: Sequence[int] | None = None,
+    on_row: RowCallback | None = None,
 ) -> str:
     """Markdown of one of the paper's tables with its numbers beside ours.
 
@@ -215,30 +241,44 @@ def paper_tables(
       max_agents: run at most this many agents per row (smoke tests; the row says so).
       deterministic: deterministic (mean) or stochastic policy actions.
       progress: called with a line per finished row (with an ETA after the first row).
+      rows: indices of the table's rows to run (default all; the header then says which ran).
+      on_row: called after every finished row with the Markdown so far (header and the rows
+        finished), the rows done and the rows to run: ``paper -o`` rewrites its file there, so a
+        stopped run keeps what it finished.
 
     Raises:
-      MjnavError: an unknown table or policy, or a row in which no agent-episode ended (too few
-        steps: the message says to raise ``--steps``).
+      MjnavError: an unknown table or policy, a row index out of range, or a row in which no
+        agent-episode ended (too few steps: the message says to raise ``--steps``).
     """
     from mjnav.sim.env import make_env
 
     if kind not in PAPER_TABLES:
         raise MjnavError(f"unknown table {kind!r} (one of {', '.join(PAPER_TABLES)})")
     check_policy_arg(policy_arg)
-    title, rows = PAPER_TABLES[kind]
+    title, table = PAPER_TABLES[kind]
+    picked = list(range(len(table))) if rows is None else list(rows)
+    bad = [i for i in picked if not 0 <= i < len(table)]
+    if bad or not picked:
+        raise MjnavError(f"table {kind} has rows 0 to {len(table) - 1}, got {picked}")
     beams = num_beams or policy_beams(policy_arg) or 1081
+    subset = (
+        ""
+        if len(picked) == len(table)
+        else f" Only {len(picked)} of the table's {len(table)} rows (a quick run)."
+    )
     lines = [
         f"### {title}",
         "",
-        f"Policy `{policy_arg}`, {beams} beams, {num_worlds} worlds per row; ours with 95 % Wilson "
-        "intervals, collision = world + robot.",
+        f"Policy `{policy_arg}`, {beams} beams, {plural(num_worlds, 'world')} per row; ours with "
+        f"95 % Wilson intervals, collision = world + robot.{subset}",
         "",
         "| Environment | Num. agents | Steps before timeout | Episodes | Reached goal (ours) | "
         "paper | Timeout (ours) | paper | Collision (ours) | paper | Path ratio | SPL |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    bar = Progress(len(rows), "rows", f"paper {kind}", progress, every_s=0.0)
-    for i, (name, agents, max_steps, p_goal, p_to, p_col) in enumerate(rows):
+    bar = Progress(len(picked), "rows", f"paper {kind}", progress, every_s=0.0)
+    for done, i in enumerate(picked, start=1):
+        name, agents, max_steps, p_goal, p_to, p_col = table[i]
         t0 = time.time()
         world: str | World = (worlds or {}).get(name, name)
         n = min(agents, max_agents) if max_agents else agents
@@ -262,14 +302,19 @@ def paper_tables(
         cells += [mean_cell(m["path_ratio"]), mean_cell(m["spl"])]
         lines.append("| " + " | ".join(cells) + " |")
         bar.update(
-            i + 1, f"{name} {agents} agents: {r.episodes} episodes in {time.time() - t0:.1f} s"
+            done, f"{name} {agents} agents: {r.episodes} episodes in {time.time() - t0:.1f} s"
         )
+        if on_row is not None:
+            on_row("\n".join(lines), done, len(picked))
     return "\n".join(lines)
 
 
 __all__ = [
     "BUILTIN_POLICIES",
     "PAPER_TABLES",
+    "QUICK_ROWS",
+    "QUICK_STEPS",
+    "QUICK_WORLDS",
     "Z95",
     "EvalResult",
     "Policy",
@@ -278,6 +323,7 @@ __all__ = [
     "markdown_table",
     "mean_ci",
     "paper_tables",
+    "quick_rows",
     "path_ratio",
     "policy_beams",
     "check_policy_arg",
