@@ -8,11 +8,15 @@ class MjnavError(Exception):
 
 
 class WorldError(MjnavError):
-    """A world file or world description is invalid; names the file, the field and the problem."""
+    """A world file or world description is invalid; names the file, the field and the problem.
+
+    ``field`` is the field as the user wrote it (``nodes[3]``, ``resolution``), or ``""`` where the
+    problem is the file or the name as a whole (``atlantis: unknown world ...``).
+    """
 
     def __init__(self, source: str, field: str, message: str) -> None:
         self.source, self.field, self.message = source, field, message
-        super().__init__(f"{source}: {field}: {message}")
+        super().__init__(f"{source}: {field}: {message}" if field else f"{source}: {message}")
 
 
 class ConfigError(MjnavError):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -158,7 +159,7 @@ def test_bad_fields(tmp_path: Path, change: dict, field: str) -> None:
 def test_missing_and_unreadable_files(tmp_path: Path) -> None:
     with pytest.raises(WorldError) as info:
         load_ros_map(tmp_path / "none.yaml")
-    assert info.value.field == "<file>"
+    assert info.value.field == "" and "no such file" in str(info.value)
     (tmp_path / "m.pgm").write_bytes(b"this is not an image")
     path = tmp_path / "m.yaml"
     path.write_text("image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n")
@@ -168,7 +169,7 @@ def test_missing_and_unreadable_files(tmp_path: Path) -> None:
     path.write_text("- just\n- a list\n")
     with pytest.raises(WorldError) as info:
         load_ros_map(path)
-    assert info.value.field == "<root>"
+    assert info.value.field == "" and str(info.value) == f"{path}: expected a mapping, got list"
 
 
 def test_too_many_nodes_for_the_free_space(tmp_path: Path) -> None:
@@ -176,3 +177,49 @@ def test_too_many_nodes_for_the_free_space(tmp_path: Path) -> None:
     with pytest.raises(WorldError) as info:
         load_ros_map(_write_map(tmp_path, px), num_nodes=10)
     assert info.value.field == "nodes"
+
+
+def test_too_many_nodes_names_the_agents_that_fit() -> None:
+    with pytest.raises(WorldError) as info:
+        load_ros_map(EXAMPLE, num_nodes=1500)
+    e = info.value
+    m = re.search(r"only (\d+) of 1500 nodes .* at most (\d+) agents fit this map", e.message)
+    assert m and int(m.group(2)) == int(m.group(1)) - 1, e.message
+    fit = int(m.group(1))
+    # What the message proposes does load.
+    w = load_ros_map(EXAMPLE, num_nodes=fit, agents=fit - 1)
+    assert len(w.nodes) == fit and w.agent_counts == (fit - 1,)
+    assert f"(nodes={fit}, agents={fit - 1})" in e.message
+
+
+def test_a_map_without_free_space_says_so(tmp_path: Path) -> None:
+    with pytest.raises(WorldError) as info:
+        load_ros_map(_write_map(tmp_path, np.full((20, 20), 0)))  # every pixel occupied
+    assert info.value.field == "nodes" and "the map has no free cells" in info.value.message
+    assert "only 0 of" not in info.value.message
+    with pytest.raises(WorldError) as info:
+        load_ros_map(_write_map(tmp_path, np.full((20, 20), 205)))  # every pixel unknown
+    assert "no free cells" in info.value.message
+    px = np.full((20, 20), 0)
+    px[::2, ::2] = 254  # free cells, but none a robot fits in
+    with pytest.raises(WorldError) as info:
+        load_ros_map(_write_map(tmp_path, px))
+    assert "no free area of the map is wide enough" in info.value.message
+
+
+@pytest.mark.parametrize(
+    ("shape", "resolution", "field", "size"),
+    [
+        ((60, 80), 10.0, "resolution", "800 x 600 m world (80 x 60 cells)"),  # 10 for 0.1
+        ((20, 4000), 0.1, "image", "400 x 2 m world (4000 x 20 cells)"),
+    ],
+)
+def test_implausible_map_sizes_are_refused(
+    tmp_path: Path, shape: tuple[int, int], resolution: float, field: str, size: str
+) -> None:
+    path = _write_map(tmp_path, np.full(shape, 254), resolution=resolution)
+    with pytest.raises(WorldError) as info:
+        load_ros_map(path)
+    e = info.value
+    assert e.source == str(path) and e.field == field
+    assert f"{resolution:g} m per cell makes a {size}" in e.message

@@ -76,7 +76,8 @@ def test_name_parsing() -> None:
 def test_malformed_names(name: str) -> None:
     with pytest.raises(WorldError) as info:
         generate_from_name(name)
-    assert info.value.source == name and info.value.field == "<name>"
+    assert info.value.source == name and info.value.field == ""
+    assert str(info.value).startswith(f"{name}: ") and "<name>" not in str(info.value)
 
 
 def test_bad_arguments() -> None:

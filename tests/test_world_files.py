@@ -157,6 +157,7 @@ groups:
 def test_missing_file_and_unknown_name(tmp_path: Path) -> None:
     with pytest.raises(WorldError) as info:
         load_world_file(tmp_path / "nope.yaml")
-    assert info.value.field == "<file>"
-    with pytest.raises(WorldError):
+    assert info.value.field == "" and str(info.value) == f"{tmp_path / 'nope.yaml'}: no such file"
+    with pytest.raises(WorldError) as info:
         get_world("no_such_world")
+    assert str(info.value).startswith("no_such_world: unknown world (known: ")

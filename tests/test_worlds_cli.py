@@ -133,6 +133,15 @@ def test_show_refuses_a_bad_world(
     assert not png.exists()
 
 
+@pytest.mark.parametrize("options", ["garbage", "agents=2,,nodes=8"])
+def test_show_names_bad_map_options(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], options: str
+) -> None:
+    err = _fails(capsys, ["show", f"{EXAMPLE}@{options}", "-o", str(tmp_path / "m.png")])
+    assert f"{EXAMPLE}@{options}: bad map options '{options}'" in err
+    assert "unknown world" not in err
+
+
 def test_show_draws_a_ros_map(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     png = tmp_path / "map.png"
     assert main(["show", f"{EXAMPLE}@nodes=10", "-o", str(png)]) == 0

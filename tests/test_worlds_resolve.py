@@ -35,18 +35,32 @@ def test_map_options() -> None:
 @pytest.mark.parametrize(
     ("suffix", "field", "needle"),
     [
-        ("@colour=red", "<options>", "unknown map option 'colour'"),
-        ("@nodes=many", "<options>.nodes", "expected an integer >= 2, got 'many'"),
-        ("@nodes=1", "<options>.nodes", "integer >= 2"),
-        ("@agents=0", "<options>.agents", "integer >= 1"),
-        ("@seed=4294967296", "<options>.seed", "< 2**32"),
+        ("@colour=red", "", "unknown map option 'colour'"),
+        ("@nodes=many", "nodes", "expected an integer >= 2, got 'many'"),
+        ("@nodes=1", "nodes", "integer >= 2"),
+        ("@agents=0", "agents", "integer >= 1"),
+        ("@seed=4294967296", "seed", "< 2**32"),
         ("@nodes=200", "nodes", "of 200 nodes"),  # more than the free space holds
+        ("@nodes=4,nodes=5", "", "map option 'nodes' is given twice"),
+        # Not key=value pairs after an existing map: the options are at fault, not the world name.
+        ("@garbage", "", "bad map options 'garbage': option 'garbage' has no value"),
+        ("@agents=2,,nodes=8", "", "bad map options 'agents=2,,nodes=8': an empty option"),
+        ("@agents=2,", "", "an empty option"),
+        ("@", "", "nothing follows the @"),
+        ("@a=b=c", "", "option 'a=b=c' is not key=value"),
     ],
 )
 def test_bad_map_options(suffix: str, field: str, needle: str) -> None:
     with pytest.raises(WorldError) as info:
         get_world(f"{EXAMPLE}{suffix}")
     assert info.value.field == field and needle in info.value.message
+    text = str(info.value)
+    assert str(EXAMPLE) in text and "<options>" not in text and "unknown world" not in text
+
+
+def test_options_after_a_missing_map_say_the_file_is_missing() -> None:
+    with pytest.raises(WorldError, match=r"^no_such_map.yaml: no such file$"):
+        get_world("no_such_map.yaml@garbage")
 
 
 def test_options_on_a_world_are_refused() -> None:

@@ -37,7 +37,7 @@ def _entry(name: str) -> tuple[type[NavEnv], Callable[[], config_dict.ConfigDict
         return _REGISTRY[name]
     if name.startswith("procgen"):
         return NavEnv, default_config
-    raise WorldError(name, "<name>", f"unknown environment (registered: {', '.join(ALL_ENVS)})")
+    raise WorldError(name, "", f"unknown environment (registered: {', '.join(ALL_ENVS)})")
 
 
 def agent_counts(name: str) -> tuple[int, ...]:

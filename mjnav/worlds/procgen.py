@@ -396,10 +396,10 @@ def generate_from_name(name: str) -> World:
     m = NAME_RE.match(name)
     if m is None:
         raise WorldError(
-            name, "<name>", "procedural world names are procgen-<seed> or procgen-<seed>-<agents>"
+            name, "", "procedural world names are procgen-<seed> or procgen-<seed>-<agents>"
         )
     seed = int(m.group(1))
     agents = int(m.group(2)) if m.group(2) is not None else 8
     if agents < 1:
-        raise WorldError(name, "<name>", f"agent count must be at least 1, got {agents}")
+        raise WorldError(name, "", f"agent count must be at least 1, got {agents}")
     return generate(seed, num_agents=agents, name=name)

@@ -44,20 +44,52 @@ def _exists(path: Path) -> bool:
         return False
 
 
+def _bad_options(tail: str) -> str:
+    """What is wrong with an option string that is not ``key=value`` pairs, in the user's words."""
+    example = "e.g. map.yaml@nodes=24,agents=8,seed=3"
+    if not tail:
+        problem = "nothing follows the @"
+    else:
+        items = tail.split(",")
+        bad = next((i for i in items if not re.fullmatch(r"[A-Za-z_]\w*=[^,=@]*", i)), tail)
+        if bad == "":
+            problem = "an empty option (two commas in a row, or a comma at an end)"
+        elif "=" not in bad:
+            problem = f"option {bad!r} has no value"
+        else:
+            problem = f"option {bad!r} is not key=value"
+    return (
+        f"bad map options {tail!r}: {problem}; options are key=value pairs separated by commas "
+        f"({example}; keys: {', '.join(MAP_OPTIONS)})"
+    )
+
+
 def split_options(text: str) -> tuple[str, dict[str, str]]:
     """``"map.yaml@nodes=24,seed=3"`` -> ``("map.yaml", {"nodes": "24", "seed": "3"})``.
 
     Text that names an existing file, or whose part after the last ``@`` is not ``key=value``
-    pairs, is returned whole (a folder may have an ``@`` in its name).
+    pairs and whose part before it is no file, is returned whole (a folder may have an ``@`` in
+    its name).
+
+    Raises:
+      WorldError: the part before the last ``@`` is an existing file and the part after it is not
+        ``key=value`` pairs (``map.yaml@garbage``, ``map.yaml@agents=2,,nodes=8``), or a key is
+        given twice.
     """
     head, sep, tail = text.rpartition("@")
-    if not sep or not head or _exists(Path(text)) or not _OPTIONS_RE.match(tail):
+    if not sep or not head or _exists(Path(text)):
+        return text, {}
+    if not _OPTIONS_RE.match(tail):
+        if _exists(Path(head)) and Path(head).is_file():
+            raise WorldError(text, "", _bad_options(tail))
+        if Path(head).suffix in WORLD_SUFFIXES:  # a map path with options, but no such file
+            raise WorldError(head, "", "no such file")
         return text, {}
     options: dict[str, str] = {}
     for item in tail.split(","):
         key, _, value = item.partition("=")
         if key in options:
-            raise WorldError(text, "<options>", f"option {key!r} is given twice")
+            raise WorldError(text, "", f"map option {key!r} is given twice")
         options[key] = value
     return head, options
 
@@ -68,7 +100,7 @@ def map_options(spec: str, options: dict[str, str]) -> dict[str, int]:
     for key, value in options.items():
         if key not in MAP_OPTIONS:
             known = ", ".join(f"{k} ({m[2]})" for k, m in MAP_OPTIONS.items())
-            raise WorldError(spec, "<options>", f"unknown map option {key!r} (known: {known})")
+            raise WorldError(spec, "", f"unknown map option {key!r} (known: {known})")
         keyword, low, _ = MAP_OPTIONS[key]
         try:
             number = int(value)
@@ -77,7 +109,7 @@ def map_options(spec: str, options: dict[str, str]) -> dict[str, int]:
         high = _MAX_SEED if key == "seed" else None
         if number is None or number < low or (high is not None and number >= high):
             bound = f"an integer >= {low}" + (" and < 2**32" if high else "")
-            raise WorldError(spec, f"<options>.{key}", f"expected {bound}, got {value!r}")
+            raise WorldError(spec, key, f"expected {bound}, got {value!r}")
         out[keyword] = number
     return out
 
@@ -102,7 +134,7 @@ def load_world_or_map(path: str | Path, options: dict[str, str] | None = None) -
     if options:
         raise WorldError(
             spec,
-            "<options>",
+            "",
             "@key=value options are for ROS map_server maps; this is a world file (it has no "
             "image/resolution fields)",
         )
@@ -123,7 +155,7 @@ def get_world(world: str | Path | World) -> World:
     if path.suffix in WORLD_SUFFIXES or (_exists(path) and path.is_file()):
         return load_world_or_map(path, options)
     if options:
-        raise WorldError(text, "<options>", "@key=value options follow a ROS map's .yaml path")
+        raise WorldError(text, "", "@key=value options follow a ROS map's .yaml path")
     candidate = WORLDS_DIR / f"{text}.yaml"
     if candidate.is_file():
         return load_world_or_map(candidate)
@@ -131,7 +163,7 @@ def get_world(world: str | Path | World) -> World:
         return generate_from_name(text)
     raise WorldError(
         text,
-        "<name>",
+        "",
         f"unknown world (known: {', '.join(list_worlds())}; also procgen-<seed>[-<agents>], "
         "a world file or a ROS map YAML)",
     )

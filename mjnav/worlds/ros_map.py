@@ -27,6 +27,13 @@ from mjnav.worlds.schema import ROBOT_RADIUS, Box, World, boundary_boxes, read_y
 
 MODES = ("trinary", "scale", "raw")
 
+# Plausible maps: a cell of at most MAX_RESOLUTION m (ROS maps are typically 0.05 m per cell; a
+# coarser cell is wider than the robot) and at most MAX_SIDE m a side (beyond that the planning
+# grids, distance fields and drawings of a world take gigabytes: a 10 m/cell typo for 0.1 made an
+# 800 x 600 m world that took 21 s and 4.4 GB to draw).
+MAX_RESOLUTION = 1.0
+MAX_SIDE = 300.0
+
 # The fields of a map_server map YAML; a YAML with none of a world file's ``arena`` and some of
 # these is read as a map.
 MAP_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode")
@@ -90,7 +97,7 @@ def _parse_meta(path: Path) -> dict[str, Any]:
     src = str(path)
     meta = read_yaml(path)
     if not isinstance(meta, dict):
-        raise WorldError(src, "<root>", f"expected a mapping, got {type(meta).__name__}")
+        raise WorldError(src, "", f"expected a mapping, got {type(meta).__name__}")
     image = _field(src, meta, "image")
     if not isinstance(image, str) or not image:
         raise WorldError(src, "image", f"expected an image file name, got {plain(image)}")
@@ -151,6 +158,55 @@ def _read_image(src: str, image_path: Path) -> tuple[np.ndarray, np.ndarray | No
     alpha = arr[..., bands.index("A")] if "A" in bands else None
     color = [i for i, b in enumerate(bands) if b != "A"]
     return arr[..., color].mean(axis=-1), alpha
+
+
+def _check_size(src: str, meta: dict[str, Any], cols: int, rows: int) -> None:
+    """Refuse an implausible map (:data:`MAX_RESOLUTION`, :data:`MAX_SIDE`), naming the file, the
+    resolution and the world it would make."""
+    res = meta["resolution"]
+    width, height = cols * res, rows * res
+    made = f"{res:g} m per cell makes a {width:g} x {height:g} m world ({cols} x {rows} cells)"
+    if res > MAX_RESOLUTION:
+        raise WorldError(
+            src,
+            "resolution",
+            f"{made}: a cell is at most {MAX_RESOLUTION:g} m for a robot world (ROS maps are "
+            "typically 0.05 m per cell; is the resolution in metres per cell?)",
+        )
+    if max(width, height) > MAX_SIDE:
+        raise WorldError(
+            src,
+            "image",
+            f"{made}: at most {MAX_SIDE:g} m a side is supported (crop the map to the area the "
+            "robots drive in)",
+        )
+
+
+def _too_few_nodes(
+    meta: dict[str, Any], free: np.ndarray, fit: int, wanted: int, robot_radius: float
+) -> str:
+    """Why fewer than ``wanted`` nodes fit, and how many agents do (``fit`` nodes were found when
+    asked for that many)."""
+    clearance = f"{robot_radius + 0.2:g} m clearance"
+    if not free.any():
+        return (
+            f"the map has no free cells (every pixel is occupied or unknown at free_thresh "
+            f"{meta['free_thresh']:g}{' with negate' if meta['negate'] else ''}), so no node fits"
+        )
+    if fit == 0:
+        return (
+            f"no free area of the map is wide enough for a node ({clearance} for a robot of "
+            f"radius {robot_radius:g} m), so no node fits"
+        )
+    if fit < 2:
+        return (
+            f"only 1 of {wanted} nodes with {clearance} fits the largest connected free area; "
+            "a world needs at least 2 (one agent and a node to move to)"
+        )
+    return (
+        f"only {fit} of {wanted} nodes with {clearance} fit the largest connected free area: "
+        f"at most {fit - 1} agents fit this map (nodes={fit}, agents={fit - 1})"
+    )
 
 
 def read_ros_occupancy(yaml_path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
@@ -214,6 +270,7 @@ def load_ros_map(
     res = meta["resolution"]
     rows, cols = free.shape
     width, height = cols * res, rows * res
+    _check_size(src, meta, cols, rows)
     boxes = [
         Box(
             center=((c0 + c1) * res / 2, (r0 + r1) * res / 2),
@@ -264,24 +321,27 @@ def load_ros_map(
         # the straight steps between free cell centres collision-free too.
         margin = max(0.05, res / 2)
         blocked = inflate_grid(~free, (robot_radius + margin) / res + math.sqrt(0.5))
-        rng = np.random.default_rng(seed)
-        pts = sample_nodes(
-            world,
-            num_nodes,
-            rng=rng,
-            min_clearance=robot_radius + 0.2,
-            min_spacing=max(0.8, 2 * robot_radius + 0.3),
-            blocked=blocked,
-            resolution=res,
-            candidates=max(3000, 40 * num_nodes),
-        )
-        if len(pts) < num_nodes:
-            raise WorldError(
-                src,
-                "nodes",
-                f"only {len(pts)} of {num_nodes} nodes with {robot_radius + 0.2:g} m clearance fit "
-                "the largest connected free area",
+
+        def sample(count: int) -> list[tuple[float, float]]:
+            return sample_nodes(
+                world,
+                count,
+                rng=np.random.default_rng(seed),
+                min_clearance=robot_radius + 0.2,
+                min_spacing=max(0.8, 2 * robot_radius + 0.3),
+                blocked=blocked,
+                resolution=res,
+                candidates=max(3000, 40 * count),
             )
+
+        pts = sample(num_nodes)
+        if len(pts) < num_nodes:
+            # The most nodes that do fit (asked for that many, with the same seed): fewer
+            # candidates are drawn for fewer nodes, so it is tried rather than assumed.
+            fit = len(pts)
+            while fit >= 2 and (got := len(sample(fit))) < fit:
+                fit = got
+            raise WorldError(src, "nodes", _too_few_nodes(meta, free, fit, num_nodes, robot_radius))
         pts = [(round(x, 3), round(y, 3)) for x, y in pts]
     if agents is None:
         counts: tuple[int, ...] = (max(1, min(8, len(pts) - 1)),)

@@ -460,7 +460,7 @@ def world_from_dict(
     """
     src = source
     if not isinstance(d, dict):
-        raise WorldError(src, "<root>", f"expected a mapping, got {type(d).__name__}")
+        raise WorldError(src, "", f"expected a mapping, got {type(d).__name__}")
     known = {
         "name",
         "description",
@@ -601,13 +601,13 @@ def read_yaml(path: str | Path) -> Any:
     """The parsed content of a YAML (or JSON) file; a missing file or bad syntax is a WorldError."""
     path = Path(path)
     if not path.is_file():
-        raise WorldError(str(path), "<file>", "no such file")
+        raise WorldError(str(path), "", "no such file")
     try:
         return yaml.load(path.read_text(), Loader=_SAFE_LOADER)  # noqa: S506 (a safe loader)
     except yaml.YAMLError as e:
-        raise WorldError(str(path), "<syntax>", f"not valid YAML/JSON: {e}") from None
+        raise WorldError(str(path), "", f"not valid YAML/JSON: {e}") from None
     except (OSError, UnicodeDecodeError) as e:
-        raise WorldError(str(path), "<file>", f"cannot read: {e}") from None
+        raise WorldError(str(path), "", f"cannot read: {e}") from None
 
 
 def load_world_file(path: str | Path, *, robot_radius: float | None = ROBOT_RADIUS) -> World:
