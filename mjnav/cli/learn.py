@@ -41,7 +41,8 @@ def cmd_bench_train(args: argparse.Namespace) -> None:
     from mjnav.eval.bench import format_train_report, run_train_bench
 
     cfg = _train_config(args, out="")
-    report = format_train_report(run_train_bench(cfg, args.updates, args.seed, progress=print))
+    result = run_train_bench(cfg, args.updates, args.seed, progress=print, split=args.split)
+    report = format_train_report(result)
     print(report)
     if args.json:
         Path(args.json).write_text(report.splitlines()[-1] + "\n")
@@ -299,4 +300,10 @@ def register(sub: Any) -> None:
     s.add_argument("--updates", type=positive_int, default=10, help="timed updates after compile")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--json", default=None, help="also write the result as one JSON line here")
+    s.add_argument(
+        "--split",
+        action="store_true",
+        help="also time the rollout (environment alone and with the policy) and the learning half "
+        "of an update apart (compiles three more programs)",
+    )
     s.set_defaults(func=cmd_bench_train)

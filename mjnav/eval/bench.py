@@ -468,34 +468,44 @@ def format_report(result: dict[str, Any]) -> str:
 
 
 def run_train_bench(
-    cfg: Any, updates: int = 10, seed: int = 0, progress: Emit | None = None
+    cfg: Any, updates: int = 10, seed: int = 0, progress: Emit | None = None, split: bool = False
 ) -> dict[str, Any]:
     """Training throughput with learning: agent-steps/s of the jitted PPO/A2C update of ``cfg``.
 
-    Compiles the update (its first call, timed apart as ``compile_s``), then times ``updates``
-    further updates one by one (each blocks on its metrics, as the training loop does). Nothing is
-    written to disk. The agent-steps of an update are ``unroll_length x agents``; each update also
-    runs ``num_updates_per_batch`` epochs of SGD over them, so this is the number a training run
-    shows as ``perf/agent_steps_per_s``. ``progress`` gets a line after the compile and then
-    lines of timed updates with an ETA.
+    Each start-up phase (worlds built, init, reset, compile + first update) is printed with its
+    seconds as it ends, so a benchmark stopped early still says where it was. Then ``updates``
+    further updates are timed one by one (each blocks on its metrics, as the training loop does).
+    Nothing is written to disk. The agent-steps of an update are ``unroll_length x agents``; each
+    update also runs ``num_updates_per_batch`` epochs of SGD over them, so this is the number a
+    training run shows as ``perf/agent_steps_per_s``.
+
+    ``split`` also times the update's two halves apart (median of ``min(updates, 3)`` calls each,
+    after their own compilation): the rollout (environment steps and policy inference), the same
+    unroll with the environment alone (zero actions, no network), and the learning (normaliser and
+    SGD epochs), so the profile says where an update's time goes.
     """
+    from mjnav.learn.increment import PhaseClock
     from mjnav.learn.ppo import make_trainer, shard_over_devices
 
     if updates < 1:
         raise ConfigError("updates", f"must be >= 1, got {updates}")
+    clock = PhaseClock(progress or (lambda _: None), prefix="bench-train ")
     env, _, _, init, update = make_trainer(cfg)
+    clock.mark("worlds built", f"{len(env.slots)} worlds, {env.num_envs} agents")
     t0 = time.perf_counter()
     state = init(jax.random.PRNGKey(seed))
+    jax.block_until_ready(state)
+    clock.mark("weights initialised")
     env_state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(seed + 1), env.num_envs))
     state, env_state, n_dev = shard_over_devices(state, env_state, env)
     jax.block_until_ready(env_state)
+    clock.mark("worlds reset")
     reset_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     state, env_state, metrics = update(state, env_state)
     jax.block_until_ready(metrics)
     compile_s = time.perf_counter() - t0
-    if progress is not None:
-        progress(f"bench-train: reset {reset_s:.1f} s, compile + first update {compile_s:.1f} s")
+    clock.mark("compile + first update")
     bar = Progress(updates, "timed updates", "bench-train", progress)
     times = []
     for i in range(updates):
@@ -506,7 +516,7 @@ def run_train_bench(
         bar.update(i + 1)
     per_update = cfg.unroll_length * env.num_envs
     median = statistics.median(times)
-    return {
+    result = {
         "kind": "train",
         "algo": cfg.algo,
         "worlds": list(cfg.worlds),
@@ -524,8 +534,59 @@ def run_train_bench(
         "time_s": median,
         "agent_steps_per_s": per_update / median,
         "goal_rate_last": float(metrics["episode/goal_rate"]),
-        **_environment(),
+        "phases_s": clock.phases,
     }
+    if split:
+        result["split_s"] = _time_halves(cfg, env, update, state, env_state, min(updates, 3), clock)
+    return {**result, **_environment()}
+
+
+def _time_halves(
+    cfg: Any, env: Any, update: Any, state: Any, env_state: Any, repeats: int, clock: Any
+) -> dict[str, float]:
+    """Median seconds of an update's rollout, of the same unroll with the environment alone, and of
+    its learning half (see :func:`run_train_bench`)."""
+    from mjnav.learn.ppo import update_parts
+
+    collect, learn = update_parts(update)
+    zeros = jnp.zeros((env.num_envs, env.action_size))
+
+    def env_only(env_state: Any) -> Any:
+        def step(s: Any, _: Any) -> tuple[Any, None]:
+            return env.step(s, zeros), None
+
+        return jax.lax.scan(step, env_state, None, length=cfg.unroll_length)[0]
+
+    env_only_j = jax.jit(env_only)
+
+    def timed(fn: Callable[[], Any]) -> float:
+        jax.block_until_ready(fn())  # compiles
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            ts.append(time.perf_counter() - t0)
+        return statistics.median(ts)
+
+    keys, _, data = collect(state, env_state)
+    out = {
+        "rollout": timed(lambda: collect(state, env_state)[2].reward),
+        "env_only_unroll": timed(lambda: env_only_j(env_state).obs),
+        "learn": timed(lambda: learn(state, keys, data)[1]),
+    }
+    out["policy_inference"] = max(out["rollout"] - out["env_only_unroll"], 0.0)
+    n_mb, epochs = _minibatches(cfg, env.num_envs)
+    out["per_minibatch_step"] = out["learn"] / (n_mb * epochs)
+    clock.mark("halves timed", ", ".join(f"{k} {v:.3f} s" for k, v in out.items()))
+    return out
+
+
+def _minibatches(cfg: Any, num_envs: int) -> tuple[int, int]:
+    """(minibatches per epoch, epochs) of an update."""
+    from mjnav.learn.config import ppo_kwargs
+
+    kw = ppo_kwargs(cfg, num_envs)
+    return kw["num_minibatches"], kw["num_updates_per_batch"]
 
 
 def format_train_report(r: dict[str, Any]) -> str:
@@ -541,6 +602,15 @@ def format_train_report(r: dict[str, Any]) -> str:
         f"({r['time_s']:.3f} s per update of {r['agent_steps_per_update']:,} agent-steps, "
         f"median of {len(r['times_s'])})",
         f"  compile + first update {r['compile_s']:.1f} s, init + reset {r['reset_s']:.1f} s",
+    ]
+    if "split_s" in r:
+        sp = r["split_s"]
+        lines.append(
+            f"  per update: rollout {sp['rollout']:.3f} s (environment alone "
+            f"{sp['env_only_unroll']:.3f} s, policy inference {sp['policy_inference']:.3f} s), "
+            f"learning {sp['learn']:.3f} s ({sp['per_minibatch_step'] * 1e3:.2f} ms per minibatch step)"
+        )
+    lines += [
         json.dumps(r),
     ]
     return "\n".join(lines)

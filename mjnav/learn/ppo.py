@@ -29,7 +29,7 @@ from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import losses as ppo_losses
 from brax.training.agents.ppo import networks as ppo_networks
 
-from mjnav.errors import ConfigError
+from mjnav.errors import ConfigError, MjnavError
 from mjnav.learn.agent_batch import AgentBatchEnv, build_batch_env
 from mjnav.learn.config import TrainConfig, ppo_kwargs
 from mjnav.learn.networks import default_network_spec, network_factory_from_spec
@@ -163,7 +163,8 @@ def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
         )
         return (opt_state, params, key), metrics
 
-    def update(state: TrainState, env_state):
+    def collect(state: TrainState, env_state):
+        """The rollout half of an update: (rng, env_state, data [N, T, ...])."""
         rng, k_unroll, k_sgd = jax.random.split(state.rng, 3)
         policy = make_policy((state.normalizer_params, state.params.policy, state.params.value))
         env_state, data = acting.generate_unroll(
@@ -180,6 +181,12 @@ def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
         # Timeouts bootstrap: add gamma * V(s) at the truncated step (Brax's bootstrap_on_timeout).
         value = data.extras["policy_extras"]["value"]
         data = data._replace(reward=data.reward + cfg.discounting * extras["time_out"] * value)
+        return (rng, k_sgd), env_state, data
+
+    def learn(state: TrainState, keys, data):
+        """The learning half of an update: normaliser, epochs of SGD, metrics."""
+        rng, k_sgd = keys
+        extras = data.extras["state_extras"]
         normalizer_params = running_statistics.update(state.normalizer_params, data.observation)
         (opt_state, params, _), loss_metrics = jax.lax.scan(
             functools.partial(sgd_epoch, data=data, normalizer_params=normalizer_params),
@@ -210,11 +217,35 @@ def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
             env_steps=state.env_steps + cfg.unroll_length * env.num_envs,
             rng=rng,
         )
+        return new_state, metrics
+
+    def update(state: TrainState, env_state):
+        keys, env_state, data = collect(state, env_state)
+        new_state, metrics = learn(state, keys, data)
         return new_state, env_state, metrics
 
+    _PARTS[id(update)] = (collect, learn)
     # init is jitted too: its outputs are then arrays of the types update returns (the normaliser's
     # python-float std_eps would otherwise become an array after the first update and recompile it).
-    return env, spec, nets, jax.jit(init), jax.jit(update, donate_argnums=(1,))
+    jitted = jax.jit(update, donate_argnums=(1,))
+    _PARTS[id(jitted)] = _PARTS.pop(id(update))
+    return env, spec, nets, jax.jit(init), jitted
+
+
+# The two halves of each built update (rollout, learning), for profiling: id(update) -> parts.
+_PARTS: dict[int, tuple[Any, Any]] = {}
+
+
+def update_parts(update: Any) -> tuple[Any, Any]:
+    """``(collect, learn)`` of an update made by :func:`make_trainer`, jitted, for timing them
+    apart: ``collect(state, env_state) -> (keys, env_state, data)`` is the rollout (environment
+    steps and policy inference), ``learn(state, keys, data) -> (state, metrics)`` the normaliser
+    update and the epochs of SGD. ``update`` is ``learn`` after ``collect``."""
+    try:
+        collect, learn = _PARTS[id(update)]
+    except KeyError:
+        raise MjnavError("update_parts: not an update made by make_trainer") from None
+    return jax.jit(collect), jax.jit(learn)
 
 
 def shard_over_devices(state: TrainState, env_state: Any, env: AgentBatchEnv, devices=None):
@@ -250,4 +281,4 @@ def shard_over_devices(state: TrainState, env_state: Any, env: AgentBatchEnv, de
     return jax.device_put(state, whole), env_state, k
 
 
-__all__ = ["TrainState", "make_learner", "make_trainer", "shard_over_devices"]
+__all__ = ["TrainState", "make_learner", "make_trainer", "shard_over_devices", "update_parts"]
