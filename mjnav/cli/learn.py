@@ -111,14 +111,24 @@ def cmd_train(args: argparse.Namespace) -> None:
     if args.resume:
         cfg = _resume_config(args, out)
         done = read_curve(out / "progress.jsonl")
-        if done and cfg.num_timesteps <= int(done[-1].get("agent_steps", 0)):
+        trained = int(done[-1].get("agent_steps", 0)) if done else 0
+        updates = int(done[-1].get("update", 0)) if done else 0
+        # The loop trains whole updates, so a budget is reached at ceil(budget / per update).
+        needed = -(-cfg.num_timesteps // (trained // updates)) if updates else 1
+        if needed < updates:
             from mjnav.errors import ConfigError
 
             raise ConfigError(
                 "timesteps",
                 f"{cfg.num_timesteps:,} agent-steps: the run in {out} has already trained "
-                f"{int(done[-1]['agent_steps']):,}; give a larger --timesteps",
+                f"{trained:,}; give a larger --timesteps",
             )
+        if needed == updates and cfg.algo != "ddqn":
+            print(
+                f"{out}: already trained its {trained:,} agent-steps; nothing to do "
+                "(--timesteps N continues it)"
+            )
+            return
     else:
         cfg = _train_config(
             args,

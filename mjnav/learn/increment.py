@@ -118,7 +118,19 @@ def enable_compile_cache(directory: str | Path) -> Path:
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    _reset_cache()
     return path
+
+
+def _reset_cache() -> None:
+    """JAX opens its cache once per process: a folder set after a first compilation (a Python
+    session, a test) takes effect only once the opened cache is dropped."""
+    try:
+        from jax._src import compilation_cache
+
+        compilation_cache.reset_cache()
+    except (ImportError, AttributeError):  # another JAX: the setting applies from the next start
+        pass
 
 
 def cache_archive_name(card: str | None = None) -> str:
