@@ -19,12 +19,17 @@ class WorldError(MjnavError):
         super().__init__(f"{source}: {field}: {message}" if field else f"{source}: {message}")
 
 
+# Keys whose messages begin with the path the user named (``--out``, ``-o``): the key is no word of
+# theirs, so the message is shown alone (``runs/x: already holds a run ...``, not ``config out: ...``).
+PATH_KEYS = ("out",)
+
+
 class ConfigError(MjnavError):
-    """An invalid configuration value; names the key and the value."""
+    """An invalid configuration value; names the key and the value (a path key: the path)."""
 
     def __init__(self, key: str, message: str) -> None:
         self.key, self.message = key, message
-        super().__init__(f"config {key}: {message}")
+        super().__init__(message if key in PATH_KEYS else f"config {key}: {message}")
 
 
 def plural(count: int, word: str, words: str | None = None) -> str:

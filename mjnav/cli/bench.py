@@ -12,7 +12,7 @@ from mjnav.cli.outputs import add_force_option, check_output_file
 
 def cmd_bench(args: argparse.Namespace) -> None:
     """Measure environment throughput with random actions; the report ends with the result as one
-    JSON line (``--json`` also writes that line to a file)."""
+    JSON line (--json also writes that line to a file)."""
     from mjnav.eval.bench import format_report, run_bench
 
     # Before the measurement, as for every command that writes a file.

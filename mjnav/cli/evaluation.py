@@ -15,6 +15,7 @@ from typing import Any
 
 from mjnav.cli.args import positive_int, seed
 from mjnav.cli.outputs import add_force_option, check_output_dir, check_output_file
+from mjnav.errors import plural
 from mjnav.paths import DEFAULT_POLICY
 
 
@@ -57,7 +58,8 @@ def cmd_eval(args: argparse.Namespace) -> None:
     policy = policy_from_arg(args.policy, env, deterministic=not args.stochastic)
     mode = "stochastic" if args.stochastic else "deterministic"
     print(
-        f"world {env.world.name}: {env.num_agents} agents x {args.worlds} worlds, policy "
+        f"world {env.world.name}: {plural(env.num_agents, 'agent')} x "
+        f"{plural(args.worlds, 'world')}, policy "
         f"{args.policy} ({mode}), {beams} beams, timeout {env.config.max_steps} steps, "
         f"{args.dynamics} dynamics on {args.engine}{', randomized' if args.randomize else ''}",
         flush=True,
@@ -75,9 +77,12 @@ def cmd_eval(args: argparse.Namespace) -> None:
     r.require_episodes("raise --max-steps or --chunk")
     dt = time.time() - t0
     print(r.markdown())
-    print(f"{r.episodes} agent-episodes in {r.steps} steps, {dt:.1f} s (compile included)")
+    print(
+        f"{plural(r.episodes, 'agent-episode')} in {plural(r.steps, 'step')}, {dt:.1f} s "
+        "(compile included)"
+    )
     if r.episodes < args.episodes:
-        print(f"warning: only {r.episodes} of {args.episodes} episodes finished (step limit)")
+        print(f"warning: only {r.episodes} of {args.episodes} agent-episodes finished (step limit)")
     if out is not None:
         write_text(out, json.dumps(r.to_dict(episodes=args.per_episode), indent=1))
         print(f"wrote {out}")
@@ -176,7 +181,8 @@ def cmd_demo(args: argparse.Namespace) -> None:
         )
     trained = policy_from_arg(args.policy, env)  # a mismatched policy fails here, before any work
     print(
-        f"world {args.world}: {env.num_agents} agents x {args.worlds} worlds, policy {args.policy} "
+        f"world {args.world}: {plural(env.num_agents, 'agent')} x {plural(args.worlds, 'world')}, "
+        f"policy {args.policy} "
         f"({beams} lidar beams), backend {jax.default_backend()}",
         flush=True,
     )
@@ -196,7 +202,8 @@ def cmd_demo(args: argparse.Namespace) -> None:
         )
         r.require_episodes("raise --episodes")
         print(
-            f"  {label}: {r.episodes} agent-episodes in {r.steps} steps, {time.time() - t0:.1f} s "
+            f"  {label}: {plural(r.episodes, 'agent-episode')} in {plural(r.steps, 'step')}, "
+            f"{time.time() - t0:.1f} s "
             "(compile included)",
             flush=True,
         )

@@ -10,7 +10,7 @@ from mjnav.cli.outputs import add_force_option, check_output_file
 
 
 def cmd_export_policy(args: argparse.Namespace) -> None:
-    """Export a trained run's deterministic policy as a numpy ``.npz`` for a robot computer."""
+    """Export a trained run's deterministic policy as a numpy .npz file for a robot computer."""
     from mjnav.errors import MjnavError
     from mjnav.export import NumpyPolicy, export_numpy
 

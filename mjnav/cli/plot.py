@@ -10,19 +10,24 @@ from mjnav.cli.outputs import add_force_option, check_output_file
 
 
 def cmd_plot(args: argparse.Namespace) -> None:
-    """Learning curves as PNG: ``algos`` (Figure 3: PPO vs A2C vs DDQN over seeds) or ``worlds``."""
-    from mjnav.errors import MjnavError
+    """Learning curves as PNG: 'algos RUN [RUN ...]' compares algorithms over seeds (Figure 3: PPO
+    vs A2C vs DDQN), 'worlds RUN' draws one run's success per world."""
+    from mjnav.errors import MjnavError, plural
     from mjnav.eval.plots import plot_algorithms, plot_worlds, png_path
 
     out = check_output_file(png_path(args.out), force=args.force)  # the path written: p7 -> p7.png
     if args.kind == "worlds":
         if len(args.runs) != 1:
-            raise MjnavError("plot worlds takes one run directory")
+            raise MjnavError(
+                f"plot worlds takes one run directory, got {len(args.runs)} "
+                "(plot algos compares several)"
+            )
         labels = plot_worlds(args.runs[0], out, smooth=args.smooth)
-        print(f"wrote {out} ({len(labels)} worlds)")
+        print(f"wrote {out} ({plural(len(labels), 'world')})")
     else:
         counts = plot_algorithms(args.runs, out, key=args.metric, smooth=args.smooth)
-        print(f"wrote {out} ({', '.join(f'{k}: {v} runs' for k, v in sorted(counts.items()))})")
+        runs = ", ".join(f"{k}: {plural(v, 'run')}" for k, v in sorted(counts.items()))
+        print(f"wrote {out} ({runs})")
 
 
 def register(sub: Any) -> None:
@@ -31,9 +36,14 @@ def register(sub: Any) -> None:
         "plot", help="learning-curve PNGs from run directories", description=cmd_plot.__doc__
     )
     s.add_argument("kind", choices=("algos", "worlds"))
-    s.add_argument("runs", nargs="+", help="run directories (with progress.jsonl)")
+    s.add_argument(
+        "runs",
+        nargs="+",
+        metavar="RUN",
+        help="run directories (with progress.jsonl): one for worlds, one or more for algos",
+    )
     s.add_argument("-o", "--out", required=True, help="output PNG (.png added if no suffix)")
-    s.add_argument("--metric", default="episode/goal_rate", help="curve key for `algos`")
+    s.add_argument("--metric", default="episode/goal_rate", help="curve key for algos")
     s.add_argument("--smooth", type=positive_int, default=5, help="moving average over updates")
     add_force_option(s)
     s.set_defaults(func=cmd_plot)

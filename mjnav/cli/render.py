@@ -7,6 +7,7 @@ from typing import Any
 
 from mjnav.cli.args import nonneg_int, positive_int, seed
 from mjnav.cli.outputs import add_force_option, check_output_file
+from mjnav.errors import MjnavError, plural
 
 
 def cmd_render(args: argparse.Namespace) -> None:
@@ -19,9 +20,10 @@ def cmd_render(args: argparse.Namespace) -> None:
 
     out = check_output_file(args.output, force=args.force, suffixes=VIDEO_SUFFIXES)
     check_policy_arg(args.policy)
-    backend = gl_backend()  # no GL (or a bad MUJOCO_GL) is said before the rollout, not after
     beams = args.beams or policy_beams(args.policy) or 1081
     env = make_env(args.world, args.agents, lidar__num_beams=beams, max_steps=args.max_steps)
+    check_robot_options(args, env.num_agents)
+    backend = gl_backend()  # no GL (or a bad MUJOCO_GL) is said before the rollout, not after
     policy = policy_from_arg(args.policy, env, deterministic=not args.stochastic)
     frames = render_rollout(
         env,
@@ -36,7 +38,18 @@ def cmd_render(args: argparse.Namespace) -> None:
         fps=args.fps,
     )
     h, w = frames[0].shape[:2]
-    print(f"wrote {out} ({len(frames)} frames {w}x{h}, GL {backend})")
+    print(f"wrote {out} ({plural(len(frames), 'frame')} {w}x{h}, GL {backend})")
+
+
+def check_robot_options(args: argparse.Namespace, num_agents: int) -> None:
+    """``--lidar ROBOT`` and ``--astar ROBOT`` name a robot of the world, in the options' words."""
+    for option, robot in (("--lidar", args.lidar), ("--astar", args.astar)):
+        if robot is not None and robot >= num_agents:
+            robots = "robot 0" if num_agents == 1 else f"robots 0 to {num_agents - 1}"
+            raise MjnavError(
+                f"{option} {robot}: no such robot; the world has {plural(num_agents, 'robot')} "
+                f"({robots})"
+            )
 
 
 def cmd_show(args: argparse.Namespace) -> None:

@@ -8,6 +8,7 @@ from typing import Any
 
 from mjnav.cli.args import positive_int, seed
 from mjnav.cli.outputs import add_force_option, check_output_file
+from mjnav.errors import plural
 from mjnav.files import atomic_write
 
 
@@ -41,7 +42,7 @@ Wherever a command takes a world, it also accepts:
   PATH.yaml / PATH.json       a world file (schema: docs/worlds.md)
   MAP.yaml[@nodes=N,agents=K,seed=S]
                               a ROS map_server map, e.g. assets/maps/example.yaml@nodes=24;
-                              `mjnav import-map MAP.yaml -o world.yaml` turns one into a world file"""
+                              'mjnav import-map MAP.yaml -o world.yaml' turns one into a world file"""
 
 
 def cmd_import_map(args: argparse.Namespace) -> None:
@@ -75,8 +76,9 @@ def cmd_import_map(args: argparse.Namespace) -> None:
     atomic_write(out, header + text)
     back = load_world_file(out)
     print(
-        f"wrote {out}: {world.width:g} x {world.height:g} m, {len(back.boxes)} boxes, "
-        f"{len(back.nodes)} nodes, agents {','.join(map(str, back.agent_counts))} "
+        f"wrote {out}: {world.width:g} x {world.height:g} m, "
+        f"{plural(len(back.boxes), 'box', 'boxes')}, "
+        f"{plural(len(back.nodes), 'node')}, agents {','.join(map(str, back.agent_counts))} "
         f"(use it as --world {out})"
     )
 
@@ -84,9 +86,9 @@ def cmd_import_map(args: argparse.Namespace) -> None:
 def cmd_export(args: argparse.Namespace) -> None:
     """Write a standalone MJCF of a world with N robots and their rangefinders.
 
-    ``--dynamics wheeled`` writes the robot a MuJoCo viewer user expects: gravity, wheel-floor and
-    hull contacts, and two wheel motors per robot; ``planar`` (the default) has velocity actuators on
-    x, y and yaw and no contacts. Either way the keyframe ``start`` holds a valid start layout.
+    --dynamics wheeled writes the robot a MuJoCo viewer user expects: gravity, wheel-floor and hull
+    contacts, and two wheel motors per robot; planar (the default) has velocity actuators on x, y
+    and yaw and no contacts. Either way the keyframe 'start' holds a valid start layout.
     """
     from mjnav.sim.env import make_env
 
@@ -96,7 +98,8 @@ def cmd_export(args: argparse.Namespace) -> None:
     spec = env.export_spec(seed=args.seed)
     atomic_write(out, spec.to_xml())
     print(
-        f"wrote {out} ({env.num_agents} robots x {env.lidar.num_beams} rangefinders, "
+        f"wrote {out} ({plural(env.num_agents, 'robot')} x "
+        f"{plural(env.lidar.num_beams, 'rangefinder')}, "
         f"{args.dynamics} dynamics, keyframe 'start')"
     )
 

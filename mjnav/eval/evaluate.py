@@ -302,7 +302,9 @@ def paper_tables(
         cells += [mean_cell(m["path_ratio"]), mean_cell(m["spl"])]
         lines.append("| " + " | ".join(cells) + " |")
         bar.update(
-            done, f"{name} {agents} agents: {r.episodes} episodes in {time.time() - t0:.1f} s"
+            done,
+            f"{name} {plural(agents, 'agent')}: {plural(r.episodes, 'agent-episode')} in "
+            f"{time.time() - t0:.1f} s",
         )
         if on_row is not None:
             on_row("\n".join(lines), done, len(picked))

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from mjnav.errors import MjnavError
+from mjnav.errors import MjnavError, plural
 
 ALGO_COLORS = {"a2c": "tab:red", "ppo": "tab:blue", "ddqn": "tab:green"}  # as the paper's Figure 3
 
@@ -118,7 +118,7 @@ def plot_algorithms(
     for algo, curves in sorted(groups.items()):
         x, mean, lo, hi = band(curves)
         color = ALGO_COLORS.get(algo)
-        ax.plot(x, mean, color=color, label=f"{algo.upper()} ({len(curves)} seeds)")
+        ax.plot(x, mean, color=color, label=f"{algo.upper()} ({plural(len(curves), 'seed')})")
         if len(curves) > 1:
             ax.fill_between(x, lo, hi, color=color, alpha=0.2, linewidth=0)
     ax.set_xlabel("agent-steps")

@@ -31,7 +31,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from mjnav.errors import MjnavError
+from mjnav.errors import MjnavError, plural
 
 Policy = Callable[[jax.Array, jax.Array], jax.Array]
 
@@ -265,7 +265,9 @@ def render_rollout(
     A = env.num_agents
     for name, i in (("show_lidar_of", show_lidar_of), ("astar_of", astar_of)):
         if i is not None and not 0 <= i < A:
-            raise MjnavError(f"{name}: robot {i} does not exist (the world has {A} robots)")
+            raise MjnavError(
+                f"{name}: robot {i} does not exist (the world has {plural(A, 'robot')})"
+            )
     if num_steps < 1:
         raise MjnavError(f"steps must be positive, got {num_steps}")
     if out_path is not None:

@@ -184,8 +184,9 @@ class EvalResult:
         """
         if self.episodes == 0:
             raise MjnavError(
-                f"{self.world}: no agent-episode ended in {self.steps} steps of {self.num_worlds} "
-                f"world(s) (an episode times out after {self.max_steps} steps); {hint}"
+                f"{self.world}: no agent-episode ended in {plural(self.steps, 'step')} of "
+                f"{plural(self.num_worlds, 'world')} (an episode times out after "
+                f"{plural(self.max_steps, 'step')}); {hint}"
             )
         return self
 

@@ -20,7 +20,7 @@ from typing import Any
 
 import jax
 
-from mjnav.errors import MjnavError
+from mjnav.errors import MjnavError, plural
 from mjnav.eval.progress import Emit, Progress
 from mjnav.eval.stats import rate_cell
 
@@ -90,7 +90,8 @@ def transfer_study(
             )
             bar.update(
                 len(rows),
-                f"{env.world.name} x{env.num_agents} {setting}: {r.episodes} episodes, "
+                f"{env.world.name} x{env.num_agents} {setting}: "
+                f"{plural(r.episodes, 'agent-episode')}, "
                 f"success {100 * rates['goal']:.1f} % ({time.time() - t0:.0f} s)",
             )
     return rows

@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import shutil
 import tarfile
 from collections.abc import Callable
@@ -334,9 +335,26 @@ def clean_checkpoint_tmp(directory: str | Path) -> list[str]:
     return removed
 
 
-def _short(e: Exception, limit: int = 200) -> str:
-    """The first line of a storage library's (often very long) error, cut to ``limit`` characters."""
-    text = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+# What a storage library's error appends that says nothing to a user: TensorStore's "See full
+# TensorStore details: <bound method pybind11_...spec of TensorStore({...})>", object reprs.
+_ERROR_NOISE = re.compile(
+    r"\s*See full TensorStore details:.*$|<bound method [^>]*>?|<[\w.]+ object at 0x[0-9a-f]+>"
+)
+
+
+def _short(e: BaseException, limit: int = 240) -> str:
+    """The first line of a storage library's (often very long) error and of the error that caused
+    it (the cause names the file and the fault), without object reprs, cut to ``limit``
+    characters."""
+    parts: list[str] = []
+    cause: BaseException | None = e
+    while cause is not None and len(parts) < 2:
+        lines = str(cause).strip().splitlines()
+        text = _ERROR_NOISE.sub("", lines[0] if lines else "").strip().rstrip(".:").strip()
+        if text and text not in parts:
+            parts.append(text)
+        cause = cause.__cause__
+    text = ": ".join(parts) or type(e).__name__
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 

@@ -45,7 +45,7 @@ import numpy as np
 from brax.envs.base import Env, State
 from ml_collections import config_dict
 
-from mjnav.errors import ConfigError
+from mjnav.errors import ConfigError, plural
 from mjnav.sim import randomize
 from mjnav.sim._mjx import mjx
 from mjnav.sim.collision import robot_collisions, world_collisions
@@ -730,7 +730,7 @@ class NavEnv(Env):
             raise ConfigError(
                 "action",
                 f"expected shape {want} {what}, got {tuple(action.shape)} "
-                f"(one world of {self.num_agents} agents; vmap env.step over worlds)",
+                f"(one world of {plural(self.num_agents, 'agent')}; vmap env.step over worlds)",
             )
         return action
 

@@ -24,7 +24,7 @@ import re
 
 import numpy as np
 
-from mjnav.errors import WorldError
+from mjnav.errors import WorldError, plural
 from mjnav.worlds.geometry import plain
 from mjnav.worlds.grid import occupancy_grid, reachable, sample_nodes, world_to_cell
 from mjnav.worlds.schema import Box, Circle, World, boundary_boxes
@@ -313,7 +313,11 @@ def generate(
         raise WorldError(name, "arena", f"arena {w} x {h} m is too small (at least 3 x 3 m)")
     n_nodes = num_nodes or max(num_agents + 2, math.ceil(1.5 * num_agents))
     if n_nodes < num_agents + 1:
-        raise WorldError(name, "nodes", f"{num_agents} agents need at least {num_agents + 1} nodes")
+        raise WorldError(
+            name,
+            "nodes",
+            f"too few nodes for {plural(num_agents, 'agent')}: at least {num_agents + 1} are needed",
+        )
     params = {
         "min_room": min_room,
         "max_depth": max_depth,

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from mjnav.errors import WorldError
+from mjnav.errors import WorldError, plural
 from mjnav.worlds.geometry import box_clearance, box_extent, circle_clearance, plain, plain_point
 from mjnav.worlds.grid import components, nearest_free_cell, occupancy_grid, world_to_cell
 
@@ -177,8 +177,8 @@ class World:
                 raise WorldError(
                     self.source,
                     "nodes",
-                    f"{num_agents} agents need at least {num_agents + 1} nodes (one free to move to), "
-                    f"the world has {len(self.nodes)}",
+                    f"too few nodes for {plural(num_agents, 'agent')}: at least {num_agents + 1} "
+                    f"are needed (one free to move to), the world has {len(self.nodes)}",
                 )
         else:
             for g, group in enumerate(self.groups):
@@ -187,7 +187,8 @@ class World:
                     raise WorldError(
                         self.source,
                         f"groups[{g}].starts",
-                        f"{members} agents in this group but only {len(group.starts)} start nodes",
+                        f"{plural(members, 'agent')} in this group but only "
+                        f"{plural(len(group.starts), 'start node')}",
                     )
         starts = self.start_nodes()
         d = np.hypot(*(starts[:, None, :] - starts[None, :, :]).transpose(2, 0, 1))
