@@ -43,6 +43,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from mjnav.interop.actions import check_actions
 from mjnav.sim.env import DISCRETE_ACTIONS, NavEnv, make_env
 
 try:
@@ -192,13 +193,35 @@ class MjnavMultiAgentEnv(MultiAgentEnvBase):
         state = MjnavMarlState(nav=nav_state, step=jnp.zeros((), jnp.int32), done=jnp.array(False))
         return self._obs(nav_state), state
 
+    def _checked(self, actions: Any) -> dict[str, Any]:
+        return check_actions(
+            actions, self.agents, continuous=self.continuous, num_discrete=len(DISCRETE_ACTIONS)
+        )
+
+    def step(
+        self,
+        key: jax.Array,
+        state: MjnavMarlState,
+        actions: dict[str, jax.Array],
+        reset_state: Any = None,
+    ) -> tuple[dict, MjnavMarlState, dict, dict, dict]:
+        """JaxMARL's ``step`` (``step_env``, then a whole-world reset on ``dones["__all__"]``).
+
+        The actions are checked first (:func:`mjnav.interop.actions.check_actions`): the dict, its
+        keys, shapes and dtypes always (at trace time under ``jit``), the values where they are
+        concrete (a call outside ``jit``). Inside a trace, values are NavEnv's: clipped to
+        ``[-1, 1]``, and a NaN action is the stop command.
+        """
+        return super().step(key, state, self._checked(actions), reset_state)
+
     def step_env(
         self, key: jax.Array, state: MjnavMarlState, actions: dict[str, jax.Array]
     ) -> tuple[dict, MjnavMarlState, dict, dict, dict]:
         """One control step without the whole-world reset (JaxMARL's ``step`` adds it)."""
-        act = jnp.stack([jnp.asarray(actions[a]) for a in self.agents])
+        checked = self._checked(actions)
+        act = jnp.stack([jnp.asarray(checked[a]) for a in self.agents])
         if self.continuous:
-            act = act.reshape(self.num_agents, 2).astype(jnp.float32)
+            act = act.astype(jnp.float32)
         else:
             act = act.reshape(self.num_agents).astype(jnp.int32)
         nav_state = state.nav.replace(info={**state.nav.info, "rng": key})

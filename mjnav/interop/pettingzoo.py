@@ -43,6 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjnav.errors import MjnavError
+from mjnav.interop.actions import check_actions
 from mjnav.sim.env import DISCRETE_ACTIONS, OUTCOME_NAMES, NavEnv, make_env
 
 try:
@@ -239,22 +240,15 @@ class MjnavParallelEnv(ParallelEnv):
         return {a: obs[self._index[a]] for a in self.agents}, self._infos(None, self.agents)
 
     def _action_array(self, actions: dict[str, Any]) -> np.ndarray:
-        unknown = [a for a in actions if a not in self._index]
-        if unknown:
-            raise MjnavError(f"actions for unknown agents {unknown} (agents are robot_0 ...)")
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise MjnavError(f"no action for live agents {missing}")
+        checked = check_actions(
+            actions,
+            self.possible_agents,
+            self.agents,
+            continuous=self._continuous,
+            num_discrete=len(DISCRETE_ACTIONS),
+        )
         out = self._stop.copy().reshape(len(self.possible_agents), -1)
-        for a in self.agents:
-            act = np.asarray(actions[a])
-            if self._continuous:
-                if act.shape != (2,) or not np.all(np.isfinite(act)):
-                    raise MjnavError(f"{a}: action must be 2 finite numbers, got {act!r}")
-            elif act.size != 1 or not 0 <= int(act) < len(DISCRETE_ACTIONS):
-                raise MjnavError(
-                    f"{a}: action must be an index in [0, {len(DISCRETE_ACTIONS)}), got {act!r}"
-                )
+        for a, act in checked.items():
             out[self._index[a]] = act.reshape(-1)
         return out.reshape(self._stop.shape)
 
