@@ -6,14 +6,22 @@ BIN := $(VENV)/bin
 
 .PHONY: demo test test-fast lint install sysdeps
 
-# Off-screen rendering on a CPU machine needs Mesa's OSMesa (Debian libosmesa6). Installed when running
-# as root with apt and missing; otherwise the render tests skip and `mjnav render` says what is missing.
+# Off-screen rendering on a CPU machine needs Mesa's OSMesa (Debian libosmesa6), the browser test of
+# `mjnav replay` a headless Chromium (Debian chromium). Installed when running as root with apt and
+# missing; otherwise those tests skip and `mjnav render` says what is missing.
 sysdeps:
 	@if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
 	    (apt-get update -qq && apt-get install -y -qq libosmesa6 >/dev/null) || \
 	      echo "warning: could not install libosmesa6; rendering tests will be skipped"; \
 	  else echo "note: libosmesa6 not found (apt-get install libosmesa6) for CPU rendering"; fi; \
+	fi
+	@# Headless Chromium for the browser test of `mjnav replay` pages (tests/test_replay.py).
+	@if ! command -v chromium >/dev/null; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) || \
+	      echo "warning: could not install chromium; the replay browser test will be skipped"; \
+	  else echo "note: chromium not found (apt-get install chromium) for the replay browser test"; fi; \
 	fi
 
 $(VENV)/.installed: pyproject.toml constraints.txt

@@ -31,11 +31,11 @@ def write_text(path: Path, text: str) -> None:
     atomic_write(path, text)
 
 
-def cmd_eval(args: argparse.Namespace) -> None:
-    """Evaluate a policy: outcome rates with 95 % intervals, time to goal, path ratio and SPL."""
+def rollout_env(args: argparse.Namespace) -> tuple[Any, Any, int]:
+    """``(env, policy, beams)`` from the options of :func:`add_rollout_arguments`, with every check
+    of ``mjnav eval`` (policy name, world, agents, beams, dynamics, engine, a mismatched policy)."""
     from mjnav.eval.evaluate import (
         check_policy_arg,
-        evaluate_episodes,
         policy_action_space,
         policy_beams,
         policy_from_arg,
@@ -43,7 +43,6 @@ def cmd_eval(args: argparse.Namespace) -> None:
     from mjnav.sim.env import make_env
 
     check_policy_arg(args.policy)
-    out = check_output_file(args.json, force=args.force, option="--json") if args.json else None
     beams = args.beams or policy_beams(args.policy) or 1081
     env = make_env(
         args.world,
@@ -56,14 +55,29 @@ def cmd_eval(args: argparse.Namespace) -> None:
         randomize__enabled=args.randomize,
     )
     policy = policy_from_arg(args.policy, env, deterministic=not args.stochastic)
+    return env, policy, beams
+
+
+def rollout_banner(args: argparse.Namespace, env: Any, beams: int) -> str:
+    """The first line of a rollout command: world, agents, policy, beams, timeout, dynamics."""
     mode = "stochastic" if args.stochastic else "deterministic"
-    print(
+    return (
         f"world {env.world.name}: {plural(env.num_agents, 'agent')} x "
         f"{plural(args.worlds, 'world')}, policy "
         f"{args.policy} ({mode}), {beams} beams, timeout {env.config.max_steps} steps, "
-        f"{args.dynamics} dynamics on {args.engine}{', randomized' if args.randomize else ''}",
-        flush=True,
+        f"{args.dynamics} dynamics on {args.engine}{', randomized' if args.randomize else ''}"
     )
+
+
+def cmd_eval(args: argparse.Namespace) -> None:
+    """Evaluate a policy: outcome rates with 95 % intervals, time to goal, path ratio and SPL."""
+    from mjnav.eval.evaluate import check_policy_arg, evaluate_episodes
+
+    check_policy_arg(args.policy)
+    out = check_output_file(args.json, force=args.force, option="--json") if args.json else None
+    page = replay_output(args)
+    env, policy, beams = rollout_env(args)
+    print(rollout_banner(args, env, beams), flush=True)
     t0 = time.time()
     r = evaluate_episodes(
         env,
@@ -73,6 +87,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
         args.episodes,
         chunk_steps=args.chunk,
         progress=progress_line,
+        trace=replay_trace_of(env, page),
     )
     r.require_episodes("raise --max-steps or --chunk")
     dt = time.time() - t0
@@ -86,6 +101,31 @@ def cmd_eval(args: argparse.Namespace) -> None:
     if out is not None:
         write_text(out, json.dumps(r.to_dict(episodes=args.per_episode), indent=1))
         print(f"wrote {out}")
+    if page is not None:
+        from mjnav.eval.replay import build_replay, replay_summary, write_replay
+
+        rp = build_replay(env, r, rays=(0, 0), policy_name=args.policy, seed=args.seed)
+        print(replay_summary(write_replay(page, rp), rp))
+
+
+def replay_output(args: argparse.Namespace) -> Path | None:
+    """``eval --replay PAGE.html`` checked before any work, or None without the option."""
+    if not args.replay:
+        return None
+    from mjnav.eval.replay import REPLAY_SUFFIXES
+
+    return check_output_file(
+        args.replay, force=args.force, suffixes=REPLAY_SUFFIXES, option="--replay"
+    )
+
+
+def replay_trace_of(env: Any, page: Path | None) -> Any:
+    """The rollout trace ``eval --replay`` records (robot 0 of world 0 with its rays), or None."""
+    if page is None:
+        return None
+    from mjnav.eval.replay import replay_trace
+
+    return replay_trace(env, (0, 0))
 
 
 def jax_key(seed: int) -> Any:
@@ -224,28 +264,17 @@ def cmd_demo(args: argparse.Namespace) -> None:
         print(f"no video: {e}")
 
 
-def register(sub: Any) -> None:
-    """Add this group's commands to the ``mjnav`` sub-parsers."""
-    from mjnav.eval.evaluate import PAPER_TABLES, QUICK_ROWS, QUICK_STEPS, QUICK_WORLDS
-    from mjnav.eval.transfer import SETTINGS
-
-    s = sub.add_parser(
-        "eval", help="evaluate a policy (rates, CIs, SPL)", description=cmd_eval.__doc__
-    )
+def add_rollout_arguments(s: argparse.ArgumentParser, *, worlds: int) -> None:
+    """The options of a command that rolls a policy out as ``mjnav eval`` does (``eval``,
+    ``replay``): policy, world, agents, timeout, worlds, dynamics, engine, randomization, beams,
+    stochastic actions and seed; :func:`rollout_env` turns them into an env and a policy."""
     s.add_argument("--policy", required=True, help="run directory, 'scripted' or 'random'")
     s.add_argument("--world", default="swap", help="world name or file (default: swap)")
     s.add_argument(
         "--agents", type=positive_int, default=None, help="robots (default: the world's)"
     )
-    s.add_argument(
-        "--episodes",
-        type=positive_int,
-        default=200,
-        help="finish at least this many agent-episodes",
-    )
     s.add_argument("--max-steps", type=positive_int, default=500, help="steps before a timeout")
-    s.add_argument("--worlds", type=positive_int, default=16, help="parallel world instances")
-    s.add_argument("--chunk", type=positive_int, default=100, help="steps per compiled chunk")
+    s.add_argument("--worlds", type=positive_int, default=worlds, help="parallel world instances")
     s.add_argument("--dynamics", default="planar", help="planar or wheeled")
     s.add_argument("--engine", default="mjx", help="physics engine: mjx (batched) or c (MuJoCo C)")
     s.add_argument("--randomize", action="store_true", help="domain randomization (per world)")
@@ -254,8 +283,32 @@ def register(sub: Any) -> None:
     )
     s.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
     s.add_argument("--seed", type=seed, default=0, help="random seed")
+
+
+def register(sub: Any) -> None:
+    """Add this group's commands to the ``mjnav`` sub-parsers."""
+    from mjnav.eval.evaluate import PAPER_TABLES, QUICK_ROWS, QUICK_STEPS, QUICK_WORLDS
+    from mjnav.eval.transfer import SETTINGS
+
+    s = sub.add_parser(
+        "eval", help="evaluate a policy (rates, CIs, SPL)", description=cmd_eval.__doc__
+    )
+    add_rollout_arguments(s, worlds=16)
+    s.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=200,
+        help="finish at least this many agent-episodes",
+    )
+    s.add_argument("--chunk", type=positive_int, default=100, help="steps per compiled chunk")
     s.add_argument("--json", default=None, help="also write the summary as JSON here")
     s.add_argument("--per-episode", action="store_true", help="include every episode in the JSON")
+    s.add_argument(
+        "--replay",
+        default=None,
+        metavar="PAGE.html",
+        help="also write the rollouts as an interactive HTML page (docs/replay.md)",
+    )
     add_force_option(s)
     s.set_defaults(func=cmd_eval)
 

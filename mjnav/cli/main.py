@@ -51,9 +51,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
 
-    from mjnav.cli import bench, evaluation, export_policy, interop, learn, plot, render, worlds
+    from mjnav.cli import (
+        bench,
+        evaluation,
+        export_policy,
+        interop,
+        learn,
+        plot,
+        render,
+        replay,
+        worlds,
+    )
 
-    for group in (worlds, learn, evaluation, render, plot, bench, export_policy, interop):
+    for group in (worlds, learn, evaluation, render, replay, plot, bench, export_policy, interop):
         group.register(sub)
     return p
 

@@ -40,6 +40,9 @@ from mjnav.sim.env import OUTCOME_NAMES, NavEnv
 from mjnav.worlds.schema import World
 
 Policy = Callable[[jax.Array, jax.Array], jax.Array]
+# What a replay records of every step: the batched env state (leading axis: world instances) -> a
+# pytree of arrays, stacked along a new leading time axis in ``EvalResult.trace``.
+Trace = Callable[[Any], Any]
 
 # --------------------------------------------------------------------------------------------------
 # Shortest paths on the host
@@ -127,6 +130,8 @@ class EvalResult:
       step_metrics: the environment's per-step ``metrics`` (reward terms, events), averaged over
         every step of every world.
       carry: the rollout state to continue from (not serialised).
+      trace: what the ``trace`` function of :func:`evaluate_episodes` returned after the reset and
+        after every step, stacked along a leading time axis of ``steps + 1`` (None without one).
     """
 
     world: str
@@ -143,6 +148,7 @@ class EvalResult:
     shortest: np.ndarray
     step_metrics: dict[str, float] = dataclasses.field(default_factory=dict)
     carry: Any = dataclasses.field(default=None, repr=False)
+    trace: Any = dataclasses.field(default=None, repr=False)
 
     @property
     def episodes(self) -> int:
@@ -275,8 +281,11 @@ def markdown_table(rows: list[tuple[str, EvalResult]]) -> str:
 # The batched rollout
 
 
-def _make_runner(env: NavEnv, policy: Policy, num_worlds: int, num_steps: int):
-    """A jitted ``(carry, key) -> (carry, records)`` running ``num_steps`` steps of ``num_worlds``."""
+def _make_runner(
+    env: NavEnv, policy: Policy, num_worlds: int, num_steps: int, trace: Trace | None = None
+):
+    """A jitted ``(carry, key) -> (carry, records)`` running ``num_steps`` steps of ``num_worlds``
+    (``records["trace"]``: ``trace`` of the state after every step, when given)."""
 
     def init(key: jax.Array):
         state = jax.vmap(env.reset)(jax.random.split(key, num_worlds))
@@ -306,6 +315,8 @@ def _make_runner(env: NavEnv, policy: Policy, num_worlds: int, num_steps: int):
                 # Summed over worlds here; averaged over steps on the host.
                 "metrics": jax.tree.map(lambda m: m.sum() / num_worlds, state.metrics),
             }
+            if trace is not None:
+                rec["trace"] = trace(state)
             # A finished or previously parked agent begins a new episode at its (teleported) position.
             restart = finished | prev_info["parked"]
             travelled = jnp.where(restart, 0.0, total)
@@ -345,13 +356,16 @@ def evaluate_episodes(
     max_steps_total: int | None = None,
     resolution: float = 0.1,
     progress: Emit | None = None,
+    trace: Trace | None = None,
 ) -> EvalResult:
     """Run in chunks of ``chunk_steps`` until ``min_episodes`` agent-episodes have finished.
 
     The rollout continues across chunks (one compilation), so long episodes are counted like short
     ones. Stops early at ``max_steps_total`` steps (default: 100 timeouts' worth). Without
     ``min_episodes``, runs one chunk. ``progress`` gets a line per chunk (at most one per 5 s) with
-    the episodes so far and an ETA measured after the first (compiling) chunk.
+    the episodes so far and an ETA measured after the first (compiling) chunk. ``trace`` (batched
+    state -> pytree of arrays, jittable) is recorded after the reset and after every step into
+    ``EvalResult.trace`` (what :mod:`mjnav.eval.replay` replays); it changes nothing else.
     """
     if num_worlds < 1 or chunk_steps < 1:
         raise MjnavError(f"num_worlds and steps must be positive, got {num_worlds}, {chunk_steps}")
@@ -366,14 +380,21 @@ def evaluate_episodes(
         progress if min_episodes else None,
         at_least=True,
     )
-    init, run = _make_runner(env, policy, num_worlds, chunk_steps)
+    init, run = _make_runner(env, policy, num_worlds, chunk_steps, trace)
     k_reset, rng = jax.random.split(rng)
     carry = init(k_reset)
+    traced: list[Any] = []
+    if trace is not None:
+        first = jax.device_get(jax.jit(trace)(carry[0]))
+        traced.append(jax.tree.map(lambda x: np.asarray(x)[None], first))
     result: EvalResult | None = None
     while True:
         rng, key = jax.random.split(rng)
         carry, rec = run(carry, key)
-        chunk = _collect(env, jax.device_get(rec), resolution)
+        rec = jax.device_get(rec)
+        if trace is not None:
+            traced.append(rec.pop("trace"))
+        chunk = _collect(env, rec, resolution)
         part = EvalResult(
             world=env.world.name,
             num_agents=env.num_agents,
@@ -388,6 +409,9 @@ def evaluate_episodes(
         done = min_episodes is None or result.episodes >= min_episodes or result.steps >= limit
         bar.update(result.episodes, final=done)
         if done:
+            if traced:
+                stacked = jax.tree.map(lambda *xs: np.concatenate(xs), *traced)
+                result = dataclasses.replace(result, trace=stacked)
             return result
 
 
@@ -406,6 +430,7 @@ def evaluate(
 __all__ = [
     "EvalResult",
     "Policy",
+    "Trace",
     "evaluate",
     "evaluate_episodes",
     "markdown_table",

@@ -1,0 +1,81 @@
+"""``mjnav replay``: evaluation rollouts as one self-contained, interactive HTML page.
+
+Takes the options of ``mjnav eval`` (the same parsing and checks: :func:`add_rollout_arguments`,
+:func:`rollout_env`) and checks the output page before any rollout; the recording and the page are
+:mod:`mjnav.eval.replay`.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from mjnav.cli.args import nonneg_int, positive_int
+from mjnav.cli.evaluation import (
+    add_rollout_arguments,
+    jax_key,
+    progress_line,
+    rollout_banner,
+    rollout_env,
+)
+from mjnav.cli.outputs import add_force_option, check_output_file
+
+
+def cmd_replay(args: argparse.Namespace) -> None:
+    """Record evaluation rollouts into one HTML file that replays them in a browser (no network, no
+    server): the world top-down, robots with trails, goals and outcome marks, a timeline, one
+    robot's lidar rays, observation summaries, the agent-episode table and A* paths."""
+    from mjnav.eval.evaluate import check_policy_arg
+    from mjnav.eval.replay import (
+        REPLAY_SUFFIXES,
+        check_rays,
+        record_replay,
+        replay_summary,
+        write_replay,
+    )
+
+    check_policy_arg(args.policy)
+    out = check_output_file(args.output, force=args.force, suffixes=REPLAY_SUFFIXES)
+    env, policy, beams = rollout_env(args)
+    rays = None if args.no_rays else (args.rays_world, args.rays)
+    check_rays(rays, args.worlds, env.num_agents)
+    print(rollout_banner(args, env, beams), flush=True)
+    result, replay = record_replay(
+        env,
+        policy,
+        jax_key(args.seed),
+        args.worlds,
+        args.steps,
+        rays=rays,
+        policy_name=args.policy,
+        seed=args.seed,
+        progress=progress_line,
+    )
+    if result.episodes:
+        print(result.markdown())
+    print(replay_summary(write_replay(out, replay), replay))
+
+
+def register(sub: Any) -> None:
+    """Add ``mjnav replay`` to the ``mjnav`` sub-parsers."""
+    s = sub.add_parser(
+        "replay",
+        help="evaluation rollouts as an interactive HTML replay",
+        description=cmd_replay.__doc__,
+    )
+    add_rollout_arguments(s, worlds=8)
+    s.add_argument("--steps", type=positive_int, default=500, help="control steps (0.25 s each)")
+    s.add_argument(
+        "--rays",
+        type=nonneg_int,
+        default=0,
+        metavar="ROBOT",
+        help="record this robot's lidar scans (of world --rays-world)",
+    )
+    s.add_argument(
+        "--rays-world", type=nonneg_int, default=0, metavar="K", help="world of the --rays robot"
+    )
+    s.add_argument("--no-rays", action="store_true", help="record no lidar scans (a smaller file)")
+    s.add_argument("-o", "--output", required=True, help="output .html path")
+    add_force_option(s)
+    s.set_defaults(func=cmd_replay)
