@@ -240,6 +240,14 @@ def test_damaged_checkpoint_falls_back_to_the_newest_intact_one(tmp_path):
     for f in (out / "checkpoints" / "2").rglob("*"):
         if f.is_file() and f.stat().st_size > 0:
             f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+    # pack-run verifies what it packs: the intact older checkpoint goes, the damaged one is said.
+    from mjnav.learn.runs import pack_run, read_best
+
+    packed: list[str] = []
+    _, members = pack_run(out, tmp_path / "run.tar.gz", log=packed.append)
+    assert "checkpoints/1" in members and "checkpoints/2" not in members
+    assert "checkpoints/2: damaged checkpoint" in "\n".join(packed)
+    best_before = read_best(out)
     cut = out / "checkpoints" / "3.orbax-checkpoint-tmp-1700000000"
     cut.mkdir()
     msgs: list[str] = []
@@ -249,6 +257,10 @@ def test_damaged_checkpoint_falls_back_to_the_newest_intact_one(tmp_path):
     text = "\n".join(msgs)
     assert "checkpoints/2: damaged checkpoint" in text and "resuming from update 1" in text
     assert "resumed from update 1" in text and not cut.exists()
+    if best_before["update"] == 2:  # the best of the discarded timeline does not survive it
+        assert "best.json: its update 2 is past the resumed update 1" in text
+    best = read_best(out)
+    assert best is None or (out / "best" / str(best["update"])).is_dir()
     assert (out / "damaged" / "2").is_dir()  # kept, not deleted
     assert [r["update"] for r in rec] == [2, 3] and int(state.env_steps) == 3072
     curve = [

@@ -155,19 +155,30 @@ def cmd_train(args: argparse.Namespace) -> None:
     if args.no_eval:
         return
     _, spec, params = load_run(out)
-    name = cfg.worlds[0].split(":")[0]
-    env = make_env(
-        name,
-        None,
-        config_overrides=dict(cfg.env_overrides),
-        lidar__num_beams=cfg.num_beams,
-        max_steps=cfg.max_steps,
-        action_space=spec.get("action_space", "continuous"),
-    )
-    key = jax.random.PRNGKey(cfg.seed + 1)
-    trained = evaluate(env, make_policy(spec, params, env.observation_size), key, 16, cfg.max_steps)
-    rand = evaluate(env, random_policy(env), key, 16, cfg.max_steps)
-    print(markdown_table([(f"{name} ({cfg.algo})", trained), (f"{name} (random)", rand)]))
+    # Every trained world, at its trained agent count (4 parallel instances each, a quick look;
+    # `mjnav eval`/`paper` give the tables with intervals).
+    from mjnav.learn.config import parse_world_spec
+
+    rows, key = [], jax.random.PRNGKey(cfg.seed + 1)
+    seen = []
+    for entry in cfg.worlds:
+        name, agents, _ = parse_world_spec(entry, cfg.worlds_per_entry)
+        if (name, agents) in seen:
+            continue
+        seen.append((name, agents))
+        env = make_env(
+            name,
+            agents,
+            config_overrides=dict(cfg.env_overrides),
+            lidar__num_beams=cfg.num_beams,
+            max_steps=cfg.max_steps,
+            action_space=spec.get("action_space", "continuous"),
+        )
+        policy = make_policy(spec, params, env.observation_size)
+        label = f"{name} x{env.num_agents}"
+        rows.append((f"{label} ({cfg.algo})", evaluate(env, policy, key, 4, cfg.max_steps)))
+        rows.append((f"{label} (random)", evaluate(env, random_policy(env), key, 4, cfg.max_steps)))
+    print(markdown_table(rows))
     written = sorted(p.name + ("/" if p.is_dir() else "") for p in out.iterdir())
     print(f"saved {out}: {' '.join(written)}")
 

@@ -186,11 +186,15 @@ def _digest(data: bytes) -> str:
 
 
 def _versions() -> dict[str, str]:
+    import importlib.metadata
+
     import flax
 
-    import mjnav
-
-    return {"mjnav": mjnav.__version__, "jax": jax.__version__, "flax": flax.__version__}
+    try:
+        version = importlib.metadata.version("mjnav")
+    except importlib.metadata.PackageNotFoundError:  # a source tree on PYTHONPATH (the device)
+        version = "source"
+    return {"mjnav": version, "jax": jax.__version__, "flax": flax.__version__}
 
 
 def compact_bytes(state: Any) -> tuple[bytes, bytes]:

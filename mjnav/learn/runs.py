@@ -531,9 +531,31 @@ def ship_policy(
     return dest
 
 
-def pack_run(run: str | Path, dest: str | Path) -> tuple[Path, list[str]]:
+def _newest_readable(directory: Path, log: Callable[[str], None]) -> int | None:
+    """The newest checkpoint step of ``directory`` whose arrays read back (a damaged newer one is
+    said and skipped, as ``--resume`` skips it); None if none reads."""
+    import orbax.checkpoint as ocp
+
+    if not directory.is_dir():
+        return None
+    manager = checkpoint_manager(directory)
+    for step in sorted(manager.all_steps(), reverse=True):
+        try:
+            manager.restore(step, args=ocp.args.StandardRestore())
+        except Exception as e:  # damaged: the older one is packed, as a resume would use it
+            log(f"{directory / str(step)}: damaged checkpoint ({_short(e)}); not packed")
+            continue
+        return step
+    return None
+
+
+def pack_run(
+    run: str | Path, dest: str | Path, log: Callable[[str], None] = print
+) -> tuple[Path, list[str]]:
     """Pack what continuing ``run`` elsewhere needs into one ``.tar.gz``: config.json, network.json,
-    progress.jsonl, devices.jsonl, best.json, params.msgpack, the latest checkpoint and the best one.
+    progress.jsonl, devices.jsonl, best.json, params.msgpack, the newest checkpoint that reads back
+    (each is restored once to verify it; a damaged newer one is said and left out, as ``--resume``
+    would skip it) and the best one.
 
     Members sit under the run's folder name, so ``tar xzf FILE -C DIR`` gives ``DIR/<run name>``,
     which ``mjnav train --out DIR/<run name> --resume`` continues (on any device count).
@@ -549,18 +571,15 @@ def pack_run(run: str | Path, dest: str | Path) -> tuple[Path, list[str]]:
     check_output_dir(dest.parent)
     if not (run / "config.json").is_file():
         raise MjnavError(f"{run}: not a training run (no config.json)")
-    latest = (
-        checkpoint_manager(run / "checkpoints").latest_step()
-        if (run / "checkpoints").is_dir()
-        else None
-    )
+    latest = _newest_readable(run / "checkpoints", log)
     if latest is None:
-        raise MjnavError(f"{run}/checkpoints: no checkpoint to pack")
+        raise MjnavError(f"{run}/checkpoints: no readable checkpoint to pack")
     members = [n for n in (*RUN_FILES, "params.msgpack") if (run / n).is_file()]
     members.append(f"checkpoints/{latest}")
     best = read_best(run)
     if best is not None and (run / "best" / str(best["update"])).is_dir():
-        members.append(f"best/{best['update']}")
+        if _newest_readable(run / "best", log) == int(best["update"]):
+            members.append(f"best/{best['update']}")
     top = run.resolve().name
     tmp = dest.with_name(dest.name + ".tmp")
     try:

@@ -17,7 +17,7 @@ fi
 tar xJf .gpu/site.tar.xz -C /tmp || { echo "increment: no .gpu/site.tar.xz: run train/device/make_site.sh here"; exit 3; }
 # .gpu/src (git archive of a commit) keeps half-edited files of the working tree out of the run.
 SRC=$PWD; [ -d .gpu/src/mjnav ] && SRC=$PWD/.gpu/src
-export PYTHONPATH=/tmp/site:$SRC PYTHONUNBUFFERED=1 TF_CPP_MIN_LOG_LEVEL=3
+export PYTHONPATH=/tmp/site:$SRC PYTHONUNBUFFERED=1 TF_CPP_MIN_LOG_LEVEL=3 TQDM_MININTERVAL=20 TQDM_NCOLS=100
 unset MUJOCO_GL
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 CARD=$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1 | tr 'A-Z' 'a-z' | sed -E 's/[^a-z0-9]+/-/g; s/^-+|-+$//g')
