@@ -226,7 +226,7 @@ def _export(tmp_path, dynamics: str):
 
     out = tmp_path / f"{dynamics}.xml"
     args = argparse.Namespace(
-        world="tube", agents=2, beams=8, seed=3, dynamics=dynamics, output=str(out)
+        world="tube", agents=2, beams=8, seed=3, dynamics=dynamics, output=str(out), force=False
     )
     cmd_export(args)
     model = mujoco.MjModel.from_xml_path(str(out))

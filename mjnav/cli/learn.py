@@ -207,6 +207,25 @@ def cmd_pack_run(args: argparse.Namespace) -> None:
     )
 
 
+def cmd_unpack_state(args: argparse.Namespace) -> None:
+    """Make a run folder of a compact state (``train --state DIR``): its settings, curve and final
+    weights, for eval, paper, ship-policy and --init-from."""
+    from mjnav.learn.increment import read_compact_meta, state_to_run
+    from mjnav.learn.runs import check_output_dir
+
+    out = check_output_dir(args.out)
+    if out.is_dir() and any(out.iterdir()) and not args.force:
+        from mjnav.errors import ConfigError
+
+        raise ConfigError("out", f"{out}: not empty; choose another folder or pass --force")
+    meta = read_compact_meta(args.state)
+    state_to_run(args.state, out)
+    print(
+        f"{args.state} (update {meta['update']}, {meta['agent_steps']:,} agent-steps, "
+        f"card {meta['card']}) -> {out}"
+    )
+
+
 def register(sub: Any) -> None:
     """Add this group's commands to the ``mjnav`` sub-parsers."""
     s = sub.add_parser(
@@ -307,6 +326,16 @@ def register(sub: Any) -> None:
     s.add_argument("run", help="training run directory")
     s.add_argument("-o", "--out", required=True, help="the .tar.gz to write (never overwritten)")
     s.set_defaults(func=cmd_pack_run)
+
+    s = sub.add_parser(
+        "unpack-state",
+        help="a run folder of a compact state (train --state DIR)",
+        description=cmd_unpack_state.__doc__,
+    )
+    s.add_argument("state", help="the compact state folder")
+    s.add_argument("-o", "--out", required=True, help="the run folder to write")
+    s.add_argument("--force", action="store_true", help="write into a folder that is not empty")
+    s.set_defaults(func=cmd_unpack_state)
 
     s = sub.add_parser(
         "bench-train",

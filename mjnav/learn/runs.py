@@ -573,7 +573,7 @@ def pack_run(
         raise MjnavError(f"{run}: not a training run (no config.json)")
     latest = _newest_readable(run / "checkpoints", log)
     if latest is None:
-        raise MjnavError(f"{run}/checkpoints: no readable checkpoint to pack")
+        raise MjnavError(f"{run}/checkpoints: no checkpoint to pack (none that reads back)")
     members = [n for n in (*RUN_FILES, "params.msgpack") if (run / n).is_file()]
     members.append(f"checkpoints/{latest}")
     best = read_best(run)
