@@ -36,10 +36,10 @@ demo: $(VENV)/.installed sysdeps
 	$(BIN)/mjnav demo --force
 
 test: $(VENV)/.installed sysdeps
-	$(BIN)/python -m pytest -q tests
+	$(BIN)/python -m pytest -q -n 2 --dist worksteal tests
 
 test-fast: $(VENV)/.installed sysdeps
-	$(BIN)/python -m pytest -q -m "not slow" tests
+	$(BIN)/python -m pytest -q -n 2 --dist worksteal -m "not slow" tests
 
 lint: $(VENV)/.installed
 	$(BIN)/ruff check mjnav tests train && $(BIN)/ruff format --check mjnav tests train

@@ -12,7 +12,13 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     import tempfile
 
-    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="mjnav-xla-cache-")
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    if run:  # pytest -n: the workers of one run share one cache (entries are written atomically)
+        shared = os.path.join(tempfile.gettempdir(), f"mjnav-xla-cache-{run}")
+        os.makedirs(shared, exist_ok=True)
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = shared
+    else:
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="mjnav-xla-cache-")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 

@@ -202,7 +202,7 @@ def test_init_from_policy_loads_its_weights_and_refuses_another_network():
     from mjnav.learn.loop import start_from_policy
     from mjnav.learn.ppo import make_trainer
 
-    source = Path(__file__).resolve().parents[1] / "assets" / "policies" / "default"
+    source = Path(__file__).resolve().parents[1] / "assets" / "policies" / "cpu_known64"
     _, _, loaded = load_run(source)
     beams = len(loaded[0].mean) // 4 - 5
     cfg = make_config("smoke", worlds=("tube:2:2",), num_beams=beams, unroll_length=4)

@@ -208,7 +208,7 @@ def cmd_pack_run(args: argparse.Namespace) -> None:
 
 
 def cmd_unpack_state(args: argparse.Namespace) -> None:
-    """Make a run folder of a compact state (``train --state DIR``): its settings, curve and final
+    """Make a run folder of a compact state (train --state DIR): its settings, curve and final
     weights, for eval, paper, ship-policy and --init-from."""
     from mjnav.learn.increment import read_compact_meta, state_to_run
     from mjnav.learn.runs import check_output_dir

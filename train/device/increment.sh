@@ -29,7 +29,12 @@ fi
 cp .gpu/state/state.msgpack .gpu/state/opt.msgpack .gpu/state/run.tar.gz "$OUT"/ 2>/dev/null
 RUN=/tmp/runs/$PRESET
 # The time limit counts from the end of the first update; `timeout` leaves room for start-up.
-timeout --signal=INT $(( ${MIN%.*} * 60 + 240 )) python3 -m mjnav train --preset "$PRESET" --out "$RUN" \
+timeout --signal=INT ${INCREMENT_TIMEOUT:-$(( ${MIN%.*} * 60 + 240 ))} python3 -m mjnav train --preset "$PRESET" --out "$RUN" \
   --state "$OUT" --compile-cache "$XLA" --checkpoint-every 10 --max-minutes "$MIN" --no-eval "$@"
 echo "increment: train rc $?"
+# A run stopped before its first update packed no cache: keep what it compiled (init, reset) anyway.
+if ! ls "$OUT"/xla-*.tar.xz >/dev/null 2>&1 && [ -d "$XLA" ]; then
+  tar cJf "/tmp/xla-$CARD.tar.xz" -C "$XLA" . && [ "$(stat -c %s "/tmp/xla-$CARD.tar.xz")" -le 15728640 ] \
+    && cp "/tmp/xla-$CARD.tar.xz" "$OUT"/ && echo "increment: compile cache packed by the script"
+fi
 ls -la "$OUT"
