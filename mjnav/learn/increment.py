@@ -319,21 +319,20 @@ def load_compact_state(directory: str | Path, target: Any, config_digest: str) -
             f"{meta['config_digest'][:12]}, this run {config_digest[:12]}); start from its policy "
             "with --init-from, or give the run's own settings"
         )
-    host = jax.device_get(target)
     core_t = {
-        "params": host.params,
-        "normalizer_params": host.normalizer_params,
-        "env_steps": host.env_steps,
-        "rng": host.rng,
+        "params": target.params,
+        "normalizer_params": target.normalizer_params,
+        "env_steps": target.env_steps,
+        "rng": target.rng,
     }
     try:
         core = serialization.from_bytes(core_t, (directory / STATE_FILE).read_bytes())
-        opt = serialization.from_bytes(host.optimizer_state, (directory / OPT_FILE).read_bytes())
+        opt = serialization.from_bytes(target.optimizer_state, (directory / OPT_FILE).read_bytes())
         # Back to the target's dtypes and shapes: a mismatch is another network, said here
         # rather than as a shape error inside the compiled update.
-        like = lambda r, x: _like(r, x)  # noqa: E731
+        like = like_array
         core = jax.tree.map(like, core_t, core)
-        opt = jax.tree.map(like, host.optimizer_state, opt)
+        opt = jax.tree.map(like, target.optimizer_state, opt)
     except (ValueError, TypeError, KeyError) as e:
         raise MjnavError(
             f"{directory / STATE_FILE}: weights do not fit this run's network ({str(e)[:200]})"
@@ -348,11 +347,23 @@ def load_compact_state(directory: str | Path, target: Any, config_digest: str) -
     return state, int(meta["update"])
 
 
-def _like(ref: Any, x: Any) -> Any:
-    ref, x = np.asarray(ref), np.asarray(x)
-    if ref.shape != x.shape:
-        raise ValueError(f"shape {x.shape}, network wants {ref.shape}")
-    return jnp.asarray(x.astype(ref.dtype) if x.dtype != ref.dtype else x)
+def like_array(ref: Any, x: Any) -> jax.Array:
+    """``x`` as an array of ``ref``'s shape, dtype and weak type.
+
+    The weak type matters: a restored scalar that lost it (the normaliser's ``std_eps``) makes the
+    jitted update a different program, compiled again and cached apart from the fresh run's.
+
+    Raises:
+      ValueError: the shapes differ.
+    """
+    x = np.asarray(x)
+    if tuple(np.shape(ref)) != x.shape:
+        raise ValueError(f"shape {x.shape}, network wants {tuple(np.shape(ref))}")
+    out = jnp.asarray(x.astype(ref.dtype) if x.dtype != ref.dtype else x)
+    if getattr(ref, "weak_type", False) and out.ndim == 0:
+        out = jnp.asarray(out.item())  # a Python scalar: weakly typed, as jit returns it
+        out = out.astype(ref.dtype) if out.dtype != ref.dtype else out
+    return out
 
 
 def config_digest(cfg: Any) -> str:
@@ -430,6 +441,7 @@ __all__ = [
     "count_cache_entries",
     "enable_compile_cache",
     "has_compact_state",
+    "like_array",
     "load_compact_state",
     "pack_compile_cache",
     "process_start_time",

@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from mjnav.errors import ConfigError, MjnavError
@@ -108,7 +107,8 @@ def start_from_policy(state: TrainState, spec: dict[str, Any], source: str | Pat
     _, _, loaded = runs.load_run(source)
 
     def like(ref: Any, new: Any) -> Any:
-        return jax.tree.map(lambda r, x: jnp.asarray(x, r.dtype).reshape(r.shape), ref, new)
+        fit = lambda r, x: increment.like_array(r, np.asarray(x).reshape(r.shape))  # noqa: E731
+        return jax.tree.map(fit, ref, new)
 
     try:
         params = state.params.replace(policy=like(state.params.policy, loaded[1]))
