@@ -359,10 +359,11 @@ def like_array(ref: Any, x: Any) -> jax.Array:
     x = np.asarray(x)
     if tuple(np.shape(ref)) != x.shape:
         raise ValueError(f"shape {x.shape}, network wants {tuple(np.shape(ref))}")
-    out = jnp.asarray(x.astype(ref.dtype) if x.dtype != ref.dtype else x)
-    if getattr(ref, "weak_type", False) and out.ndim == 0:
+    weak = isinstance(ref, int | float) or getattr(ref, "weak_type", False)
+    dtype = jnp.asarray(ref).dtype
+    out = jnp.asarray(x.astype(dtype) if x.dtype != dtype else x)
+    if weak and out.ndim == 0:
         out = jnp.asarray(out.item())  # a Python scalar: weakly typed, as jit returns it
-        out = out.astype(ref.dtype) if out.dtype != ref.dtype else out
     return out
 
 
