@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import json
 from pathlib import Path
 
 import jax
@@ -27,7 +28,8 @@ from mjnav.interop.onnx import (  # noqa: E402
     model_layout,
 )
 
-DEFAULT = POLICIES_DIR / "default"
+DEFAULT = POLICIES_DIR / "default"  # the shipped policy, at its own beam count
+BEAMS = json.loads((DEFAULT / "network.json").read_text())["num_beams"]
 PARITY_ATOL = 1e-5
 
 
@@ -70,7 +72,7 @@ def _run(path: Path, obs: np.ndarray) -> np.ndarray:
 
 def test_onnx_matches_jax_policy(onnx_default: Path) -> None:
     lay = model_layout(onnx_default)
-    assert (lay["num_beams"], lay["frames"]) == (64, 4)
+    assert (lay["num_beams"], lay["frames"]) == (BEAMS, 4)
     obs = _observations(256, seed=0)
     want = _jax_actions(obs)
     got = _run(onnx_default, obs)
@@ -94,7 +96,7 @@ def test_onnx_model_is_valid_and_self_describing(onnx_default: Path) -> None:
     assert props["format"] == FORMAT_NAME
     assert float(props["v_max"]) == 0.6 and float(props["w_max"]) == 1.5
     # The numpy export's layout is the single source of both files' metadata.
-    assert model_layout(onnx_default)["network_spec"]["num_beams"] == 64
+    assert model_layout(onnx_default)["network_spec"]["num_beams"] == BEAMS
 
 
 def test_export_refuses_existing_and_bad_paths(tmp_path: Path, onnx_default: Path) -> None:
@@ -104,7 +106,7 @@ def test_export_refuses_existing_and_bad_paths(tmp_path: Path, onnx_default: Pat
         export_onnx(DEFAULT, out)
     assert out.read_bytes() == b"keep me"
     export_onnx(DEFAULT, out, force=True)
-    assert model_layout(out)["num_beams"] == 64
+    assert model_layout(out)["num_beams"] == BEAMS
 
     blocker = tmp_path / "afile"
     blocker.write_text("x")
@@ -136,7 +138,7 @@ def test_cli_export_onnx(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     args = parser.parse_args(["export-onnx", str(DEFAULT), "-o", str(out)])
     args.func(args)
     text = capsys.readouterr().out
-    assert f"wrote {out}" in text and "[N, 276]" in text
+    assert f"wrote {out}" in text and f"[N, {4 * (BEAMS + 5)}]" in text
     obs = _observations(5, seed=2)
     np.testing.assert_allclose(_run(out, obs), _jax_actions(obs), atol=PARITY_ATOL, rtol=0)
     # A second run without --force is refused and leaves the file as it was.
