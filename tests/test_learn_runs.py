@@ -122,10 +122,11 @@ def test_cli_resume_alone_continues_the_runs_own_settings(tmp_path: Path, capsys
     assert main([*first, "--set", "unroll_length=8", "--set", "max_steps=20"]) == 0
     saved = json.loads((run / "config.json").read_text())
     assert saved["algo"] == "a2c" and saved["num_timesteps"] == 64
-    capsys.readouterr()
-    assert main(["train", "--out", str(run), "--resume"]) == 0
+    table = capsys.readouterr().out  # every trained world at its trained agent count
+    assert "| tube x2 (a2c) | 2 |" in table and "| tube x2 (random) | 2 |" in table
+    assert main(["train", "--out", str(run), "--resume"]) == 0  # at its budget: nothing to do
     assert json.loads((run / "config.json").read_text()) == saved  # nothing fell back to a preset
-    assert main(["train", "--out", str(run), "--resume", "--timesteps", "128"]) == 0
+    assert main(["train", "--out", str(run), "--resume", "--timesteps", "128", "--no-eval"]) == 0
     out = capsys.readouterr().out
     assert "budget: 64 -> 128 agent-steps" in out
     assert json.loads((run / "config.json").read_text())["num_timesteps"] == 128

@@ -279,7 +279,9 @@ def _restore(
             f"{out}: holds no checkpoint, best checkpoint or compact state to resume; "
             "start a new --out (with --init-from to keep its policy)",
         )
-    return state, step
+    # Orbax returns the normaliser's std_eps strongly typed; with the fresh state's weak type the
+    # compiled update (in this process, or in the compile cache) is used instead of compiled again.
+    return jax.tree.map(increment.like_array, target, state), step
 
 
 def _drop_stale_best(out: Path, step: int, log: Callable[[str], None]) -> None:
