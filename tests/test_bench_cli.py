@@ -39,3 +39,15 @@ def test_bench_help_names_json(capsys):
     with pytest.raises(SystemExit):
         main(["bench", "--help"])
     assert "--json" in capsys.readouterr().out
+
+
+def test_bench_train_json_follows_the_output_rule(tmp_path, capsys):
+    """bench-train --json: an existing file is refused before anything is built or compiled."""
+    from mjnav.cli import main
+
+    existing = tmp_path / "r.json"
+    existing.write_text("keep")
+    assert main(["bench-train", "--preset", "smoke", "--json", str(existing)]) == 2
+    err = capsys.readouterr().err
+    assert f"--json {existing}: already exists; pass --force" in err
+    assert existing.read_text() == "keep"

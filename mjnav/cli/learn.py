@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from mjnav.cli.args import positive_float, positive_int
+from mjnav.cli.outputs import add_force_option
 
 
 def _count(value: str) -> int:
@@ -38,14 +39,18 @@ def _train_config(args: argparse.Namespace, **extra: Any):
 
 def cmd_bench_train(args: argparse.Namespace) -> None:
     """Measure training throughput with learning (agent-steps/s of the jitted update)."""
+    from mjnav.cli.outputs import check_output_file
     from mjnav.eval.bench import format_train_report, run_train_bench
+    from mjnav.files import atomic_write
 
+    # Before the measurement, as for every command that writes a file.
+    out = check_output_file(args.json, force=args.force, option="--json") if args.json else None
     cfg = _train_config(args, out="")
     result = run_train_bench(cfg, args.updates, args.seed, progress=print, split=args.split)
     report = format_train_report(result)
     print(report)
-    if args.json:
-        Path(args.json).write_text(report.splitlines()[-1] + "\n")
+    if out is not None:
+        atomic_write(out, report.splitlines()[-1] + "\n")
 
 
 def _resume_config(args: argparse.Namespace, out: Path):
@@ -356,4 +361,5 @@ def register(sub: Any) -> None:
         help="also time the rollout (environment alone and with the policy) and the learning half "
         "of an update apart (compiles three more programs)",
     )
+    add_force_option(s)
     s.set_defaults(func=cmd_bench_train)
