@@ -36,7 +36,7 @@ demo: $(VENV)/.installed sysdeps
 	$(BIN)/mjnav demo --force
 
 test: $(VENV)/.installed sysdeps
-	$(BIN)/python -m pytest -q -n 2 --dist worksteal tests
+	$(BIN)/python -m pytest -q -n 2 --dist worksteal --durations=15 tests
 
 test-fast: $(VENV)/.installed sysdeps
 	$(BIN)/python -m pytest -q -n 2 --dist worksteal -m "not slow" tests
