@@ -53,3 +53,9 @@ def small_env(small_world):
     from mjnav.sim.env import make_env
 
     return make_env(small_world, 3, lidar__num_beams=SMALL_BEAMS)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The long (slow-marked) tests first: on both cores (``make test`` runs ``-n 2``) a long test
+    started last would leave one core idle while it ends."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)

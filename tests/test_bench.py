@@ -158,6 +158,7 @@ def test_peer_jaxnav(world_file: Path) -> None:
     assert "jaxnav" in text and json.loads(text.splitlines()[-1])["peer"]["name"] == "jaxnav"
 
 
+@pytest.mark.slow
 def test_train_bench_times_the_update_with_learning():
     from mjnav.eval.bench import format_train_report, run_train_bench
     from mjnav.learn.config import make_config

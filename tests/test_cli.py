@@ -84,6 +84,7 @@ def test_train_unknown_preset():
     assert p.returncode == 2 and "unknown preset" in p.stderr
 
 
+@pytest.mark.slow
 def test_demo_small(tmp_path):
     """The README's main command, small: the shipped policy and the scripted baseline in tube."""
     p = run_cli(

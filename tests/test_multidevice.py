@@ -37,6 +37,7 @@ def run(out, updates: int, devices: int, resume: bool = False) -> dict:
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_two_devices_compute_what_one_does_and_resume_on_one(tmp_path):
     """The data-parallel update is the same computation: 4 updates split over two (forced host)
     devices give the parameters of 4 updates on one, and the checkpoint resumes on one device."""

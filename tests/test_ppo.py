@@ -136,6 +136,7 @@ def test_resume_with_another_network_is_refused(tmp_path):
         train(tiny(out, 2, num_beams=32, learning_rate=1e-4), resume=True, progress_bar=False)
 
 
+@pytest.mark.slow
 def test_a2c_loss_decreases_on_a_fixed_batch(tmp_path):
     """A2C (PPO machinery, one whole-batch step, no clipping) descends its loss on one fixed batch."""
     from brax.training import acting

@@ -8,6 +8,7 @@ from mjnav.errors import MjnavError
 from mjnav.eval.transfer import markdown, transfer_study
 
 
+@pytest.mark.slow
 def test_transfer_study_tiny():
     rows = transfer_study(
         "scripted",
