@@ -301,9 +301,12 @@ def unpack_run_files(directory: str | Path, run: str | Path) -> list[str]:
     return names
 
 
-def load_compact_state(directory: str | Path, target: Any, config_digest: str) -> tuple[Any, int]:
+def load_compact_state(
+    directory: str | Path, target: Any, config_digest: str, meta: dict[str, Any] | None = None
+) -> tuple[Any, int]:
     """``(state, update)``: the compact state in ``directory`` restored into the structure and
-    dtypes of ``target`` (a fresh TrainState of this run's network).
+    dtypes of ``target`` (a fresh TrainState of this run's network). ``meta`` is its
+    :func:`read_compact_meta` when the caller has read (and digest-checked) it already.
 
     Raises:
       MjnavError: damaged or foreign files, another run configuration, or weights of another
@@ -312,7 +315,7 @@ def load_compact_state(directory: str | Path, target: Any, config_digest: str) -
     from flax import serialization
 
     directory = Path(directory)
-    meta = read_compact_meta(directory)
+    meta = meta or read_compact_meta(directory)
     if meta["config_digest"] != config_digest:
         raise MjnavError(
             f"{directory / RUN_ARCHIVE}: a state of another run configuration (digest "

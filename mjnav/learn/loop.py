@@ -260,16 +260,15 @@ def _restore(
         meta = increment.read_compact_meta(state_dir)
         if step is None or meta["update"] > step:
             state, step = increment.load_compact_state(
-                state_dir, target, increment.config_digest(cfg)
+                state_dir, target, increment.config_digest(cfg), meta
             )
             log(f"compact state of update {step} read from {state_dir}")
     if step is None and (out / "best").is_dir():
-        best = runs.read_best(out)
-        steps = runs.checkpoint_manager(out / "best", max_to_keep=1).all_steps()
-        if best is not None and steps:
+        manager = runs.checkpoint_manager(out / "best", max_to_keep=1)
+        steps = manager.all_steps()
+        if runs.read_best(out) is not None and steps:
             import orbax.checkpoint as ocp
 
-            manager = runs.checkpoint_manager(out / "best", max_to_keep=1)
             step = max(steps)
             state = manager.restore(step, args=ocp.args.StandardRestore(target))
             log(f"{out}/checkpoints: none left; resuming from the best checkpoint (update {step})")

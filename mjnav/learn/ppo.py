@@ -17,6 +17,7 @@ import collections
 import dataclasses
 import functools
 import json
+import weakref
 from typing import Any
 
 import flax.struct
@@ -224,16 +225,16 @@ def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
         new_state, metrics = learn(state, keys, data)
         return new_state, env_state, metrics
 
-    _PARTS[id(update)] = (collect, learn)
     # init is jitted too: its outputs are then arrays of the types update returns (the normaliser's
     # python-float std_eps would otherwise become an array after the first update and recompile it).
     jitted = jax.jit(update, donate_argnums=(1,))
-    _PARTS[id(jitted)] = _PARTS.pop(id(update))
+    _PARTS[jitted] = (collect, learn)
     return env, spec, nets, jax.jit(init), jitted
 
 
-# The two halves of each built update (rollout, learning), for profiling: id(update) -> parts.
-_PARTS: dict[int, tuple[Any, Any]] = {}
+# The two halves of each built update (rollout, learning), for profiling; weak keys, so an update
+# dropped from the trainer cache takes its entry with it (ids of freed functions are reused).
+_PARTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def update_parts(update: Any) -> tuple[Any, Any]:
@@ -242,8 +243,8 @@ def update_parts(update: Any) -> tuple[Any, Any]:
     steps and policy inference), ``learn(state, keys, data) -> (state, metrics)`` the normaliser
     update and the epochs of SGD. ``update`` is ``learn`` after ``collect``."""
     try:
-        collect, learn = _PARTS[id(update)]
-    except KeyError:
+        collect, learn = _PARTS[update]
+    except (KeyError, TypeError):
         raise MjnavError("update_parts: not an update made by make_trainer") from None
     return jax.jit(collect), jax.jit(learn)
 
