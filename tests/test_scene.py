@@ -48,9 +48,19 @@ def test_world_compiles_for_agent_count(world_name, agents):
 
 @pytest.mark.parametrize("world_name", registry.ALL_ENVS)
 def test_registered_world_resets_and_steps_under_jit(world_name):
-    # Through the playground-style registry (mjnav.load), as a user of the README would.
-    env = mjnav.load(world_name, lidar__num_beams=16)
+    # Through the playground-style registry (mjnav.load), as a user of the README would: the
+    # world's default agent count builds, ...
+    default = mjnav.load(world_name, lidar__num_beams=16)
+    assert default.num_agents == registry.agent_counts(world_name)[0]
+    assert default.observation_size == 4 * (16 + 5)
+    # ... and the world resets and steps under jit, with two robots (robot-robot contacts included).
+    # The compile time of reset and step grows with the agent count: 15-30 s per paper world at its
+    # default count on a 2-core CPU, 9-10 s with two. Every agent count of every world builds its
+    # MJX model in test_world_compiles_for_agent_count; test_world_files checks that the start
+    # nodes fit them.
+    env = mjnav.load(world_name, lidar__num_beams=16, num_agents=2)
     A = env.num_agents
+    assert A == 2
     # One program (reset, then a step): one compilation per world instead of two.
     s = jax.jit(lambda k: env.step(env.reset(k), jnp.zeros((A, 2))))(jax.random.PRNGKey(0))
     assert s.obs.shape == (A, 4 * (16 + 5))
