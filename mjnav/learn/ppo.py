@@ -276,8 +276,11 @@ def shard_over_devices(state: TrainState, env_state: Any, env: AgentBatchEnv, de
             )
     mesh = Mesh(np.asarray(devices), ("batch",))
     split, whole = NamedSharding(mesh, PartitionSpec("batch")), NamedSharding(mesh, PartitionSpec())
+    # Empty leaves (MJX's unused tensor, equality and constraint fields, [W, 0, ...]) stay whole:
+    # the update returns them replicated, and a sharded input would make its second call compile
+    # the whole update again for those input shardings.
     env_state = jax.tree.map(
-        lambda x: jax.device_put(x, split if x.ndim and x.shape[0] % k == 0 else whole), env_state
+        lambda x: jax.device_put(x, split if x.size and x.shape[0] % k == 0 else whole), env_state
     )
     return jax.device_put(state, whole), env_state, k
 
