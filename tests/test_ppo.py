@@ -168,9 +168,21 @@ def test_a2c_loss_decreases_on_a_fixed_batch(tmp_path):
         losses.append(float(loss))
     assert np.all(np.isfinite(losses))
     assert np.mean(losses[-5:]) < losses[0] - 0.05 * abs(losses[0]), losses
-    # And the A2C loop runs its updates end to end.
-    state, _, rec = train(cfg, progress_bar=False, log=lambda s: None)
-    assert int(state.env_steps) == 1024 and np.isfinite(rec[-1]["loss/total_loss"])
+    # And the A2C loop runs its updates end to end: the small A2C run of test_increment and
+    # test_learn_runs (8 agents, unroll 8, timeout 20), whose compiled update is shared with theirs
+    # (in this process or through the compile cache).
+    small = make_config(
+        "smoke",
+        algo="a2c",
+        worlds=("tube:2:4",),
+        unroll_length=8,
+        max_steps=20,
+        num_timesteps=2 * 64,
+        out=str(tmp_path / "a2c"),
+    )
+    state, _, rec = train(small, progress_bar=False, log=lambda s: None)
+    assert int(state.env_steps) == 2 * 64 and len(rec) == 2
+    assert np.isfinite(rec[-1]["loss/total_loss"])
 
 
 def test_success_tracker_pools_a_window_per_world():
