@@ -55,6 +55,33 @@ def small_env(small_world):
     return make_env(small_world, 3, lidar__num_beams=SMALL_BEAMS)
 
 
+# An 8 x 8 m open arena with two wheeled Kobukis (test_dynamics drives them, test_sim_structure
+# renders them): one configuration, so its programs compile once per run.
+OPEN_WORLD = {
+    "name": "open",
+    "arena": {"width": 8, "height": 8},
+    "obstacles": [],
+    "nodes": [[2.0, 2.0], [6.0, 6.0], [2.0, 6.0], [6.0, 2.0]],
+    "agents": [2],
+}
+
+
+def wheeled_env(**kw):
+    """The wheeled open-arena env (8 beams, long episodes, a goal tolerance that keeps them driving)
+    with config overrides ``kw``."""
+    from mjnav.sim.env import make_env
+
+    kw.setdefault("lidar__num_beams", 8)
+    kw.setdefault("max_steps", 1000)
+    kw.setdefault("goal_tolerance", 0.01)  # keep the agents driving
+    return make_env(world_from_dict(OPEN_WORLD), 2, dynamics="wheeled", **kw)
+
+
+@pytest.fixture(scope="session")
+def open_wheeled_env():
+    return wheeled_env()
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """The long (slow-marked) tests first: on both cores (``make test`` runs ``-n 2``) a long test
     started last would leave one core idle while it ends."""

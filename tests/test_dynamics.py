@@ -6,30 +6,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import OPEN_WORLD as OPEN
+from conftest import wheeled_env as wheeled
 
 from mjnav.errors import ConfigError
 from mjnav.sim.env import make_env
 from mjnav.worlds.schema import world_from_dict
 
-OPEN = {
-    "name": "open",
-    "arena": {"width": 8, "height": 8},
-    "obstacles": [],
-    "nodes": [[2.0, 2.0], [6.0, 6.0], [2.0, 6.0], [6.0, 2.0]],
-    "agents": [2],
-}
-
-
-def wheeled(**kw):
-    kw.setdefault("lidar__num_beams", 8)
-    kw.setdefault("max_steps", 1000)
-    kw.setdefault("goal_tolerance", 0.01)  # keep the agents driving
-    return make_env(world_from_dict(OPEN), 2, dynamics="wheeled", **kw)
-
 
 @pytest.fixture(scope="module")
-def env():
-    return wheeled()
+def env(open_wheeled_env):
+    return open_wheeled_env
 
 
 _JIT: dict[int, tuple] = {}  # one compilation per env object across the tests
@@ -77,11 +64,11 @@ def test_wheel_speed_limit_caps_the_turn_rate(env):
 
 
 @pytest.mark.slow
-def test_mjx_and_mujoco_c_agree_over_100_steps():
+def test_mjx_and_mujoco_c_agree_over_100_steps(env):
     """The same controls in MJX (float32) and MuJoCo C (float64 mj_step): 100 steps, 25 s."""
     rng = np.random.default_rng(0)
     cmds = [(rng.uniform(0, 0.6), rng.uniform(-1.5, 1.5)) for _ in range(10) for _ in range(10)]
-    p_mjx, _, _ = run(wheeled(), cmds)
+    p_mjx, _, _ = run(env, cmds)  # the module's env: its compiled step serves every test here
     p_c, _, _ = run(wheeled(physics__engine="c"), cmds)
     # Tolerance: 2 cm and 0.02 rad after 25 s of driving (float32 vs float64 contact dynamics).
     dxy = np.linalg.norm(p_mjx[..., :2] - p_c[..., :2], axis=-1)

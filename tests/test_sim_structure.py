@@ -269,13 +269,14 @@ def test_export_planar_keyframe_matches_reset(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_wheeled_env_renders():
+def test_wheeled_env_renders(open_wheeled_env):
     from mjnav.eval.policies import gap_follower
     from mjnav.eval.render import gl_available, render_rollout
 
     if not gl_available():
         pytest.skip("no GL backend")
-    env = make_env("tube", 2, lidar__num_beams=16, dynamics="wheeled")
+    # test_dynamics' wheeled env: its reset and step are compiled once for both files.
+    env = open_wheeled_env
     frames = render_rollout(
         env, gap_follower(env), jax.random.PRNGKey(0), 2, None, width=96, height=64
     )

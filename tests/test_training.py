@@ -17,19 +17,21 @@ from mjnav.sim.env import make_env
 
 
 def test_agent_batch_merges_worlds(small_world):
-    a = make_env(small_world, 3, lidar__num_beams=8)
-    b = make_env(small_world, 2, lidar__num_beams=8)
+    # Two worlds of other agent counts and instance counts (small ones: the compile time of each
+    # world's step grows with its agents).
+    a = make_env(small_world, 2, lidar__num_beams=8)
+    b = make_env(small_world, 1, lidar__num_beams=8)
     env = AgentBatchEnv([WorldSlot(a, 2), WorldSlot(b, 3)])
-    assert env.num_envs == 3 * 2 + 2 * 3
+    assert env.num_envs == 2 * 2 + 1 * 3 == 7
 
     def reset_and_step(keys):  # one program, one compilation
         s0 = env.reset(keys)
-        return s0, env.step(s0, jnp.zeros((12, 2)))
+        return s0, env.step(s0, jnp.zeros((7, 2)))
 
     s0, s = jax.jit(reset_and_step)(jax.random.split(jax.random.PRNGKey(0), env.num_envs))
-    assert s0.obs.shape == (12, a.observation_size) and s0.reward.shape == (12,)
+    assert s0.obs.shape == (7, a.observation_size) and s0.reward.shape == (7,)
     for key in ("truncation", "time_out", "episode_done"):
-        assert s.info[key].shape == (12,)
+        assert s.info[key].shape == (7,)
     assert np.isfinite(s.obs).all()
 
 
