@@ -82,7 +82,20 @@ def open_wheeled_env():
     return wheeled_env()
 
 
+# Long tests that run before the other long ones: the A2C trainer they compile serves, from memory,
+# test_increment's run after them on the same worker (which compiles into a cache folder of its own,
+# so the suite's compile cache cannot serve it) and test_learn_runs'.
+FIRST = ("test_ppo.py::test_a2c_loss_decreases_on_a_fixed_batch",)
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """The long (slow-marked) tests first: on both cores (``make test`` runs ``-n 2``) a long test
-    started last would leave one core idle while it ends."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+    started last would leave one core idle while it ends. ``pytest -n 2 --dist worksteal`` hands
+    the first half of this order to one worker (it steals from the other's end), so the long tests
+    share one process and its compiled programs."""
+    items.sort(
+        key=lambda item: (
+            item.get_closest_marker("slow") is None,
+            not item.nodeid.endswith(FIRST),
+        )
+    )

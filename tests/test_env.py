@@ -30,10 +30,13 @@ def test_shapes_and_finite(small_env):
     env = small_env
     A, D = env.num_agents, env.observation_size
     assert D == 4 * (SMALL_BEAMS + 5)
-    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 2))
-    assert states.obs.shape == (2, A, D)
-    actions = jnp.zeros((2, A, 2))
-    states = jax.jit(jax.vmap(env.step))(states, actions)
+
+    def reset_and_step(keys):  # one program, one compilation
+        states = jax.vmap(env.reset)(keys)
+        return states, jax.vmap(env.step)(states, jnp.zeros((2, A, 2)))
+
+    first, states = jax.jit(reset_and_step)(jax.random.split(jax.random.PRNGKey(0), 2))
+    assert first.obs.shape == (2, A, D)
     assert states.obs.shape == (2, A, D)
     assert states.reward.shape == (2, A) and states.done.shape == (2, A)
     assert states.info["truncation"].shape == (2, A)
@@ -66,6 +69,7 @@ def test_same_seed_same_rollout(small_env):
     env = small_env
     pol = random_policy(env)
 
+    @jax.jit  # the seed is an argument: one compilation for every seed
     def run(seed):
         def body(s, k):
             s = env.step(s, pol(s.obs, k))
@@ -74,7 +78,6 @@ def test_same_seed_same_rollout(small_env):
         s = env.reset(jax.random.PRNGKey(seed))
         return jax.lax.scan(body, s, jax.random.split(jax.random.PRNGKey(seed + 1), 20))[1]
 
-    run = jax.jit(run, static_argnums=0)
     a, b, c = run(3), run(3), run(4)
     np.testing.assert_array_equal(a[0], b[0])
     np.testing.assert_array_equal(a[1], b[1])
@@ -148,13 +151,19 @@ def test_dense_reward_matches_terms(jitted, quiet_env):
     assert p1[0, 0] > p0[0, 0]  # drove forward along +x
 
 
-def test_timeout_is_truncation(small_world):
-    env = make_env(small_world, 3, lidar__num_beams=SMALL_BEAMS, max_steps=3)
-    reset, step = jax.jit(env.reset), jax.jit(env.step)
-    s = reset(jax.random.PRNGKey(1))
+def test_timeout_is_truncation(jitted, quiet_env):
+    # The module's compiled step (an env of its own with a short timeout would compile for 15 s):
+    # the robots stand still, their step counters count, and the last step before the timeout
+    # (max_steps = 500) is skipped to by setting the counters, as 497 more steps would leave them.
+    reset, step, place = jitted
+    s = place(reset(jax.random.PRNGKey(1)), jnp.asarray(FAR), jnp.asarray(GOALS))
     stop = jnp.tile(jnp.array([[-1.0, 0.0]]), (3, 1))
-    for _ in range(3):
+    for _ in range(2):
         s = step(s, stop)
+    assert s.info["steps"].tolist() == [2, 2, 2] and s.info["outcome"].tolist() == [0, 0, 0]
+    last = quiet_env.config.max_steps - 1
+    s = s.replace(info={**s.info, "steps": jnp.full_like(s.info["steps"], last)})
+    s = step(s, stop)
     assert s.info["outcome"].tolist() == [OUTCOME_TIMEOUT] * 3
     np.testing.assert_allclose(s.info["truncation"], 1.0)
     np.testing.assert_allclose(s.done, 1.0)
@@ -188,8 +197,8 @@ def test_restarts_never_overlap(small_world):
 def test_discrete_actions(small_world):
     env = make_env(small_world, 3, lidar__num_beams=8, action_space="discrete")
     assert env.action_size == 10
-    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
-    s = jax.jit(env.step)(s, jnp.array([0, 6, 9]))
+    # One program (reset, then a step): one compilation instead of two.
+    s = jax.jit(lambda k, a: env.step(env.reset(k), a))(jax.random.PRNGKey(0), jnp.array([0, 6, 9]))
     assert np.isfinite(s.obs).all()
 
 

@@ -157,7 +157,8 @@ def test_phase_clock_lines():
     assert "worlds built" in clock.phases and clock.elapsed() >= 0
 
 
-TINY = ["--worlds", "tube:2:4", "--set", "unroll_length=8", "--set", "max_steps=20"]
+# The small A2C run of test_learn_runs and test_ppo (one compiled update for the three).
+TINY = ["--worlds", "tube:2:4", "--set", "unroll_length=8"]
 
 
 @pytest.fixture

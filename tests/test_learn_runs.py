@@ -119,7 +119,9 @@ def test_cli_resume_alone_continues_the_runs_own_settings(tmp_path: Path, capsys
         "--out",
         str(run),
     ]
-    assert main([*first, "--set", "unroll_length=8", "--set", "max_steps=20"]) == 0
+    # The small A2C run of test_increment and test_ppo; its evaluation table (4 worlds, the smoke
+    # preset's 200-step timeout) compiles the programs of test_training's smoke evaluation.
+    assert main([*first, "--set", "unroll_length=8"]) == 0
     saved = json.loads((run / "config.json").read_text())
     assert saved["algo"] == "a2c" and saved["num_timesteps"] == 64
     table = capsys.readouterr().out  # every trained world at its trained agent count

@@ -169,14 +169,13 @@ def test_a2c_loss_decreases_on_a_fixed_batch(tmp_path):
     assert np.all(np.isfinite(losses))
     assert np.mean(losses[-5:]) < losses[0] - 0.05 * abs(losses[0]), losses
     # And the A2C loop runs its updates end to end: the small A2C run of test_increment and
-    # test_learn_runs (8 agents, unroll 8, timeout 20), whose compiled update is shared with theirs
-    # (in this process or through the compile cache).
+    # test_learn_runs (8 agents, unroll 8), whose compiled update is shared with theirs (in this
+    # process or through the compile cache).
     small = make_config(
         "smoke",
         algo="a2c",
         worlds=("tube:2:4",),
         unroll_length=8,
-        max_steps=20,
         num_timesteps=2 * 64,
         out=str(tmp_path / "a2c"),
     )

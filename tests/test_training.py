@@ -71,8 +71,11 @@ def test_smoke_training_beats_random_on_tube(tmp_path):
     _, spec, params = load_run(tmp_path / "smoke")
     env = make_env("tube", 2, lidar__num_beams=cfg.num_beams, max_steps=cfg.max_steps)
     key = jax.random.PRNGKey(7)
-    trained = evaluate(env, make_policy(spec, params, env.observation_size), key, 16, 200)
-    rand = evaluate(env, random_policy(env), key, 16, 200)
+    # 4 worlds for the timeout's 200 steps: the programs of the evaluation table `mjnav train`
+    # prints (compiled by test_learn_runs too). Measured: 17 episodes, all goals, against 108
+    # random ones, none a goal.
+    trained = evaluate(env, make_policy(spec, params, env.observation_size), key, 4, 200)
+    rand = evaluate(env, random_policy(env), key, 4, 200)
     assert trained.step_metrics["reward/total"] > rand.step_metrics["reward/total"] + 0.01
     assert trained.rates()["goal"] > rand.rates()["goal"]
 
