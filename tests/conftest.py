@@ -55,6 +55,35 @@ def small_env(small_world):
     return make_env(small_world, 3, lidar__num_beams=SMALL_BEAMS)
 
 
+TINY_BEAMS = 16
+
+
+def tiny_world_dict(name: str = "tiny") -> dict:
+    """A 4 x 3 m room with one pillar and four nodes: compiles and runs fast."""
+    return {
+        "name": name,
+        "arena": {"width": 4, "height": 3},
+        "obstacles": [{"type": "circle", "center": [2.0, 1.5], "radius": 0.25}],
+        "nodes": [[0.6, 0.6], [3.4, 0.6], [3.4, 2.4], [0.6, 2.4]],
+        "agents": [2],
+    }
+
+
+@pytest.fixture(scope="session")
+def tiny_env():
+    """Two robots in the tiny room, 16 beams without noise, 60-step episodes: one configuration
+    for test_evaluate, test_render and test_policy_export, so its reset and step compile once."""
+    from mjnav.sim.env import make_env
+
+    return make_env(
+        world_from_dict(tiny_world_dict()),
+        2,
+        lidar__num_beams=TINY_BEAMS,
+        lidar__noise=0.0,
+        max_steps=60,
+    )
+
+
 # An 8 x 8 m open arena with two wheeled Kobukis (test_dynamics drives them, test_sim_structure
 # renders them): one configuration, so its programs compile once per run.
 OPEN_WORLD = {
@@ -82,10 +111,19 @@ def open_wheeled_env():
     return wheeled_env()
 
 
-# Long tests that run before the other long ones: the A2C trainer they compile serves, from memory,
-# test_increment's run after them on the same worker (which compiles into a cache folder of its own,
-# so the suite's compile cache cannot serve it) and test_learn_runs'.
-FIRST = ("test_ppo.py::test_a2c_loss_decreases_on_a_fixed_batch",)
+# Long tests that run before the other long ones, in this order: the smoke preset's trainer (the
+# update most tests train with) and the small A2C trainer. Their programs serve later tests of the
+# same worker from memory (test_increment's run compiles into a cache folder of its own, so the
+# suite's compile cache cannot serve it), and the other worker through the compile cache once they
+# are compiled: started later, it does not compile them a second time at the same moment.
+FIRST = (
+    "test_bench.py::test_train_bench_times_the_update_with_learning",
+    "test_ppo.py::test_a2c_loss_decreases_on_a_fixed_batch",
+)
+
+
+def _first(item: pytest.Item) -> int:
+    return next((i for i, name in enumerate(FIRST) if item.nodeid.endswith(name)), len(FIRST))
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -93,9 +131,4 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     started last would leave one core idle while it ends. ``pytest -n 2 --dist worksteal`` hands
     the first half of this order to one worker (it steals from the other's end), so the long tests
     share one process and its compiled programs."""
-    items.sort(
-        key=lambda item: (
-            item.get_closest_marker("slow") is None,
-            not item.nodeid.endswith(FIRST),
-        )
-    )
+    items.sort(key=lambda item: (item.get_closest_marker("slow") is None, _first(item)))

@@ -16,6 +16,18 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
     )
 
 
+def cli(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    """``mjnav args`` in this process (no interpreter start, and the programs it compiles stay
+    for the other tests): exit status, stdout, stderr. ``test_train_unknown_preset`` runs the
+    command as a process, to check its exit status and that no traceback reaches the terminal."""
+    try:
+        code = main(list(args))
+    except SystemExit as e:  # argparse refuses an option
+        code = e.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
 def test_help_on_every_command(capsys):
     parser = build_parser()
     commands = parser._subparsers._group_actions[0].choices  # noqa: SLF001
@@ -41,25 +53,22 @@ def test_worlds_lists_paper_worlds(capsys):
         (["export", "tube", "--beams", "0", "-o", "x.xml"], "positive integer"),
     ],
 )
-def test_bad_input_exits_nonzero_without_traceback(args, needle, tmp_path):
-    p = subprocess.run(
-        [sys.executable, "-m", "mjnav", *args],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-    )
-    assert p.returncode == 2, p.stderr
-    assert needle in p.stderr
-    assert "Traceback" not in p.stderr
+def test_bad_input_exits_nonzero_without_traceback(args, needle, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = cli(capsys, *args)
+    assert code == 2, err
+    assert needle in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "x.xml").exists()
 
 
-def test_malformed_world_file_names_file_and_field(tmp_path):
+def test_malformed_world_file_names_file_and_field(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("arena: {width: 5}\nnodes: [[1, 1], [2, 2]]\n")
-    p = run_cli("export", str(bad), "-o", str(tmp_path / "x.xml"))
-    assert p.returncode == 2
-    assert "bad.yaml" in p.stderr and "arena.height" in p.stderr
-    assert "Traceback" not in p.stderr
+    code, _, err = cli(capsys, "export", str(bad), "-o", str(tmp_path / "x.xml"))
+    assert code == 2
+    assert "bad.yaml" in err and "arena.height" in err
+    assert "Traceback" not in err
 
 
 def test_export_writes_loadable_mjcf(tmp_path):
@@ -71,23 +80,26 @@ def test_export_writes_loadable_mjcf(tmp_path):
     assert model.nsensor == 2 * 9
 
 
-def test_train_refuses_a_directory_holding_a_run(tmp_path):
+def test_train_refuses_a_directory_holding_a_run(tmp_path, capsys):
     (tmp_path / "config.json").write_text("{}")
-    p = run_cli("train", "--preset", "smoke", "--out", str(tmp_path))
-    assert p.returncode == 2 and "already holds a run" in p.stderr
-    assert "Traceback" not in p.stderr
+    code, _, err = cli(capsys, "train", "--preset", "smoke", "--out", str(tmp_path))
+    assert code == 2 and "already holds a run" in err
+    assert "Traceback" not in err
     assert (tmp_path / "config.json").read_text() == "{}"  # nothing overwritten
 
 
 def test_train_unknown_preset():
+    # As a process (python -m mjnav): its exit status, the message, and no traceback.
     p = run_cli("train", "--preset", "everything")
     assert p.returncode == 2 and "unknown preset" in p.stderr
+    assert "Traceback" not in p.stderr
 
 
 @pytest.mark.slow
-def test_demo_small(tmp_path):
+def test_demo_small(tmp_path, capsys):
     """The README's main command, small: the shipped policy and the scripted baseline in tube."""
-    p = run_cli(
+    code, out, err = cli(
+        capsys,
         "demo",
         "--world",
         "tube",
@@ -100,10 +112,10 @@ def test_demo_small(tmp_path):
         "--out",
         str(tmp_path),
     )
-    assert p.returncode == 0, p.stderr
-    assert "| tube (trained) | 2 |" in p.stdout and "| tube (scripted) | 2 |" in p.stdout
+    assert code == 0, err
+    assert "| tube (trained) | 2 |" in out and "| tube (scripted) | 2 |" in out
     # --episodes is the number of agent-episodes per row (it was once passed as the step count).
-    rows = [line.split("|") for line in p.stdout.splitlines() if line.startswith("| tube (")]
-    assert len(rows) == 2 and all(int(cells[3]) >= 8 for cells in rows), p.stdout
+    rows = [line.split("|") for line in out.splitlines() if line.startswith("| tube (")]
+    assert len(rows) == 2 and all(int(cells[3]) >= 8 for cells in rows), out
     assert (tmp_path / "tube.png").stat().st_size > 0
-    assert "video:" in p.stdout or "no video:" in p.stdout
+    assert "video:" in out or "no video:" in out

@@ -8,6 +8,8 @@ import math
 import jax
 import numpy as np
 import pytest
+from conftest import TINY_BEAMS as BEAMS
+from conftest import tiny_world_dict
 
 from mjnav.errors import MjnavError
 from mjnav.eval.evaluate import (
@@ -21,26 +23,6 @@ from mjnav.eval.evaluate import (
     wilson_interval,
 )
 from mjnav.worlds.schema import world_from_dict
-
-BEAMS = 16
-
-
-def tiny_world_dict(name: str = "tiny") -> dict:
-    """A 4 x 3 m room with one pillar and four nodes: compiles and runs fast."""
-    return {
-        "name": name,
-        "arena": {"width": 4, "height": 3},
-        "obstacles": [{"type": "circle", "center": [2.0, 1.5], "radius": 0.25}],
-        "nodes": [[0.6, 0.6], [3.4, 0.6], [3.4, 2.4], [0.6, 2.4]],
-        "agents": [2],
-    }
-
-
-@pytest.fixture(scope="module")
-def tiny_env():
-    from mjnav.sim.env import make_env
-
-    return make_env(world_from_dict(tiny_world_dict()), 2, lidar__num_beams=BEAMS, max_steps=60)
 
 
 def test_wilson_known_values():

@@ -164,23 +164,6 @@ def test_conv1d_matches_flax(length: int, k: int, stride: int, c_in: int, c_out:
     np.testing.assert_allclose(got, expected, atol=1e-5)
 
 
-def _tiny_env() -> Any:
-    from mjnav.sim.env import make_env
-    from mjnav.worlds.schema import world_from_dict
-
-    world = world_from_dict(
-        {
-            "name": "tiny",
-            "arena": {"width": 4, "height": 3},
-            "obstacles": [{"type": "circle", "center": [2.0, 1.5], "radius": 0.3}],
-            "nodes": [[0.6, 0.6], [3.4, 0.6], [3.4, 2.4], [0.6, 2.4]],
-            "agents": [2],
-        },
-        source="tiny.yaml",
-    )
-    return make_env(world, 2, lidar__num_beams=16, lidar__noise=0.0)
-
-
 def _env_inputs(env: Any, state: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The raw quantities a robot computer would have: scan, goal in robot frame, velocity."""
     data = state.pipeline_state
@@ -194,8 +177,9 @@ def _env_inputs(env: Any, state: Any) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return raw, goal_robot, vel
 
 
-def test_observation_builder_matches_env() -> None:
-    env = _tiny_env()
+def test_observation_builder_matches_env(tiny_env) -> None:
+    # The tiny room (conftest; noise-free lidar): its reset and step are compiled once.
+    env = tiny_env
     lid = env.config.lidar
     layout = PolicyLayout(
         num_beams=16,

@@ -7,8 +7,6 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mjnav.worlds.schema import world_from_dict
-
 
 def _gl() -> bool:
     from mjnav.eval.render import gl_available
@@ -20,18 +18,9 @@ needs_gl = pytest.mark.skipif(not _gl(), reason="no GL backend (EGL/OSMesa) can 
 
 
 @pytest.fixture(scope="module")
-def env():
-    from mjnav.sim.env import make_env
-
-    w = world_from_dict(
-        {
-            "name": "tiny",
-            "arena": {"width": 4, "height": 3},
-            "obstacles": [{"type": "circle", "center": [2.0, 1.5], "radius": 0.25}],
-            "nodes": [[0.6, 0.6], [3.4, 0.6], [3.4, 2.4], [0.6, 2.4]],
-        }
-    )
-    return make_env(w, 2, lidar__num_beams=16, max_steps=40)
+def env(tiny_env):
+    # The tiny room of test_evaluate (conftest): its reset and step are compiled once.
+    return tiny_env
 
 
 @needs_gl
