@@ -500,15 +500,22 @@ def test_page_plays_and_jumps_in_headless_chromium(recorded, tmp_path: Path):
 
 
 @pytest.mark.slow
-def test_replay_and_eval_replay_commands(capsys, tmp_path):
-    # The commands end to end (a rollout each: compilation dominates, so marked slow).
-    common = ["--policy", "scripted", "--world", "tube", "--beams", "8", "--worlds", "1"]
+def test_replay_and_eval_replay_commands(capsys, tmp_path, small_world):
+    # The commands end to end (a rollout each: compilation dominates, so marked slow). The replay
+    # records what the `recorded` fixture does (small world, worlds, steps, robot 1's rays), so
+    # its program is compiled once for both.
+    world = tmp_path / "small.yaml"
+    small_world.save(world)
+    args = ["--policy", "scripted", "--world", str(world), "--beams", str(SMALL_BEAMS)]
     page = tmp_path / "replay.html"
-    assert main(["replay", *common, "--steps", "40", "--rays", "1", "-o", str(page)]) == 0
+    argv = ["replay", *args, "--worlds", str(WORLDS), "--steps", str(STEPS), "--rays", "1"]
+    assert main([*argv, "-o", str(page)]) == 0
     out = capsys.readouterr().out
     assert f"wrote {page}" in out and "rays of robot 1 in world 0" in out
     r = rp.read_replay(page)
-    assert r.frames == 41 and r.rays.shape == (41, 8) and r.meta["rays_robot"] == 1
+    assert r.frames == STEPS + 1 and r.rays.shape == (STEPS + 1, SMALL_BEAMS)
+    assert r.meta["rays_robot"] == 1
+    common = ["--policy", "scripted", "--world", "tube", "--beams", "8", "--worlds", "1"]
     # eval --replay: the evaluation's chunks, every step of them, in one page.
     ev = tmp_path / "eval.html"
     argv = ["eval", *common, "--episodes", "1", "--chunk", "30", "--replay", str(ev)]
