@@ -26,16 +26,31 @@ def jitted(quiet_env):
     return jax.jit(quiet_env.reset), jax.jit(quiet_env.step), jax.jit(quiet_env.place)
 
 
-def test_shapes_and_finite(small_env):
+@pytest.fixture(scope="module")
+def rollout(small_env):
+    """One program for the next two tests: per world of a batch, a reset with its seed and 20
+    steps of the random policy; returns the reset states, the last states and the [2, 20]
+    observations and rewards."""
+    env = small_env
+    pol = random_policy(env)
+
+    def one(seed):
+        def body(s, k):
+            s = env.step(s, pol(s.obs, k))
+            return s, (s.obs, s.reward)
+
+        s0 = env.reset(jax.random.PRNGKey(seed))
+        s, seen = jax.lax.scan(body, s0, jax.random.split(jax.random.PRNGKey(seed + 1), 20))
+        return s0, s, seen
+
+    return jax.jit(jax.vmap(one))  # the seeds are arguments: one compilation for all of them
+
+
+def test_shapes_and_finite(small_env, rollout):
     env = small_env
     A, D = env.num_agents, env.observation_size
     assert D == 4 * (SMALL_BEAMS + 5)
-
-    def reset_and_step(keys):  # one program, one compilation
-        states = jax.vmap(env.reset)(keys)
-        return states, jax.vmap(env.step)(states, jnp.zeros((2, A, 2)))
-
-    first, states = jax.jit(reset_and_step)(jax.random.split(jax.random.PRNGKey(0), 2))
+    first, states, _ = rollout(jnp.array([0, 1]))  # two worlds
     assert first.obs.shape == (2, A, D)
     assert states.obs.shape == (2, A, D)
     assert states.reward.shape == (2, A) and states.done.shape == (2, A)
@@ -65,23 +80,13 @@ def test_observation_layout(jitted, quiet_env):
     np.testing.assert_allclose(lidar[0], lidar[-1])  # a fresh episode repeats its first frame
 
 
-def test_same_seed_same_rollout(small_env):
-    env = small_env
-    pol = random_policy(env)
-
-    @jax.jit  # the seed is an argument: one compilation for every seed
-    def run(seed):
-        def body(s, k):
-            s = env.step(s, pol(s.obs, k))
-            return s, (s.obs, s.reward)
-
-        s = env.reset(jax.random.PRNGKey(seed))
-        return jax.lax.scan(body, s, jax.random.split(jax.random.PRNGKey(seed + 1), 20))[1]
-
-    a, b, c = run(3), run(3), run(4)
-    np.testing.assert_array_equal(a[0], b[0])
-    np.testing.assert_array_equal(a[1], b[1])
-    assert not np.array_equal(a[0], c[0])
+def test_same_seed_same_rollout(rollout):
+    a = rollout(jnp.array([3, 4]))[2]
+    b = rollout(jnp.array([3, 3]))[2]  # seed 3 in both worlds, and again in another call
+    for x, y in zip(a, b, strict=True):  # observations, rewards: [world, step, ...]
+        np.testing.assert_array_equal(y[0], y[1])
+        np.testing.assert_array_equal(x[0], y[0])
+    assert not np.array_equal(a[0][0], a[0][1])  # seed 4 rolls out otherwise
 
 
 def _step_in_place(jitted, poses, goals, action=None, **kw):
