@@ -109,8 +109,9 @@ def test_weighted_transitions_are_ignored() -> None:
         reward=batch.reward.at[:8].set(1e4), weight=batch.weight.at[:8].set(0.0)
     )
     args = (state.params, state.target_params, state.normalizer_params)
-    full = ddqn._loss(*args, garbage, CONFIG)[0]
-    clean = ddqn._loss(*args, jax.tree_util.tree_map(lambda x: x[8:], batch), CONFIG)[0]
+    loss = jax.jit(ddqn._loss, static_argnums=4)  # op by op, each operation would compile alone
+    full = loss(*args, garbage, CONFIG)[0]
+    clean = loss(*args, jax.tree_util.tree_map(lambda x: x[8:], batch), CONFIG)[0]
     np.testing.assert_allclose(full, clean, rtol=1e-5)
 
 

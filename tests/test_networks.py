@@ -313,14 +313,17 @@ def test_bfloat16_torso_matches_float32_with_float32_outputs() -> None:
         )(size, 2, preprocess_observations_fn=running_statistics.normalize)
         for dt in ("float32", "bfloat16")
     }
-    params = nets["float32"].policy_network.init(jax.random.PRNGKey(0))
+    # The float32 policy's parameters of the tests above (the same network; jit-initialised once).
+    assert n == BEAMS and networks.observation_size_for(n, 4) == OBS
+    params = _nets_and_params("continuous")[1]
     norm = running_statistics.init_state(jax.ShapeDtypeStruct((size,), jnp.float32))
     obs = jax.random.uniform(jax.random.PRNGKey(1), (8, size), minval=0.0, maxval=5.0)
-    ref = nets["float32"].policy_network.apply(norm, params, obs)
-    low = nets["bfloat16"].policy_network.apply(norm, params, obs)
+    # Jitted (one program each; op by op, every layer's operations would compile one by one).
+    ref = jax.jit(nets["float32"].policy_network.apply)(norm, params, obs)
+    low = jax.jit(nets["bfloat16"].policy_network.apply)(norm, params, obs)
     assert low.dtype == jnp.float32
     assert jax.tree_util.tree_structure(
-        nets["bfloat16"].policy_network.init(jax.random.PRNGKey(0))
+        jax.eval_shape(nets["bfloat16"].policy_network.init, jax.random.PRNGKey(0))
     ) == jax.tree_util.tree_structure(params)
     np.testing.assert_allclose(
         np.asarray(low), np.asarray(ref), atol=2e-2 * float(jnp.abs(ref).max()) + 1e-3
