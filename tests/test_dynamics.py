@@ -26,8 +26,20 @@ def run(env, commands, key=0):
     """Drive the agents with ``commands [T, 2]`` (all agents) or ``[T, A, 2]`` (v, omega each);
     returns poses [T, A, 3], velocities [T, A, 2] and the final state."""
     if id(env) not in _JIT:
-        _JIT[id(env)] = (env, jax.jit(env.reset), jax.jit(env.step))
-    _, reset, step = _JIT[id(env)]
+
+        def readout(state):
+            p = env.poses(state.pipeline_state)
+            return p, env.velocities(state.pipeline_state, p[:, 2])
+
+        # Jitted, the per-step helpers too (op by op, each step would dispatch dozens of them).
+        _JIT[id(env)] = (
+            env,
+            jax.jit(env.reset),
+            jax.jit(env.step),
+            jax.jit(env.command_to_action),
+            jax.jit(readout),
+        )
+    _, reset, step, to_action, readout = _JIT[id(env)]
     state = reset(jax.random.PRNGKey(key))
     A = env.num_agents
     cmds = np.broadcast_to(
@@ -35,11 +47,10 @@ def run(env, commands, key=0):
     )
     poses, vels = [], []
     for c in cmds:
-        action = env.command_to_action(jnp.asarray(c[:, 0]), jnp.asarray(c[:, 1]))
-        state = step(state, action)
-        p = env.poses(state.pipeline_state)
+        state = step(state, to_action(jnp.asarray(c[:, 0]), jnp.asarray(c[:, 1])))
+        p, v = readout(state)
         poses.append(np.asarray(p))
-        vels.append(np.asarray(env.velocities(state.pipeline_state, p[:, 2])))
+        vels.append(np.asarray(v))
     return np.stack(poses), np.stack(vels), state
 
 
