@@ -46,8 +46,19 @@ def cmd_bench_train(args: argparse.Namespace) -> None:
     # Before the measurement, as for every command that writes a file.
     out = check_output_file(args.json, force=args.force, option="--json") if args.json else None
     cfg = _train_config(args, out="")
-    result = run_train_bench(cfg, args.updates, args.seed, progress=print, split=args.split)
-    report = format_train_report(result)
+    if os.environ.get(
+        "MJNAV_COMPILE_CACHE"
+    ):  # as `train`: the device matrix fills the card's cache
+        from mjnav.learn.increment import enable_compile_cache
+
+        enable_compile_cache(os.environ["MJNAV_COMPILE_CACHE"])
+    if args.cost:  # compiled, not run: XLA's cost analysis per agent-step (mjnav.eval.cost)
+        from mjnav.eval.cost import format_cost_report, update_cost
+
+        report = format_cost_report(update_cost(cfg, progress=print))
+    else:
+        result = run_train_bench(cfg, args.updates, args.seed, progress=print, split=args.split)
+        report = format_train_report(result)
     print(report)
     if out is not None:
         atomic_write(out, report.splitlines()[-1] + "\n")
@@ -360,6 +371,12 @@ def register(sub: Any) -> None:
         action="store_true",
         help="also time the rollout (environment alone and with the policy) and the learning half "
         "of an update apart (compiles three more programs)",
+    )
+    s.add_argument(
+        "--cost",
+        action="store_true",
+        help="compile, do not run: XLA's FLOPs and bytes accessed per agent-step of the rollout "
+        "and the learning half, piece by piece (device-independent; docs/benchmarks.md)",
     )
     add_force_option(s)
     s.set_defaults(func=cmd_bench_train)

@@ -126,10 +126,60 @@ def make_trainer(cfg: TrainConfig, env: AgentBatchEnv | None = None):
     return _build_trainer(cfg, env)
 
 
+@dataclasses.dataclass(frozen=True)
+class UpdatePieces:
+    """The loop-free pieces of one update and how often each runs, for :mod:`mjnav.eval.cost`.
+
+    XLA's cost analysis counts the body of a loop once, whatever its trip count, so the cost of an
+    update is the sum of these pieces, each compiled alone, times the counts below:
+    ``unroll_length`` x ``actor_step`` + ``postprocess`` (collect), then ``normalise`` +
+    ``epochs`` x (``shuffle`` + ``minibatches`` x ``grad_step``) (learn). The update itself is
+    built from the same functions.
+    """
+
+    actor_step: Any  # (state, env_state, key) -> (env_state, transition): one step of every agent
+    postprocess: Any  # (data [T, N, ...]) -> data [N, T, ...], timeouts bootstrapped
+    normalise: Any  # (normalizer_params, observation) -> normalizer_params
+    shuffle: Any  # (data, key) -> data [minibatches, per-minibatch, ...]
+    grad_step: Any  # (params, normalizer_params, minibatch, key, opt_state) -> (out, params, opt)
+    unroll_length: int
+    epochs: int
+    minibatches: int
+    per_minibatch: int
+
+
+def _agent_step(env, policy, extra_fields: tuple[str, ...]):
+    """``(env_state, key) -> (env_state, transition)``: Brax's ``acting.actor_step`` without the
+    next observation (see :func:`_unroll`)."""
+
+    def step(env_state, key: jax.Array):
+        nstate, transition = acting.actor_step(env, env_state, policy, key, extra_fields)
+        return nstate, transition._replace(next_observation=())
+
+    return step
+
+
+def _unroll(env, env_state, policy, key, length: int, extra_fields: tuple[str, ...]):
+    """Brax's ``acting.generate_unroll`` (same steps, same keys) without the stack of next
+    observations: the PPO loss reads only the last one (its bootstrap value), which is the final
+    state's observation. Storing the whole stack doubled the rollout's largest array."""
+    agent_step = _agent_step(env, policy, extra_fields)
+
+    def step(carry, _):
+        state, current_key = carry
+        current_key, next_key = jax.random.split(current_key)
+        nstate, transition = agent_step(state, current_key)
+        return (nstate, next_key), transition
+
+    (final, _), data = jax.lax.scan(step, (env_state, key), (), length=length)
+    return final, data._replace(next_observation=final.obs[None])
+
+
 def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
     spec, nets, optimizer, _, grad_step = make_learner(cfg, env)
     n_mb, epochs, per_mb, _ = _sizes(cfg, env.num_envs)
     make_policy = ppo_networks.make_inference_fn(nets, compute_value=True)
+    extra_fields = ("truncation", "time_out", "outcome", "terms")
 
     def init(rng: jax.Array) -> TrainState:
         k_pol, k_val, rng = jax.random.split(rng, 3)
@@ -145,11 +195,27 @@ def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
             rng=rng,
         )
 
+    def policy_of(state: TrainState):
+        return make_policy((state.normalizer_params, state.params.policy, state.params.value))
+
+    def actor_step(state: TrainState, env_state, key: jax.Array):
+        return _agent_step(env, policy_of(state), extra_fields)(env_state, key)
+
+    def postprocess(data):
+        # [T, N, ...] -> [N, T, ...]: one sequence per agent.
+        data = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), data)
+        extras = data.extras["state_extras"]
+        # Timeouts bootstrap: add gamma * V(s) at the truncated step (Brax's bootstrap_on_timeout).
+        value = data.extras["policy_extras"]["value"]
+        return data._replace(reward=data.reward + cfg.discounting * extras["time_out"] * value)
+
+    def shuffle(data, key: jax.Array):
+        perm = jax.random.permutation(key, env.num_envs)
+        return jax.tree.map(lambda x: x[perm].reshape((n_mb, per_mb) + x.shape[1:]), data)
+
     def sgd_epoch(carry, _, data, normalizer_params):
         opt_state, params, key = carry
         key, k_perm, k_loss = jax.random.split(key, 3)
-        perm = jax.random.permutation(k_perm, env.num_envs)
-        shuffled = jax.tree.map(lambda x: x[perm].reshape((n_mb, per_mb) + x.shape[1:]), data)
 
         def minibatch(carry, mb):
             opt_state, params, k = carry
@@ -160,34 +226,21 @@ def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
             return (opt_state, params, k), metrics
 
         (opt_state, params, _), metrics = jax.lax.scan(
-            minibatch, (opt_state, params, k_loss), shuffled
+            minibatch, (opt_state, params, k_loss), shuffle(data, k_perm)
         )
         return (opt_state, params, key), metrics
 
     def collect(state: TrainState, env_state):
         """The rollout half of an update: (rng, env_state, data [N, T, ...])."""
         rng, k_unroll, k_sgd = jax.random.split(state.rng, 3)
-        policy = make_policy((state.normalizer_params, state.params.policy, state.params.value))
-        env_state, data = acting.generate_unroll(
-            env,
-            env_state,
-            policy,
-            k_unroll,
-            cfg.unroll_length,
-            extra_fields=("truncation", "time_out", "outcome", "terms"),
+        env_state, data = _unroll(
+            env, env_state, policy_of(state), k_unroll, cfg.unroll_length, extra_fields
         )
-        # [T, N, ...] -> [N, T, ...]: one sequence per agent.
-        data = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), data)
-        extras = data.extras["state_extras"]
-        # Timeouts bootstrap: add gamma * V(s) at the truncated step (Brax's bootstrap_on_timeout).
-        value = data.extras["policy_extras"]["value"]
-        data = data._replace(reward=data.reward + cfg.discounting * extras["time_out"] * value)
-        return (rng, k_sgd), env_state, data
+        return (rng, k_sgd), env_state, postprocess(data)
 
     def learn(state: TrainState, keys, data):
         """The learning half of an update: normaliser, epochs of SGD, metrics."""
         rng, k_sgd = keys
-        extras = data.extras["state_extras"]
         normalizer_params = running_statistics.update(state.normalizer_params, data.observation)
         (opt_state, params, _), loss_metrics = jax.lax.scan(
             functools.partial(sgd_epoch, data=data, normalizer_params=normalizer_params),
@@ -195,22 +248,6 @@ def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
             None,
             length=epochs,
         )
-        outcome = extras["outcome"]
-        ended = jnp.maximum((outcome > 0).sum(), 1)
-        metrics = {f"loss/{k}": v.mean() for k, v in loss_metrics.items()}
-        for code, name in OUTCOME_NAMES.items():
-            metrics[f"episode/{name}_rate"] = (outcome == code).sum() / ended
-        metrics["episode/ended"] = (outcome > 0).sum().astype(jnp.float32)
-        # Per trained world: goals and ended agent-episodes (the loop pools them for the criterion).
-        start = 0
-        for slot in env.slots:
-            o = outcome[start : start + slot.num_agents]
-            start += slot.num_agents
-            metrics[f"world/{slot.label}/goals"] = (o == 1).sum().astype(jnp.float32)
-            metrics[f"world/{slot.label}/ended"] = (o > 0).sum().astype(jnp.float32)
-        for k in REWARD_TERMS:
-            metrics[f"reward/{k}"] = extras["terms"][k].mean()
-        metrics["reward/total"] = data.reward.mean()
         new_state = TrainState(
             params=params,
             optimizer_state=opt_state,
@@ -218,7 +255,7 @@ def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
             env_steps=state.env_steps + cfg.unroll_length * env.num_envs,
             rng=rng,
         )
-        return new_state, metrics
+        return new_state, _update_metrics(env, data, loss_metrics)
 
     def update(state: TrainState, env_state):
         keys, env_state, data = collect(state, env_state)
@@ -229,12 +266,55 @@ def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
     # python-float std_eps would otherwise become an array after the first update and recompile it).
     jitted = jax.jit(update, donate_argnums=(1,))
     _PARTS[jitted] = (collect, learn)
+    _PIECES[jitted] = UpdatePieces(
+        actor_step=actor_step,
+        postprocess=postprocess,
+        normalise=running_statistics.update,
+        shuffle=shuffle,
+        grad_step=lambda p, n, mb, k, o: grad_step(p, n, mb, k, optimizer_state=o),
+        unroll_length=cfg.unroll_length,
+        epochs=epochs,
+        minibatches=n_mb,
+        per_minibatch=per_mb,
+    )
     return env, spec, nets, jax.jit(init), jitted
 
 
-# The two halves of each built update (rollout, learning), for profiling; weak keys, so an update
-# dropped from the trainer cache takes its entry with it (ids of freed functions are reused).
+def _update_metrics(env: AgentBatchEnv, data, loss_metrics) -> dict[str, jax.Array]:
+    """An update's metrics: losses, outcome rates, per-world goals and ended episodes, rewards."""
+    extras = data.extras["state_extras"]
+    outcome = extras["outcome"]
+    ended = jnp.maximum((outcome > 0).sum(), 1)
+    metrics = {f"loss/{k}": v.mean() for k, v in loss_metrics.items()}
+    for code, name in OUTCOME_NAMES.items():
+        metrics[f"episode/{name}_rate"] = (outcome == code).sum() / ended
+    metrics["episode/ended"] = (outcome > 0).sum().astype(jnp.float32)
+    # Per trained world: goals and ended agent-episodes (the loop pools them for the criterion).
+    start = 0
+    for slot in env.slots:
+        o = outcome[start : start + slot.num_agents]
+        start += slot.num_agents
+        metrics[f"world/{slot.label}/goals"] = (o == 1).sum().astype(jnp.float32)
+        metrics[f"world/{slot.label}/ended"] = (o > 0).sum().astype(jnp.float32)
+    for k in REWARD_TERMS:
+        metrics[f"reward/{k}"] = extras["terms"][k].mean()
+    metrics["reward/total"] = data.reward.mean()
+    return metrics
+
+
+# The two halves of each built update (rollout, learning), for profiling, and its loop-free pieces
+# for the cost analysis; weak keys, so an update dropped from the trainer cache takes its entries
+# with it (ids of freed functions are reused).
 _PARTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_PIECES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def update_pieces(update: Any) -> UpdatePieces:
+    """The :class:`UpdatePieces` of an update made by :func:`make_trainer` (not jitted)."""
+    try:
+        return _PIECES[update]
+    except (KeyError, TypeError):
+        raise MjnavError("update_pieces: not an update made by make_trainer") from None
 
 
 def update_parts(update: Any) -> tuple[Any, Any]:
@@ -285,4 +365,12 @@ def shard_over_devices(state: TrainState, env_state: Any, env: AgentBatchEnv, de
     return jax.device_put(state, whole), env_state, k
 
 
-__all__ = ["TrainState", "make_learner", "make_trainer", "shard_over_devices", "update_parts"]
+__all__ = [
+    "TrainState",
+    "UpdatePieces",
+    "make_learner",
+    "make_trainer",
+    "shard_over_devices",
+    "update_parts",
+    "update_pieces",
+]
