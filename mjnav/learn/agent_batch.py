@@ -15,11 +15,12 @@ from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from brax.envs.base import Env, State
 
 from mjnav.errors import ConfigError
 from mjnav.learn.config import TrainConfig, as_config_value, parse_world_spec
-from mjnav.sim.env import REWARD_TERMS, NavEnv, make_env
+from mjnav.sim.env import REWARD_TERMS, NavEnv, WorldArrays, make_env
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,6 +41,109 @@ class WorldSlot:
         return f"{self.env.world.name}_{self.env.num_agents}"
 
 
+@dataclasses.dataclass(frozen=True)
+class StepGroup:
+    """World slots stepped by one compiled step.
+
+    ``env`` (the member with the most agents) resets and steps every instance of every member, each
+    instance with its own world's :class:`~mjnav.sim.env.WorldArrays` padded to ``env``'s agents and
+    to the group's largest obstacle and node counts (``arrays``, one row per instance, member by
+    member). A group of one slot steps that slot's environment as it is (``arrays`` is None).
+    """
+
+    env: NavEnv
+    members: tuple[int, ...]
+    num_worlds: int
+    arrays: WorldArrays | None
+
+    @property
+    def num_slots(self) -> int:
+        """Agent slots of the group's step, padded agents included (``num_worlds x env agents``)."""
+        return self.num_worlds * self.env.num_agents
+
+
+def _lidar_work(num_agents: int, boxes: int, circles: int) -> int:
+    """Ray-primitive tests per beam of one world instance: every agent against every primitive and
+    every other robot (the caster's cost, which padding raises)."""
+    return num_agents * (boxes + circles + num_agents)
+
+
+def _group_work(slots: Sequence[WorldSlot], members: Sequence[int]) -> tuple[int, int]:
+    """(padded, own) lidar work of stepping ``members`` as one group."""
+    envs = [slots[k].env for k in members]
+    a = max(e.num_agents for e in envs)
+    nb = max(e.world.box_array().shape[0] for e in envs)
+    nc = max(e.world.circle_array().shape[0] for e in envs)
+    padded = sum(slots[k].num_worlds * _lidar_work(a, nb, nc) for k in members)
+    own = sum(
+        slots[k].num_worlds
+        * _lidar_work(
+            slots[k].env.num_agents,
+            slots[k].env.world.box_array().shape[0],
+            slots[k].env.world.circle_array().shape[0],
+        )
+        for k in members
+    )
+    return padded, own
+
+
+def group_slots(slots: Sequence[WorldSlot], max_padding: float | None) -> list[list[int]]:
+    """Slots that share one compiled step, as lists of slot indices (in slot order).
+
+    Each slot joins the compatible group (same configuration, a world-independent model: see
+    :meth:`NavEnv.can_step`) whose lidar work, padded, stays within ``max_padding`` times the
+    members' own and grows least; otherwise it starts a group. Slots are taken by agent count and
+    size, so the small worlds fill groups first. ``None``: every slot alone (one step per world).
+    """
+    if max_padding is None:
+        return [[k] for k in range(len(slots))]
+    order = sorted(
+        range(len(slots)),
+        key=lambda k: (slots[k].env.num_agents, _group_work(slots, [k])[1] / slots[k].num_worlds),
+    )
+    groups: list[list[int]] = []
+    for k in order:
+        best, best_ratio = None, max_padding
+        for g in groups:
+            lead = max(g, key=lambda j: slots[j].env.num_agents)
+            big, small = (slots[lead].env, slots[k].env)
+            if small.num_agents > big.num_agents:
+                big, small = small, big
+            if not big.can_step(small) or not all(big.can_step(slots[j].env) for j in g):
+                continue
+            padded, own = _group_work(slots, g + [k])
+            if padded / own <= best_ratio:
+                best, best_ratio = g, padded / own
+        if best is None:
+            groups.append([k])
+        else:
+            best.append(k)
+    return [sorted(g) for g in sorted(groups, key=min)]
+
+
+def _make_group(slots: Sequence[WorldSlot], members: Sequence[int]) -> StepGroup:
+    """The :class:`StepGroup` of ``members``: its step's environment and padded arrays."""
+    envs = [slots[k].env for k in members]
+    lead = max(envs, key=lambda e: e.num_agents)
+    worlds = sum(slots[k].num_worlds for k in members)
+    if len(members) == 1:
+        return StepGroup(lead, tuple(members), worlds, None)
+    sizes = {
+        "num_agents": lead.num_agents,
+        "num_boxes": max(e.world.box_array().shape[0] for e in envs),
+        "num_circles": max(e.world.circle_array().shape[0] for e in envs),
+        "num_starts": max(int(e.world_arrays().starts.shape[0]) for e in envs),
+        "num_goals": max(int(e.world_arrays().goals.shape[0]) for e in envs),
+    }
+    per_slot = [slots[k].env.world_arrays(**sizes) for k in members]
+    rows = [
+        jax.tree.map(lambda x, n=slots[k].num_worlds: jnp.repeat(x[None], n, axis=0), arrays)
+        for k, arrays in zip(members, per_slot, strict=True)
+    ]
+    stacked = jax.tree.map(lambda *xs: jnp.concatenate(xs), *rows)
+    return StepGroup(lead, tuple(members), worlds, stacked)
+
+
 class AgentBatchEnv(Env):
     """Several ``NavEnv`` worlds flattened into one batch of agents (``[N, ...]``, N = sum W_k A_k).
 
@@ -47,9 +151,14 @@ class AgentBatchEnv(Env):
     are used, one per world instance) and ``step(state, action [N, ...])`` steps every instance.
     ``state.info`` holds what Brax's training loop reads: ``truncation``, ``time_out`` (timeouts
     bootstrap), ``episode_done`` and ``episode_metrics``; per-agent outcome codes are in ``outcome``.
+
+    Worlds that can share one compiled step are stepped as one batch (:func:`group_slots`,
+    ``max_padding``; ``None`` steps each world alone): the program compiles one step per group
+    instead of one per world, and each step runs on a larger batch. The agents of the flat batch
+    stay in slot order (slot ``k``'s agents are the ``k``-th range), padded agents left out.
     """
 
-    def __init__(self, slots: Sequence[WorldSlot]) -> None:
+    def __init__(self, slots: Sequence[WorldSlot], max_padding: float | None = 1.5) -> None:
         if not slots:
             raise ConfigError("worlds", "at least one world is needed")
         sizes = {s.env.observation_size for s in slots}
@@ -63,6 +172,31 @@ class AgentBatchEnv(Env):
         self._obs_size = sizes.pop()
         self._action_space = spaces.pop()
         self._action_size = slots[0].env.action_size
+        self.groups = tuple(_make_group(slots, g) for g in group_slots(slots, max_padding))
+        self._index_groups()
+
+    def _index_groups(self) -> None:
+        """Static index arrays between the groups' padded agent slots and the flat batch."""
+        slot_key = np.cumsum([0] + [s.num_worlds for s in self.slots])  # first key of each slot
+        gather, keys, sources, offset = np.zeros(self.num_envs, np.int64), [], [], 0
+        slot_start = np.cumsum([0] + [s.num_agents for s in self.slots])
+        for g in self.groups:
+            A, row = g.env.num_agents, 0
+            src = np.full(g.num_slots, self.num_envs, np.int64)  # the zero action row
+            for k in g.members:
+                W, a = self.slots[k].num_worlds, self.slots[k].env.num_agents
+                pos = offset + (row + np.arange(W)[:, None]) * A + np.arange(a)[None, :]
+                flat = slot_start[k] + np.arange(W * a)
+                gather[flat] = pos.reshape(-1)
+                src[pos.reshape(-1) - offset] = flat
+                keys.append(slot_key[k] + np.arange(W))
+                row += W
+            sources.append(src)
+            offset += g.num_slots
+        self._gather = None if np.array_equal(gather, np.arange(offset)) else jnp.asarray(gather)
+        self._sources = tuple(jnp.asarray(s) for s in sources)
+        self._keys = np.concatenate(keys)
+        self._key_split = np.cumsum([g.num_worlds for g in self.groups])[:-1]
 
     @property
     def observation_size(self) -> int:
@@ -77,7 +211,10 @@ class AgentBatchEnv(Env):
         return "mjx"
 
     def _flatten(self, states: Sequence[State]) -> State:
-        cat = lambda xs: jnp.concatenate([x.reshape((-1,) + x.shape[2:]) for x in xs])  # noqa: E731
+        def cat(xs: Sequence[jax.Array]) -> jax.Array:
+            flat = jnp.concatenate([x.reshape((-1,) + x.shape[2:]) for x in xs])
+            return flat if self._gather is None else flat[self._gather]
+
         done = cat([s.done for s in states])
         trunc = cat([s.info["truncation"] for s in states])
         outcome = cat([s.info["outcome"] for s in states])
@@ -104,24 +241,29 @@ class AgentBatchEnv(Env):
         keys = (
             rng.reshape(-1, rng.shape[-1]) if rng.ndim > 1 else jax.random.split(rng, self.num_envs)
         )
-        states, start = [], 0
-        for slot in self.slots:
-            k = keys[start : start + slot.num_worlds]
-            if k.shape[0] < slot.num_worlds:  # fewer keys than instances: derive the rest
-                k = jax.random.split(keys[0], slot.num_worlds)
-            states.append(jax.vmap(slot.env.reset)(k))
-            start += slot.num_worlds
+        if keys.shape[0] < len(self._keys):  # fewer keys than instances: derive them all
+            keys = jax.random.split(keys[0], len(self._keys))
+        per_group = jnp.split(keys[self._keys], self._key_split)
+        states = []
+        for g, k in zip(self.groups, per_group, strict=True):
+            if g.arrays is None:
+                states.append(jax.vmap(g.env.reset)(k))
+            else:
+                states.append(
+                    jax.vmap(lambda a, kk, e=g.env: e.with_world(a).reset(kk))(g.arrays, k)
+                )
         return self._flatten(states)
 
     def step(self, state: State, action: jax.Array) -> State:
-        states, start = [], 0
-        for slot, inner in zip(self.slots, state.info["inner"], strict=True):
-            n = slot.num_agents
-            a = action[start : start + n].reshape(
-                (slot.num_worlds, slot.env.num_agents) + action.shape[1:]
-            )
-            states.append(jax.vmap(slot.env.step)(inner, a))
-            start += n
+        padded = jnp.concatenate([action, jnp.zeros((1,) + action.shape[1:], action.dtype)])
+        states = []
+        for g, inner, src in zip(self.groups, state.info["inner"], self._sources, strict=True):
+            a = padded[src].reshape((g.num_worlds, g.env.num_agents) + action.shape[1:])
+            if g.arrays is None:
+                states.append(jax.vmap(g.env.step)(inner, a))
+            else:
+                step = lambda arr, s, act, e=g.env: e.with_world(arr).step(s, act)  # noqa: E731
+                states.append(jax.vmap(step)(g.arrays, inner, a))
         return self._flatten(states)
 
 
@@ -146,4 +288,4 @@ def build_batch_env(cfg: TrainConfig, action_space: str | None = None) -> AgentB
     return AgentBatchEnv(slots)
 
 
-__all__ = ["AgentBatchEnv", "WorldSlot", "build_batch_env"]
+__all__ = ["AgentBatchEnv", "StepGroup", "WorldSlot", "build_batch_env", "group_slots"]

@@ -28,6 +28,7 @@ table lists every ``state.info`` key).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from collections.abc import Mapping
 from pathlib import Path
@@ -95,6 +96,30 @@ ACTION_SPACES = ("continuous", "discrete")
 
 # Parking spot for an agent that finds no free start node; far beyond any lidar's reach.
 _PARK = -1000.0
+
+# Padding of WorldArrays (NavEnv.world_arrays): a padded node's group matches no agent and a padded
+# agent's group matches no node, so padded agents stay parked and padded nodes are never chosen;
+# padded obstacles have zero size and lie farther than any lidar reaches.
+_PAD_NODE_GROUP = -2
+_PAD_AGENT_GROUP = -1
+_PAD_FAR = 1.0e5
+
+
+class WorldArrays(NamedTuple):
+    """The static arrays of one world that the jitted reset and step read.
+
+    Everything else a step reads (model, configuration, agent count) is the environment's own, so
+    one compiled step serves every world whose arrays have the same shapes: see
+    :meth:`NavEnv.world_arrays` (padding) and :meth:`NavEnv.with_world`.
+    """
+
+    boxes: jax.Array  # [nb, 5] cx, cy, hx, hy, yaw
+    circles: jax.Array  # [nc, 3] cx, cy, r
+    starts: jax.Array  # [S, 2] start nodes
+    goals: jax.Array  # [G, 2] goal nodes
+    start_group: jax.Array  # [S] pairing group of each start node
+    goal_group: jax.Array  # [G] pairing group of each goal node
+    agent_group: jax.Array  # [A] pairing group of each agent
 
 
 def default_config() -> config_dict.ConfigDict:
@@ -416,6 +441,74 @@ class NavEnv(Env):
         self._discrete = jnp.asarray(DISCRETE_ACTIONS)
 
     # ------------------------------------------------------------------------------------------
+    # Worlds as data: one compiled step for several worlds
+
+    def world_arrays(
+        self,
+        num_agents: int | None = None,
+        num_boxes: int | None = None,
+        num_circles: int | None = None,
+        num_starts: int | None = None,
+        num_goals: int | None = None,
+    ) -> WorldArrays:
+        """This world's :class:`WorldArrays`, padded to the given sizes (default: its own).
+
+        Padded agents never find a start node (they stay parked, take no part in collisions and
+        finish no episode), padded nodes are never chosen, and padded obstacles are zero-sized and
+        farther than any lidar range, so a padded world steps as the world itself.
+        """
+
+        def pad(x: jax.Array, n: int | None, fill: Any) -> jax.Array:
+            n = x.shape[0] if n is None else n
+            if n < x.shape[0]:
+                raise ConfigError("worlds", f"{self.world.name}: cannot pad {x.shape[0]} to {n}")
+            extra = jnp.broadcast_to(jnp.asarray(fill, x.dtype), (n - x.shape[0],) + x.shape[1:])
+            return jnp.concatenate([x, extra])
+
+        far = _PAD_FAR
+        return WorldArrays(
+            boxes=pad(self._boxes, num_boxes, [far, far, 0.0, 0.0, 0.0]),
+            circles=pad(self._circles, num_circles, [far, far, 0.0]),
+            starts=pad(self._starts, num_starts, [far, far]),
+            goals=pad(self._goals, num_goals, [far, far]),
+            start_group=pad(self._start_group, num_starts, _PAD_NODE_GROUP),
+            goal_group=pad(self._goal_group, num_goals, _PAD_NODE_GROUP),
+            agent_group=pad(self._agent_group, num_agents, _PAD_AGENT_GROUP),
+        )
+
+    def with_world(self, arrays: WorldArrays) -> NavEnv:
+        """A shallow copy of this environment that resets and steps ``arrays`` (under ``vmap``, one
+        world per instance): the model, configuration and agent count stay this environment's.
+
+        Only for worlds this one :meth:`can_step` (their padded agents included).
+        """
+        if arrays.agent_group.shape[-1] != self.num_agents:
+            raise ConfigError(
+                "worlds",
+                f"arrays of {arrays.agent_group.shape[-1]} agents for a {self.num_agents}-agent step",
+            )
+        env = copy.copy(self)
+        env._boxes, env._circles = arrays.boxes, arrays.circles
+        env._starts, env._goals = arrays.starts, arrays.goals
+        env._start_group, env._goal_group = arrays.start_group, arrays.goal_group
+        env._agent_group = arrays.agent_group
+        return env
+
+    def can_step(self, other: NavEnv) -> bool:
+        """Whether this environment's compiled step can step ``other``'s world (padded to this
+        one's agents): the same configuration, no more agents, and a model whose physics does not
+        depend on the world (planar dynamics, whose static geoms do not collide, on MJX, with the
+        2D lidar caster; wheeled robots collide with the world's walls, which are the model's)."""
+        cfg = self.config
+        return (
+            cfg.dynamics == "planar"
+            and cfg.lidar.backend == "caster"
+            and cfg.physics.engine == "mjx"
+            and other.num_agents <= self.num_agents
+            and cfg.to_json() == other.config.to_json()
+        )
+
+    # ------------------------------------------------------------------------------------------
     # Brax Env interface
 
     @property
@@ -577,7 +670,7 @@ class NavEnv(Env):
     def _place(self, rng, pos, goals, mask):
         """Restart the agents in ``mask``: free start node, new goal, random heading.
 
-        Agents are placed one after another (a static loop) so two restarting agents never pick
+        Agents are placed one after another (a sequential loop) so two restarting agents never pick
         overlapping nodes. Returns positions, yaws, goals and the agents that found no free node.
         """
         A = self.num_agents
@@ -588,9 +681,10 @@ class NavEnv(Env):
         yaws = jax.vmap(lambda k: jax.random.uniform(k, (), minval=-jnp.pi, maxval=jnp.pi))(
             keys[:, 2]
         )
-        parked = jnp.zeros(A, bool)
         idx = jnp.arange(A)
-        for i in range(A):
+
+        def place_one(i, carry):
+            pos, goals, parked = carry
             grp = self._agent_group[i]
             d2 = ((self._starts[:, None, :] - pos[None, :, :]) ** 2).sum(-1)  # [S, A]
             d2 = jnp.where(idx[None, :] == i, jnp.inf, d2)
@@ -609,6 +703,11 @@ class NavEnv(Env):
             pos = pos.at[i].set(jnp.where(mask[i], new_pos, pos[i]))
             goals = goals.at[i].set(jnp.where(mask[i] & ok, self._goals[g], goals[i]))
             parked = parked.at[i].set(mask[i] & ~ok)
+            return pos, goals, parked
+
+        # A loop, not a Python loop: the program holds one placement instead of one per agent
+        # (the step of a 16-robot world compiled that many copies).
+        pos, goals, parked = jax.lax.fori_loop(0, A, place_one, (pos, goals, jnp.zeros(A, bool)))
         return pos, yaws, goals, parked
 
     def _write_poses(self, data, pos, yaw, mask, goals):
@@ -683,7 +782,9 @@ class NavEnv(Env):
         dr = randomize.sample(k_dr, self.config)
         data = mjx.make_data(self.mjx_model)
         mask = jnp.ones(A, bool)
-        pos, yaw, goals, parked = self._place(k_place, self._park, jnp.full((A, 2), jnp.inf), mask)
+        # An agent that finds no start node keeps its parking spot as its goal: a finite goal marker
+        # (an infinite mocap position makes MJX's whole step NaN) and a finite observation.
+        pos, yaw, goals, parked = self._place(k_place, self._park, self._park, mask)
         data = self._write_poses(data, pos, yaw, mask, goals)
         poses = self.poses(data)
         raw = self.scan(data, poses)
@@ -1042,6 +1143,7 @@ def make_env(
 __all__ = [
     "DISCRETE_ACTIONS",
     "NavEnv",
+    "WorldArrays",
     "OUTCOME_NAMES",
     "TRAIN_OWNED_KEYS",
     "check_override",
