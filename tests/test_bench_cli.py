@@ -22,6 +22,7 @@ def test_bench_json_writes_the_last_report_line(capsys, tmp_path, monkeypatch):
     monkeypatch.setattr(bench, "run_bench", fake_run_bench)
     monkeypatch.setattr(bench, "format_report", lambda r: f"a line\n{json.dumps(r)}")
     out = tmp_path / "sub" / "bench.json"
+    out.parent.mkdir()  # an output's folder must exist (the CLI never makes one silently)
     assert main(["bench", "--world", "tube", "--worlds", "2", "--json", str(out)]) == 0
     captured = capsys.readouterr()
     assert captured.out.splitlines()[-1] == json.dumps(json.loads(out.read_text()))

@@ -101,3 +101,144 @@ def test_import_map_refuses_its_input_even_with_force(capsys):
     example = MAPS_DIR / "example.yaml"
     err = _err(capsys, ["import-map", str(example), "-o", str(example), "--force"])
     assert "is an input of this command" in err
+
+
+# --------------------------------------------------------------------------------------------------
+# The same bad paths through every command that writes a file (each refused before any work)
+
+
+def _writers(tmp: Path) -> dict[str, tuple[list[str], str, str]]:
+    """Every writing command -> (argv before the output, the option, a good file name). The inputs
+    are bad, so a path the rule let through would end in the input's error instead."""
+    missing = str(tmp / "no_such_run")
+    return {
+        **_commands(tmp),
+        "plot algos": (["plot", "algos", missing], "-o", "fig3.png"),
+        "replay": (["replay", "--policy", "scripted", "--world", "no-such-world"], "-o", "r.html"),
+        "eval --replay": (
+            ["eval", "--policy", "scripted", "--world", "no-such-world"],
+            "--replay",
+            "r.html",
+        ),
+        "bench-train": (["bench-train", "--preset", "no-such-preset"], "--json", "bt.json"),
+        "pack-run": (["pack-run", missing], "-o", "run.tar.gz"),
+    }
+
+
+WRITERS = sorted(_writers(Path("/nonexistent")))
+
+
+def _bad_path(case: str, tmp: Path, name: str) -> tuple[str, str]:
+    """(the bad path of ``case``, what its message must say)."""
+    if case == "suffix":
+        return str(tmp / "out.foo"), "got .foo"
+    if case == "folder":
+        (tmp / "a_folder").mkdir()
+        return str(tmp / "a_folder"), "is a folder; expected a file name"
+    if case == "dot":
+        return ".", "is a folder; expected a file name"
+    if case == "slash":
+        return f"{tmp / 'new_folder'}/", "names a folder; expected a file name"
+    if case == "empty":
+        return "", "an empty path; expected a file name"
+    assert case == "missing parent"
+    return str(tmp / "nowhere" / name), f"folder {tmp / 'nowhere'} does not exist; create it first"
+
+
+BAD_CASES = ("suffix", "folder", "dot", "slash", "empty", "missing parent")
+
+
+@pytest.mark.parametrize("case", BAD_CASES)
+@pytest.mark.parametrize("command", WRITERS)
+def test_every_writer_refuses_the_same_bad_paths(capsys, tmp_path, monkeypatch, command, case):
+    argv, option, name = _writers(tmp_path)[command]
+    monkeypatch.chdir(tmp_path)
+    bad, says = _bad_path(case, tmp_path, name)
+    before = sorted(tmp_path.rglob("*"))
+    err = _err(capsys, [*argv, option, bad, "--force"])
+    assert f"{option} " in err and says in err, err
+    assert sorted(tmp_path.rglob("*")) == before  # nothing written, no folder made
+
+
+@pytest.mark.parametrize("command", WRITERS)
+def test_a_wrong_suffix_is_named_with_the_accepted_ones(capsys, tmp_path, command):
+    from mjnav.cli.outputs import OUTPUTS
+
+    argv, option, _ = _writers(tmp_path)[command]
+    err = _err(capsys, [*argv, option, str(tmp_path / "out.foo")])
+    accepted = OUTPUTS[f"{argv[0]} {option}"]
+    assert all(s in err for s in accepted), err
+
+
+def test_every_writing_option_follows_the_rule():
+    """Each command option that names an output is in the rule's table, so a new one cannot skip it."""
+    import argparse
+
+    from mjnav.cli.main import build_parser
+    from mjnav.cli.outputs import FOLDER_OUTPUTS, OUTPUTS
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    seen = set()
+    for command, parser in sub.choices.items():
+        for action in parser._actions:
+            names = action.option_strings
+            if set(names) & {"-o", "--output", "--out", "--json", "--replay"}:
+                seen.add(f"{command} {'-o' if '-o' in names else names[0]}")
+    assert seen == set(OUTPUTS) | set(FOLDER_OUTPUTS)
+
+
+def test_pack_run_writes_only_tar_gz_and_replaces_with_force(capsys, tmp_path):
+    import tarfile
+
+    import numpy as np
+    import orbax.checkpoint as ocp
+
+    from mjnav.learn.runs import checkpoint_manager
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text("{}")
+    manager = checkpoint_manager(run / "checkpoints")
+    manager.save(1, args=ocp.args.StandardSave({"w": np.zeros(2, np.float32)}))
+    manager.wait_until_finished()
+    err = _err(capsys, ["pack-run", str(run), "-o", str(tmp_path / "run.zip")])
+    assert "expected a .tar.gz or .tgz file, got .zip" in err
+    archive = tmp_path / "run.tar.gz"
+    archive.write_text("keep")
+    assert "pass --force" in _err(capsys, ["pack-run", str(run), "-o", str(archive)])
+    assert archive.read_text() == "keep"
+    assert main(["pack-run", str(run), "-o", str(archive), "--force"]) == 0
+    with tarfile.open(archive) as tar:
+        assert "run/config.json" in tar.getnames()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run", "run.tar.gz"]  # no temp left
+
+
+@pytest.mark.parametrize(
+    "argv, says",
+    [
+        (["show", "tube", "--size", "100000"], "16 to 8192 pixels"),
+        (["render", "--width", "100000"], "16 to 3840 pixels"),
+        (["render", "--height", "0"], "16 to 3840 pixels"),
+    ],
+)
+def test_image_sizes_have_a_named_limit(capsys, tmp_path, argv, says):
+    with pytest.raises(SystemExit) as e:
+        main([*argv, "-o", str(tmp_path / "x.png")])
+    assert e.value.code == 2 and says in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("command", ["demo --out", "ship-policy -o"])
+def test_folder_outputs_refuse_a_file(capsys, tmp_path, command):
+    afile = tmp_path / "a_file"
+    afile.write_text("keep")
+    argv = (
+        ["demo", "--world", "no-such-world", "--out"]
+        if command.startswith("demo")
+        else ["ship-policy", str(tmp_path / "no_such_run"), "-o"]
+    )
+    option = command.split()[1]
+    assert f"{option} {afile}: is a file, expected a folder" in _err(capsys, [*argv, str(afile)])
+    err = _err(capsys, [*argv, str(afile / "sub")])
+    assert f"{option} {afile / 'sub'}: {afile} is a file, not a folder" in err
+    assert afile.read_text() == "keep"

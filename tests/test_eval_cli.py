@@ -61,7 +61,7 @@ def test_export_policy_output_checks(capsys, tmp_path):
     err = _err(capsys, ["export-policy", str(run), "-o", str(afile / "p.npz")])
     assert "is a file" in err
     if Path("/proc").is_dir():
-        assert "cannot write" in _err(capsys, ["export-policy", str(run), "-o", "/proc/x"])
+        assert "cannot write" in _err(capsys, ["export-policy", str(run), "-o", "/proc/x.npz"])
     # With --force the output passes its check and the (empty) run directory is what fails.
     err = _err(capsys, ["export-policy", str(run), "-o", str(existing), "--force"])
     assert "config.json" in err and existing.read_bytes() == b"shipped"

@@ -330,6 +330,7 @@ def test_cli_registration(tmp_path: Path, run64: Path, capsys: pytest.CaptureFix
     parser = argparse.ArgumentParser()
     register(parser.add_subparsers(dest="command"))
     out = tmp_path / "sub" / "cli.npz"
+    out.parent.mkdir()  # an output's folder must exist (the CLI never makes one silently)
     args = parser.parse_args(["export-policy", str(run64), "-o", str(out)])
     args.func(args)
     assert out.is_file() and "64 beams x 4 frames" in capsys.readouterr().out

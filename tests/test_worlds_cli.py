@@ -35,6 +35,7 @@ def test_import_map_writes_a_world_that_loads_back(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], suffix: str
 ) -> None:
     out = tmp_path / "sub" / f"lab{suffix}"
+    out.parent.mkdir()  # an output's folder must exist (the CLI never makes one silently)
     argv = ["import-map", str(EXAMPLE), "-o", str(out), "--agents", "6", "--nodes", "12"]
     assert main([*argv, "--seed", "2"]) == 0
     assert f"wrote {out}" in capsys.readouterr().out

@@ -7,7 +7,7 @@ from typing import Any
 
 from mjnav.cli.args import positive_int
 from mjnav.cli.evaluation import progress_line, write_text
-from mjnav.cli.outputs import add_force_option, check_output_file
+from mjnav.cli.outputs import add_force_option, check_output
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
@@ -16,7 +16,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
     from mjnav.eval.bench import format_report, run_bench
 
     # Before the measurement, as for every command that writes a file.
-    out = check_output_file(args.json, force=args.force, option="--json") if args.json else None
+    out = check_output("bench", args.json, force=args.force, option="--json")
     result = run_bench(
         args.world,
         args.agents,

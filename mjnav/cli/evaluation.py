@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from mjnav.cli.args import positive_int, seed
-from mjnav.cli.outputs import add_force_option, check_output_dir, check_output_file
+from mjnav.cli.outputs import add_force_option, check_output, check_output_dir, check_output_file
 from mjnav.errors import plural
 from mjnav.paths import DEFAULT_POLICY
 
@@ -74,7 +74,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
     from mjnav.eval.evaluate import check_policy_arg, evaluate_episodes
 
     check_policy_arg(args.policy)
-    out = check_output_file(args.json, force=args.force, option="--json") if args.json else None
+    out = check_output("eval", args.json, force=args.force, option="--json")
     page = replay_output(args)
     env, policy, beams = rollout_env(args)
     print(rollout_banner(args, env, beams), flush=True)
@@ -110,13 +110,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
 
 def replay_output(args: argparse.Namespace) -> Path | None:
     """``eval --replay PAGE.html`` checked before any work, or None without the option."""
-    if not args.replay:
-        return None
-    from mjnav.eval.replay import REPLAY_SUFFIXES
-
-    return check_output_file(
-        args.replay, force=args.force, suffixes=REPLAY_SUFFIXES, option="--replay"
-    )
+    return check_output("eval", args.replay, force=args.force, option="--replay")
 
 
 def replay_trace_of(env: Any, page: Path | None) -> Any:
@@ -139,7 +133,7 @@ def cmd_paper(args: argparse.Namespace) -> None:
     """Run one of the paper's tables (3 known, 4 unknown, 5 multi) and print it beside the paper's."""
     from mjnav.eval.evaluate import QUICK_STEPS, QUICK_WORLDS, paper_tables, quick_rows
 
-    out = check_output_file(args.output, force=args.force) if args.output else None
+    out = check_output("paper", args.output, force=args.force)
     # --quick sets the defaults of --worlds and --steps; either given beside it is honoured.
     worlds = args.worlds or (QUICK_WORLDS if args.quick else 16)
     steps = args.steps or (QUICK_STEPS if args.quick else None)
@@ -171,7 +165,7 @@ def cmd_transfer(args: argparse.Namespace) -> None:
     domain randomization; print the table of success, collision and timeout per world."""
     from mjnav.eval.transfer import markdown, transfer_study
 
-    out = check_output_file(args.output, force=args.force) if args.output else None
+    out = check_output("transfer", args.output, force=args.force)
     if out is not None:
         check_output_file(out.with_suffix(".json"), force=args.force)
     rows = transfer_study(
@@ -215,10 +209,10 @@ def cmd_demo(args: argparse.Namespace) -> None:
     if (
         folder is not None
     ):  # the files it will write, refused now if they exist (before any rollout)
-        png = check_output_file(folder / f"{env.world.name}.png", force=args.force, option="--out")
-        video = check_output_file(
-            folder / f"{env.world.name}_{env.num_agents}.mp4", force=args.force, option="--out"
-        )
+        png = folder / f"{env.world.name}.png"
+        video = folder / f"{env.world.name}_{env.num_agents}.mp4"
+        for path in (png, video) if folder.is_dir() else ():  # a new folder is made on writing
+            check_output_file(path, force=args.force, option="--out")
     trained = policy_from_arg(args.policy, env)  # a mismatched policy fails here, before any work
     print(
         f"world {args.world}: {plural(env.num_agents, 'agent')} x {plural(args.worlds, 'world')}, "

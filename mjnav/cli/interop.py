@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from mjnav.cli.outputs import add_force_option, check_output_file
+from mjnav.cli.outputs import add_force_option, check_output
 
 
 def cmd_export_onnx(args: argparse.Namespace) -> None:
@@ -13,7 +13,7 @@ def cmd_export_onnx(args: argparse.Namespace) -> None:
     from mjnav.interop.onnx import export_onnx, model_layout
     from mjnav.sim.observation import ObsLayout
 
-    check_output_file(args.output, force=args.force)  # before reading the run: fail fast
+    check_output("export-onnx", args.output, force=args.force)  # before reading the run: fail fast
     out = export_onnx(args.run_dir, args.output, force=args.force)
     lay = model_layout(out)
     print(

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from mjnav.cli.args import positive_float, positive_int
-from mjnav.cli.outputs import add_force_option
+from mjnav.cli.outputs import add_force_option, check_output, check_output_dir
 
 
 def _count(value: str) -> int:
@@ -39,12 +39,11 @@ def _train_config(args: argparse.Namespace, **extra: Any):
 
 def cmd_bench_train(args: argparse.Namespace) -> None:
     """Measure training throughput with learning (agent-steps/s of the jitted update)."""
-    from mjnav.cli.outputs import check_output_file
     from mjnav.eval.bench import format_train_report, run_train_bench
     from mjnav.files import atomic_write
 
     # Before the measurement, as for every command that writes a file.
-    out = check_output_file(args.json, force=args.force, option="--json") if args.json else None
+    out = check_output("bench-train", args.json, force=args.force, option="--json")
     cfg = _train_config(args, out="")
     result = run_train_bench(cfg, args.updates, args.seed, progress=print, split=args.split)
     report = format_train_report(result)
@@ -192,6 +191,7 @@ def cmd_ship_policy(args: argparse.Namespace) -> None:
     """Copy a trained run's policy (no value network, no checkpoints) into a folder to ship."""
     from mjnav.learn.runs import ship_policy
 
+    check_output_dir(args.out, option="-o")  # a file or an unwritable folder, before any work
     card = {"note": args.note} if args.note else None
     dest = ship_policy(args.run, args.out, card, force=args.force, best=args.best)
     size = sum(f.stat().st_size for f in dest.iterdir())
@@ -203,13 +203,27 @@ def cmd_pack_run(args: argparse.Namespace) -> None:
     """Pack a run to continue elsewhere: its settings, curve, latest and best checkpoints."""
     from mjnav.learn.runs import pack_run
 
-    dest, members = pack_run(args.run, args.out)
+    dest = check_output("pack-run", args.out, force=args.force)
+    dest, members = pack_run(args.run, dest) if not dest.exists() else _repack(args.run, dest)
     size = dest.stat().st_size
     print(f"packed {args.run} -> {dest} ({size / 1e6:.1f} MB): {' '.join(members)}")
     print(
         f"continue it with: tar xzf {dest.name} -C DIR && "
         f"mjnav train --out DIR/{Path(args.run).resolve().name} --resume"
     )
+
+
+def _repack(run: str, dest: Path) -> tuple[Path, list[str]]:
+    """``pack-run --force`` onto an existing archive: packed beside it, then renamed over it, so a
+    failed pack keeps the old one."""
+    import tempfile
+
+    from mjnav.learn.runs import pack_run
+
+    with tempfile.TemporaryDirectory(prefix=".mjnav-pack-", dir=dest.parent) as tmp:
+        packed, members = pack_run(run, Path(tmp) / dest.name)
+        os.replace(packed, dest)
+    return dest, members
 
 
 def cmd_unpack_state(args: argparse.Namespace) -> None:
@@ -329,7 +343,8 @@ def register(sub: Any) -> None:
         description=cmd_pack_run.__doc__,
     )
     s.add_argument("run", help="training run directory")
-    s.add_argument("-o", "--out", required=True, help="the .tar.gz to write (never overwritten)")
+    s.add_argument("-o", "--out", required=True, help="the .tar.gz (or .tgz) to write")
+    add_force_option(s)
     s.set_defaults(func=cmd_pack_run)
 
     s = sub.add_parser(

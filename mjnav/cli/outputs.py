@@ -1,5 +1,14 @@
-"""Output paths checked before a command does its work, so a long evaluation is never lost to a
-path that cannot be written (stdlib only)."""
+"""The one rule of every command that writes: its output paths are checked before any work, so a
+long evaluation is never lost to a path that cannot be written, and no bad path ends in a traceback
+or a half-written file (stdlib only, cheap to import).
+
+:data:`OUTPUTS` lists what each command writes (the suffixes it accepts); :func:`check_output`
+checks a path against that list and :func:`check_output_file`'s rules: the name is a file name
+(not ``.``, not a folder, not ``dir/``), the suffix is one the command writes, an existing file is
+refused without ``--force``, the folder it goes into exists (it is never created silently) and can
+be written. :func:`check_output_dir` is the same for a command that writes a folder, and
+:func:`image_side` bounds image sizes.
+"""
 
 from __future__ import annotations
 
@@ -8,8 +17,38 @@ import os
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
+from typing import overload
 
 from mjnav.errors import MjnavError
+
+# What each writing command writes: "command option" -> the suffixes it accepts (lower case). The
+# first one is what `show` and `plot` add to a name without a suffix.
+OUTPUTS: dict[str, tuple[str, ...]] = {
+    "show -o": (".png",),
+    "plot -o": (".png", ".pdf", ".svg"),
+    "render -o": (".mp4", ".gif"),
+    "replay -o": (".html", ".htm"),
+    "eval --json": (".json",),
+    "eval --replay": (".html", ".htm"),
+    "paper -o": (".md",),
+    "transfer -o": (".md",),  # and the .json beside it
+    "bench --json": (".json", ".jsonl"),
+    "bench-train --json": (".json", ".jsonl"),
+    "export -o": (".xml",),
+    "export-policy -o": (".npz",),
+    "export-onnx -o": (".onnx",),
+    "import-map -o": (".yaml", ".yml", ".json"),
+    "pack-run -o": (".tar.gz", ".tgz"),
+}
+# Commands whose output is a folder (check_output_dir; a training run's folder is checked by
+# mjnav.learn.runs as the Python API's is).
+FOLDER_OUTPUTS = ("demo --out", "ship-policy -o", "train --out", "unpack-state -o")
+
+# The largest image side a command draws: a PNG of 8192 x 8192 is 67 M pixels, under Pillow's
+# decompression-bomb limit (89 M), so the file also reads back; video frames are kept in memory,
+# so they stop at 4K (3840).
+MAX_IMAGE_SIDE = 8192
+MAX_VIDEO_SIDE = 3840
 
 
 def _first_existing(path: Path) -> Path:
@@ -36,6 +75,41 @@ def _one_of(suffixes: Sequence[str]) -> str:
     return suffixes[0] if len(suffixes) == 1 else f"{', '.join(suffixes[:-1])} or {suffixes[-1]}"
 
 
+def _suffix_of(path: Path, suffixes: Sequence[str] | None) -> str:
+    """The suffix of ``path`` as the command sees it: the accepted one it ends with (multi-part
+    ones such as ``.tar.gz`` included), else its last suffix ("" for none)."""
+    name = path.name.lower()
+    for s in suffixes or ():
+        if name.endswith(s) and len(name) > len(s):
+            return s
+    return path.suffix.lower()
+
+
+def _check_file_name(text: str, option: str, suffixes: Sequence[str] | None) -> Path:
+    """``text`` as a Path if it names a file (not a folder, not ``.``, not ``dir/``)."""
+    example = f"e.g. {option} out{suffixes[0]}" if suffixes else "a file name"
+    if not text.strip():
+        raise MjnavError(f"{option} {text!r}: an empty path; expected a file name ({example})")
+    out = Path(text)
+    if out.is_dir():
+        inside = f"{out / 'name'}{suffixes[0] if suffixes else ''}"
+        raise MjnavError(f"{option} {text}: is a folder; expected a file name (such as {inside})")
+    if text.endswith(("/", os.sep)) or out.name in ("", ".", ".."):
+        raise MjnavError(f"{option} {text}: names a folder; expected a file name ({example})")
+    return out
+
+
+def _check_parent(out: Path, shown: str) -> None:
+    """The folder ``out`` goes into exists (it is not made) and a file can be created in it."""
+    parent = out.parent
+    base = _first_existing(parent)
+    if not base.is_dir():
+        raise MjnavError(f"{shown}: {base} is a file, not a folder")
+    if base != parent and not parent.exists():
+        raise MjnavError(f"{shown}: folder {parent} does not exist; create it first")
+    _probe_writable(parent, shown)
+
+
 def check_output_file(
     path: str | Path,
     *,
@@ -43,36 +117,71 @@ def check_output_file(
     suffixes: Sequence[str] | None = None,
     option: str = "-o",
     inputs: Sequence[str | Path] = (),
+    add_suffix: bool = False,
 ) -> Path:
-    """``path`` as a Path once it is known that a file can be written there; else an MjnavError.
+    """``path`` as a Path once it is known that the file can be written there; else an MjnavError
+    (one line, naming the option, the path and what is wrong).
 
-    The one rule of every command that writes a file, applied before the command does any work
-    (no rollout, no compilation): an existing file is refused unless ``--force``, and so is a path
-    that cannot be written (a folder, a path under a file, a folder without write permission).
+    Applied before the command does any work (no rollout, no compilation): the path must name a
+    file (not a folder, ``.`` or ``dir/``), end in one of ``suffixes``, not exist unless ``force``,
+    not be one of the command's ``inputs`` (even with ``force``), and go into a folder that exists
+    and can be written (a missing folder is refused, not made).
 
     Args:
-      path: the file the command will write (its folders may not exist yet).
+      path: the file the command will write.
       force: whether an existing file may be replaced (the command's ``--force``).
       suffixes: accepted suffixes (lower case, with the dot), or None for any.
       option: the option that named the path, for the message.
-      inputs: files the command reads, which the output must not be (even with ``--force``).
+      inputs: files the command reads, which the output must not be.
+      add_suffix: a name without a suffix gets ``suffixes[0]`` (``map`` -> ``map.png``), and the
+        path returned is the one written.
     """
-    out = Path(path)
-    if suffixes is not None and out.suffix.lower() not in suffixes:
-        raise MjnavError(
-            f"{option} {out}: expected a {_one_of(suffixes)} file, got {out.suffix or 'no suffix'}"
-        )
+    out = _check_file_name(str(path), option, suffixes)
+    if add_suffix and suffixes and not out.suffix:
+        out = out.with_name(out.name + suffixes[0])
+        if out.is_dir():
+            raise MjnavError(f"{option} {out}: is a folder; expected a file name")
+    if suffixes is not None and _suffix_of(out, suffixes) not in suffixes:
+        got = _suffix_of(out, suffixes) or "no suffix"
+        raise MjnavError(f"{option} {out}: expected a {_one_of(suffixes)} file, got {got}")
     if any(out.resolve() == Path(p).resolve() for p in inputs):
         raise MjnavError(f"{option} {out}: is an input of this command; choose another path")
-    if out.is_dir():
-        raise MjnavError(f"{option} {out}: is a directory, expected a file name")
     if out.exists() and not force:
         raise MjnavError(f"{option} {out}: already exists; pass --force to replace it")
-    base = _first_existing(out.parent)
-    if not base.is_dir():
-        raise MjnavError(f"{option} {out}: {base} is a file, not a folder")
-    _probe_writable(base, f"{option} {out}")
+    _check_parent(out, f"{option} {out}")
     return out
+
+
+@overload
+def check_output(
+    command: str, path: str | Path, *, force: bool, option: str = ..., inputs: Sequence = ...
+) -> Path: ...
+@overload
+def check_output(
+    command: str, path: None, *, force: bool, option: str = ..., inputs: Sequence = ...
+) -> None: ...
+def check_output(
+    command: str,
+    path: str | Path | None,
+    *,
+    force: bool,
+    option: str = "-o",
+    inputs: Sequence[str | Path] = (),
+) -> Path | None:
+    """:func:`check_output_file` of ``command``'s ``option`` with the suffixes :data:`OUTPUTS`
+    lists for it (``show`` and ``plot`` add theirs to a name without one). ``path`` None (an
+    optional output not asked for) is None; an empty one is refused like any bad name."""
+    if path is None:
+        return None
+    suffixes = OUTPUTS[f"{command} {option}"]
+    return check_output_file(
+        path,
+        force=force,
+        suffixes=suffixes,
+        option=option,
+        inputs=inputs,
+        add_suffix=command in ("show", "plot"),
+    )
 
 
 def add_force_option(parser: argparse.ArgumentParser) -> None:
@@ -83,8 +192,12 @@ def add_force_option(parser: argparse.ArgumentParser) -> None:
 
 
 def check_output_dir(path: str | Path, *, option: str = "--out") -> Path:
-    """``path`` as a Path once it is known that the folder exists or can be made, and is writable."""
-    out = Path(path)
+    """``path`` as a Path once it is known that the folder exists or can be made, and is writable
+    (a folder output may be new, its parents too: ``demo --out out/demo`` on a fresh clone)."""
+    text = str(path)
+    if not text.strip():
+        raise MjnavError(f"{option} {text!r}: an empty path; expected a folder")
+    out = Path(text)
     if out.exists() and not out.is_dir():
         raise MjnavError(f"{option} {out}: is a file, expected a folder")
     base = _first_existing(out)
@@ -94,4 +207,33 @@ def check_output_dir(path: str | Path, *, option: str = "--out") -> Path:
     return out
 
 
-__all__ = ["add_force_option", "check_output_dir", "check_output_file"]
+def image_side(limit: int = MAX_IMAGE_SIDE):
+    """An argparse type: an image side in pixels, from 16 to ``limit`` (a size past it would take
+    minutes and gigabytes, and a PNG past Pillow's limit does not read back)."""
+
+    def parse(value: str) -> int:
+        try:
+            n = int(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a pixel count, got {value!r}") from None
+        if not 16 <= n <= limit:
+            raise argparse.ArgumentTypeError(
+                f"expected 16 to {limit} pixels (the limit of an image side), got {value}"
+            )
+        return n
+
+    parse.__name__ = "pixels"  # argparse names the type in its messages
+    return parse
+
+
+__all__ = [
+    "FOLDER_OUTPUTS",
+    "MAX_IMAGE_SIDE",
+    "MAX_VIDEO_SIDE",
+    "OUTPUTS",
+    "add_force_option",
+    "check_output",
+    "check_output_dir",
+    "check_output_file",
+    "image_side",
+]

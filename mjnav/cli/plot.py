@@ -6,16 +6,16 @@ import argparse
 from typing import Any
 
 from mjnav.cli.args import positive_int
-from mjnav.cli.outputs import add_force_option, check_output_file
+from mjnav.cli.outputs import add_force_option, check_output
 
 
 def cmd_plot(args: argparse.Namespace) -> None:
     """Learning curves as PNG: 'algos RUN [RUN ...]' compares algorithms over seeds (Figure 3: PPO
     vs A2C vs DDQN), 'worlds RUN' draws one run's success per world."""
     from mjnav.errors import MjnavError, plural
-    from mjnav.eval.plots import plot_algorithms, plot_worlds, png_path
+    from mjnav.eval.plots import plot_algorithms, plot_worlds
 
-    out = check_output_file(png_path(args.out), force=args.force)  # the path written: p7 -> p7.png
+    out = check_output("plot", args.out, force=args.force)  # the path written: p7 -> p7.png
     if args.kind == "worlds":
         if len(args.runs) != 1:
             raise MjnavError(
@@ -42,7 +42,9 @@ def register(sub: Any) -> None:
         metavar="RUN",
         help="run directories (with progress.jsonl): one for worlds, one or more for algos",
     )
-    s.add_argument("-o", "--out", required=True, help="output PNG (.png added if no suffix)")
+    s.add_argument(
+        "-o", "--out", required=True, help="output .png, .pdf or .svg (.png added if no suffix)"
+    )
     s.add_argument("--metric", default="episode/goal_rate", help="curve key for algos")
     s.add_argument("--smooth", type=positive_int, default=5, help="moving average over updates")
     add_force_option(s)

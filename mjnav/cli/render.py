@@ -6,7 +6,7 @@ import argparse
 from typing import Any
 
 from mjnav.cli.args import nonneg_int, positive_int, seed
-from mjnav.cli.outputs import add_force_option, check_output_file
+from mjnav.cli.outputs import MAX_VIDEO_SIDE, add_force_option, check_output, image_side
 from mjnav.errors import MjnavError, plural
 
 
@@ -15,10 +15,10 @@ def cmd_render(args: argparse.Namespace) -> None:
     import jax
 
     from mjnav.eval.evaluate import check_policy_arg, policy_beams, policy_from_arg
-    from mjnav.eval.render import VIDEO_SUFFIXES, gl_backend, render_rollout
+    from mjnav.eval.render import gl_backend, render_rollout
     from mjnav.sim.env import make_env
 
-    out = check_output_file(args.output, force=args.force, suffixes=VIDEO_SUFFIXES)
+    out = check_output("render", args.output, force=args.force)
     check_policy_arg(args.policy)
     beams = args.beams or policy_beams(args.policy) or 1081
     env = make_env(args.world, args.agents, lidar__num_beams=beams, max_steps=args.max_steps)
@@ -54,11 +54,10 @@ def check_robot_options(args: argparse.Namespace, num_agents: int) -> None:
 
 def cmd_show(args: argparse.Namespace) -> None:
     """Draw a world's map with its start and goal nodes as a PNG (the paper's Figure 2)."""
-    from mjnav.eval.plots import png_path
     from mjnav.eval.render import show_world
 
     # The path written (map -> map.png), checked before the world is even read.
-    out = check_output_file(png_path(args.output), force=args.force)
+    out = check_output("show", args.output, force=args.force)
     out = show_world(args.world, out, size=args.size)
     print(f"wrote {out}")
 
@@ -84,10 +83,16 @@ def register(sub: Any) -> None:
         "--beams", type=positive_int, default=None, help="lidar beams (default: policy's)"
     )
     s.add_argument(
-        "--width", type=positive_int, default=None, help="pixels (default: from the world's aspect)"
+        "--width",
+        type=image_side(MAX_VIDEO_SIDE),
+        default=None,
+        help="pixels (default: from the world's aspect)",
     )
     s.add_argument(
-        "--height", type=positive_int, default=None, help="pixels (default: 640 on the longer side)"
+        "--height",
+        type=image_side(MAX_VIDEO_SIDE),
+        default=None,
+        help="pixels (default: 640 on the longer side)",
     )
     s.add_argument("--fps", type=float, default=None, help="frame rate (default: real time)")
     s.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
@@ -100,6 +105,8 @@ def register(sub: Any) -> None:
     )
     s.add_argument("world", help="world name or world file")
     s.add_argument("-o", "--output", required=True, help="output .png path")
-    s.add_argument("--size", type=positive_int, default=800, help="pixels on the longer side")
+    s.add_argument(
+        "--size", type=image_side(), default=800, help="pixels on the longer side (16 to 8192)"
+    )
     add_force_option(s)
     s.set_defaults(func=cmd_show)

@@ -18,7 +18,7 @@ from mjnav.cli.evaluation import (
     rollout_banner,
     rollout_env,
 )
-from mjnav.cli.outputs import add_force_option, check_output_file
+from mjnav.cli.outputs import add_force_option, check_output
 
 
 def cmd_replay(args: argparse.Namespace) -> None:
@@ -27,7 +27,6 @@ def cmd_replay(args: argparse.Namespace) -> None:
     robot's lidar rays, observation summaries, the agent-episode table and A* paths."""
     from mjnav.eval.evaluate import check_policy_arg
     from mjnav.eval.replay import (
-        REPLAY_SUFFIXES,
         check_rays,
         record_replay,
         replay_summary,
@@ -35,7 +34,7 @@ def cmd_replay(args: argparse.Namespace) -> None:
     )
 
     check_policy_arg(args.policy)
-    out = check_output_file(args.output, force=args.force, suffixes=REPLAY_SUFFIXES)
+    out = check_output("replay", args.output, force=args.force)
     env, policy, beams = rollout_env(args)
     rays = None if args.no_rays else (args.rays_world, args.rays)
     check_rays(rays, args.worlds, env.num_agents)

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from mjnav.cli.args import positive_int, seed
-from mjnav.cli.outputs import add_force_option, check_output_file
+from mjnav.cli.outputs import add_force_option, check_output
 from mjnav.errors import plural
 from mjnav.files import atomic_write
 
@@ -57,9 +57,7 @@ def cmd_import_map(args: argparse.Namespace) -> None:
 
     src = Path(args.map)
     # Before the map is even read; the input map itself is refused, --force or not.
-    out = check_output_file(
-        args.output, force=args.force, suffixes=(".yaml", ".yml", ".json"), inputs=(src,)
-    )
+    out = check_output("import-map", args.output, force=args.force, inputs=(src,))
     if not is_ros_map(read_yaml(src)):
         raise MjnavError(f"{src}: not a ROS map_server map (no image/resolution/origin fields)")
     world = load_ros_map(src, agents=args.agents, num_nodes=args.nodes, seed=args.seed)
@@ -93,7 +91,7 @@ def cmd_export(args: argparse.Namespace) -> None:
     from mjnav.sim.env import make_env
 
     # Before the work, not after it.
-    out = check_output_file(args.output, force=args.force, suffixes=(".xml",))
+    out = check_output("export", args.output, force=args.force)
     env = make_env(args.world, args.agents, lidar__num_beams=args.beams, dynamics=args.dynamics)
     spec = env.export_spec(seed=args.seed)
     atomic_write(out, spec.to_xml())
