@@ -308,6 +308,8 @@ class NumpyPolicy:
         path = Path(path)
         if not path.is_file():
             raise MjnavError(f"{path}: policy file not found")
+        if not zipfile.is_zipfile(path):  # else np.load's answer is about pickles, of no use here
+            raise MjnavError(f"{path}: {_not_an_npz(path)}")
         try:
             with np.load(path, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in z.files}
@@ -402,6 +404,22 @@ class NumpyPolicy:
     def observation_builder(self) -> ObservationBuilder:
         """A fresh :class:`ObservationBuilder` for this policy's layout."""
         return ObservationBuilder(self.layout)
+
+
+def _not_an_npz(path: Path) -> str:
+    """What a file that is no ``.npz`` is, and what to pass instead (this file stands alone on a
+    robot computer, so it does not use the package's ``mjnav.files.describe_file``)."""
+    with open(path, "rb") as f:
+        head = f.read(8)
+    if path.suffix.lower() == ".onnx":
+        what = "an ONNX model (run it with onnxruntime: docs/interop.md)"
+    elif head.startswith(b"\x89PNG"):
+        what = "an image (PNG)"
+    elif path.suffix.lower() == ".msgpack":
+        what = "a run's weights (msgpack); export them with `mjnav export-policy RUN -o policy.npz`"
+    else:
+        what = "not an .npz archive"
+    return f"is {what}; expected the .npz policy that `mjnav export-policy` writes"
 
 
 def _required_keys() -> list[str]:

@@ -66,25 +66,58 @@ def corridor_scan(
     )
 
 
+def finite(value: str) -> float:
+    """A finite number (``nan`` and ``inf`` are no goal or velocity), or an argparse error."""
+    try:
+        x = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {value!r}") from None
+    if not math.isfinite(x):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {value!r}")
+    return x
+
+
+def positive(value: str) -> float:
+    """A finite number > 0, or an argparse error."""
+    x = finite(value)
+    if x <= 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {value!r}")
+    return x
+
+
 def main(argv: list[str] | None = None) -> int:
     """Print the (v, omega) command for one fabricated control step."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("policy", help="an .npz written by `mjnav export-policy`")
-    p.add_argument("--half-width", type=float, default=1.0, help="corridor half width (m)")
-    p.add_argument("--goal", type=float, nargs=2, default=(4.0, 1.0), metavar=("X", "Y"))
-    p.add_argument("--vel", type=float, nargs=2, default=(0.3, 0.0), metavar=("V", "W"))
+    p.add_argument("--half-width", type=positive, default=1.0, help="corridor half width (m)")
+    p.add_argument(
+        "--goal",
+        type=finite,
+        nargs=2,
+        default=(4.0, 1.0),
+        metavar=("X", "Y"),
+        help="the goal in the robot frame (m)",
+    )
+    p.add_argument(
+        "--vel",
+        type=finite,
+        nargs=2,
+        default=(0.3, 0.0),
+        metavar=("V", "W"),
+        help="the odometry's (v m/s, omega rad/s)",
+    )
     args = p.parse_args(argv)
 
     runtime = load_runtime()
-    try:
+    try:  # a bad file or input is one line, as the mjnav commands print it
         policy = runtime.NumpyPolicy.load(args.policy)
+        builder = policy.observation_builder()
+        scan = corridor_scan(runtime, policy.layout, args.half_width)
+        obs = builder.step(scan, args.goal, args.vel)
+        v, w = policy.command(obs)
     except runtime.MjnavError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    builder = policy.observation_builder()
-    scan = corridor_scan(runtime, policy.layout, args.half_width)
-    obs = builder.step(scan, args.goal, args.vel)
-    v, w = policy.command(obs)
     lay = policy.layout
     print(
         f"policy: {lay.num_beams} beams x {lay.frames} frames, obs {obs.shape[0]}; "

@@ -20,6 +20,7 @@ import numpy as np
 import yaml
 
 from mjnav.errors import WorldError, plural
+from mjnav.files import describe_file
 from mjnav.worlds.geometry import box_clearance, box_extent, circle_clearance, plain, plain_point
 from mjnav.worlds.grid import components, nearest_free_cell, occupancy_grid, world_to_cell
 
@@ -598,17 +599,30 @@ def world_from_dict(
 _SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
+# What to pass instead of a file that is no YAML/JSON text: [an image?] -> the hint.
+_EXPECTED_TEXT = {
+    True: "pass the map's .yaml (the ROS map_server file that names this image)",
+    False: "expected a world file (.yaml or .json) or a ROS map's .yaml",
+}
+
+
 def read_yaml(path: str | Path) -> Any:
     """The parsed content of a YAML (or JSON) file; a missing file or bad syntax is a WorldError."""
     path = Path(path)
     if not path.is_file():
         raise WorldError(str(path), "", "no such file")
+    if kind := describe_file(path):  # an image or a model where text is expected
+        raise WorldError(str(path), "", f"is {kind}; {_EXPECTED_TEXT[kind.startswith('an image')]}")
     try:
         return yaml.load(path.read_text(), Loader=_SAFE_LOADER)  # noqa: S506 (a safe loader)
     except yaml.YAMLError as e:
         raise WorldError(str(path), "", f"not valid YAML/JSON: {e}") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise WorldError(str(path), "", f"cannot read: {e}") from None
+    except UnicodeDecodeError:
+        raise WorldError(
+            str(path), "", f"is a binary file, not YAML/JSON text; {_EXPECTED_TEXT[False]}"
+        ) from None
+    except OSError as e:
+        raise WorldError(str(path), "", f"cannot read: {e.strerror or e}") from None
 
 
 def load_world_file(path: str | Path, *, robot_radius: float | None = ROBOT_RADIUS) -> World:
