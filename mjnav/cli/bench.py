@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from mjnav.cli.args import positive_int
+from mjnav.cli.args import add_num_worlds, positive_int
 from mjnav.cli.evaluation import progress_line, write_text
 from mjnav.cli.outputs import add_force_option, check_output
 
@@ -40,16 +40,28 @@ def register(sub: Any) -> None:
     s = sub.add_parser(
         "bench", help="environment throughput benchmark", description=cmd_bench.__doc__
     )
-    s.add_argument("--world", default="swap")
-    s.add_argument("--agents", type=positive_int, default=None)
-    s.add_argument("--worlds", type=positive_int, default=4096, help="parallel world instances")
+    s.add_argument("--world", default="swap", help="world name or file")
+    s.add_argument(
+        "--agents", type=positive_int, default=None, help="robots per world (default: the world's)"
+    )
+    add_num_worlds(s, 4096, "parallel world instances")
     s.add_argument("--steps", type=positive_int, default=100, help="steps per timed run")
-    s.add_argument("--beams", type=positive_int, default=1081)
-    s.add_argument("--lidar-backend", choices=("caster", "mjx"), default="caster")
+    s.add_argument("--beams", type=positive_int, default=1081, help="lidar beams per robot")
+    s.add_argument(
+        "--lidar-backend",
+        choices=("caster", "mjx"),
+        default="caster",
+        help="lidar: the fused 2D ray caster, or MuJoCo's rangefinder sensors in MJX",
+    )
     s.add_argument(
         "--peer", choices=("jaxnav",), default=None, help="also measure a peer simulator"
     )
-    s.add_argument("--repeats", type=positive_int, default=3)
+    s.add_argument(
+        "--repeats",
+        type=positive_int,
+        default=3,
+        help="timed runs after the compile (the report gives their median)",
+    )
     s.add_argument("--json", default=None, help="also write the result as one JSON line here")
     add_force_option(s)
     s.set_defaults(func=cmd_bench)

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from mjnav.cli.args import positive_int, seed
+from mjnav.cli.args import TABLES_HELP, add_num_worlds, positive_int, seed
 from mjnav.cli.outputs import add_force_option, check_output, check_output_dir, check_output_file
 from mjnav.errors import plural
 from mjnav.paths import DEFAULT_POLICY
@@ -134,7 +134,7 @@ def cmd_paper(args: argparse.Namespace) -> None:
     from mjnav.eval.evaluate import QUICK_STEPS, QUICK_WORLDS, paper_tables, quick_rows
 
     out = check_output("paper", args.output, force=args.force)
-    # --quick sets the defaults of --worlds and --steps; either given beside it is honoured.
+    # --quick sets the defaults of --num-worlds and --steps; either given beside it is honoured.
     worlds = args.worlds or (QUICK_WORLDS if args.quick else 16)
     steps = args.steps or (QUICK_STEPS if args.quick else None)
 
@@ -268,7 +268,7 @@ def add_rollout_arguments(s: argparse.ArgumentParser, *, worlds: int) -> None:
         "--agents", type=positive_int, default=None, help="robots (default: the world's)"
     )
     s.add_argument("--max-steps", type=positive_int, default=500, help="steps before a timeout")
-    s.add_argument("--worlds", type=positive_int, default=worlds, help="parallel world instances")
+    add_num_worlds(s, worlds, "parallel world instances")
     s.add_argument("--dynamics", default="planar", help="planar or wheeled")
     s.add_argument("--engine", default="mjx", help="physics engine: mjx (batched) or c (MuJoCo C)")
     s.add_argument("--randomize", action="store_true", help="domain randomization (per world)")
@@ -285,7 +285,10 @@ def register(sub: Any) -> None:
     from mjnav.eval.transfer import SETTINGS
 
     s = sub.add_parser(
-        "eval", help="evaluate a policy (rates, CIs, SPL)", description=cmd_eval.__doc__
+        "eval",
+        help="evaluate a policy (rates, CIs, SPL)",
+        description=cmd_eval.__doc__,
+        epilog=TABLES_HELP,
     )
     add_rollout_arguments(s, worlds=16)
     s.add_argument(
@@ -307,7 +310,10 @@ def register(sub: Any) -> None:
     s.set_defaults(func=cmd_eval)
 
     s = sub.add_parser(
-        "paper", help="the paper's Tables 3-5 beside ours", description=cmd_paper.__doc__
+        "paper",
+        help="the paper's Tables 3-5 beside ours",
+        description=cmd_paper.__doc__,
+        epilog=TABLES_HELP,
     )
     s.add_argument("table", choices=tuple(PAPER_TABLES), help="known (3), unknown (4), multi (5)")
     s.add_argument("--policy", required=True, help="run directory, 'scripted' or 'random'")
@@ -315,16 +321,11 @@ def register(sub: Any) -> None:
         "--quick",
         action="store_true",
         help=f"a smoke run: the first row of each world (at most {QUICK_ROWS} rows), "
-        f"{QUICK_WORLDS} worlds x {QUICK_STEPS} steps per row unless --worlds or --steps are "
-        "given; about 1.5 min on 2 CPU cores for known (each row compiles its own world; the "
+        f"{QUICK_WORLDS} worlds x {QUICK_STEPS} steps per row unless --num-worlds or --steps "
+        "are given; about 1.5 min on 2 CPU cores for known (each row compiles its own world; the "
         "full table is up to 11 rows of 16 worlds x 4 timeouts of steps)",
     )
-    s.add_argument(
-        "--worlds",
-        type=positive_int,
-        default=None,
-        help=f"parallel worlds per row (default: 16, {QUICK_WORLDS} with --quick)",
-    )
+    add_num_worlds(s, None, f"parallel worlds per row (default: 16, {QUICK_WORLDS} with --quick)")
     s.add_argument(
         "--steps",
         type=positive_int,
@@ -346,6 +347,7 @@ def register(sub: Any) -> None:
         "transfer",
         help="planar policy under wheeled dynamics (MJX, C, DR)",
         description=cmd_transfer.__doc__,
+        epilog=TABLES_HELP,
     )
     s.add_argument("--policy", required=True, help="run or policy directory")
     s.add_argument("--worlds", nargs="+", default=["swap:16"], help="NAME[:AGENTS] entries")
@@ -353,7 +355,7 @@ def register(sub: Any) -> None:
     s.add_argument("--episodes", type=positive_int, default=200, help="agent-episodes per row")
     s.add_argument("--num-worlds", type=positive_int, default=8, help="parallel worlds (MJX rows)")
     s.add_argument("--c-worlds", type=positive_int, default=2, help="worlds of the MuJoCo C rows")
-    s.add_argument("--max-steps", type=positive_int, default=500)
+    s.add_argument("--max-steps", type=positive_int, default=500, help="steps before a timeout")
     s.add_argument("--seed", type=seed, default=0, help="random seed")
     s.add_argument("-o", "--output", default=None, help="write the Markdown (and .json) here")
     add_force_option(s)
@@ -363,10 +365,13 @@ def register(sub: Any) -> None:
         "demo",
         help="shipped policy in a paper world: table, map, video",
         description=cmd_demo.__doc__,
+        epilog=TABLES_HELP,
     )
     s.add_argument("--world", default="swap", help="world name or file (default: swap)")
-    s.add_argument("--agents", type=positive_int, default=None)
-    s.add_argument("--worlds", type=positive_int, default=8, help="parallel world instances")
+    s.add_argument(
+        "--agents", type=positive_int, default=None, help="robots (default: the world's)"
+    )
+    add_num_worlds(s, 8, "parallel world instances")
     s.add_argument(
         "--policy", default=str(DEFAULT_POLICY), help="run/policy directory, scripted or random"
     )

@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from mjnav.cli.args import positive_float, positive_int
+from mjnav.cli.args import TRAIN_BAR_HELP, positive_float, positive_int
 from mjnav.cli.outputs import add_force_option, check_output, check_output_dir
 
 
@@ -248,7 +248,10 @@ def cmd_unpack_state(args: argparse.Namespace) -> None:
 def register(sub: Any) -> None:
     """Add this group's commands to the ``mjnav`` sub-parsers."""
     s = sub.add_parser(
-        "train", help="train a policy (PPO / A2C / DDQN)", description=cmd_train.__doc__
+        "train",
+        help="train a policy (PPO / A2C / DDQN)",
+        description=cmd_train.__doc__,
+        epilog=TRAIN_BAR_HELP,
     )
     s.add_argument("--preset", default=None, help="smoke (default), compare, generalize or known")
     s.add_argument("--algo", default=None, help="ppo (default), a2c or ddqn")
@@ -365,10 +368,16 @@ def register(sub: Any) -> None:
     s.add_argument("--preset", default="known", help="smoke, compare, generalize or known")
     s.add_argument("--algo", default="ppo", help="ppo or a2c")
     s.add_argument("--worlds", nargs="+", default=None, help="NAME[:AGENTS[:INSTANCES]] entries")
-    s.add_argument("--set", action="append", default=None, metavar="FIELD=VALUE")
+    s.add_argument(
+        "--set",
+        action="append",
+        default=None,
+        metavar="FIELD=VALUE",
+        help="training hyperparameter override, repeatable (as for train)",
+    )
     s.add_argument("--compute-dtype", default=None, help="float32 (default) or bfloat16")
     s.add_argument("--updates", type=positive_int, default=10, help="timed updates after compile")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=int, default=0, help="random seed")
     s.add_argument("--json", default=None, help="also write the result as one JSON line here")
     s.add_argument(
         "--split",

@@ -35,7 +35,11 @@ def register(sub: Any) -> None:
     s = sub.add_parser(
         "plot", help="learning-curve PNGs from run directories", description=cmd_plot.__doc__
     )
-    s.add_argument("kind", choices=("algos", "worlds"))
+    s.add_argument(
+        "kind",
+        choices=("algos", "worlds"),
+        help="algos: success per algorithm over seeds (Figure 3); worlds: one run's success per world",
+    )
     s.add_argument(
         "runs",
         nargs="+",
