@@ -13,6 +13,7 @@ the world records that transform.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Any
@@ -237,6 +238,13 @@ def read_ros_occupancy(yaml_path: str | Path) -> tuple[np.ndarray, dict[str, Any
     return free[::-1].copy(), meta
 
 
+def map_digits(resolution: float) -> int:
+    """Decimals that keep a map's coordinates to a thousandth of a cell: every box corner and centre
+    is a multiple of half a cell, so rounding to these only drops float noise (``2.8000000000000003``
+    -> ``2.8`` at 0.05 m per cell, 5 decimals)."""
+    return max(0, math.ceil(-math.log10(resolution))) + 3
+
+
 def load_ros_map(
     yaml_path: str | Path,
     *,
@@ -248,6 +256,9 @@ def load_ros_map(
     robot_radius: float = ROBOT_RADIUS,
 ) -> World:
     """Import a ROS ``map_server`` map as a world with random pairing.
+
+    Coordinates are rounded to :func:`map_digits` of the resolution (the file a user edits shows
+    ``2.8``, not ``2.8000000000000003``).
 
     Args:
       yaml_path: the map YAML (``image``, ``resolution``, ``origin`` required; ``negate``,
@@ -265,18 +276,41 @@ def load_ros_map(
       WorldError: missing/unreadable YAML or image, missing or bad field, nodes that do not fit.
     """
     path = Path(yaml_path)
-    src = str(path)
     free, meta = read_ros_occupancy(path)
-    res = meta["resolution"]
     rows, cols = free.shape
-    width, height = cols * res, rows * res
-    _check_size(src, meta, cols, rows)
+    _check_size(str(path), meta, cols, rows)
+    world = _obstacle_world(path, free, meta, name)
+    if nodes is not None:
+        pts = _map_frame_nodes(str(path), nodes, meta)
+    else:
+        pts = _sample_map_nodes(world, free, meta, agents, num_nodes, seed, robot_radius)
+    counts = _agent_counts(str(path), agents, len(pts))
+    world = dataclasses.replace(world, nodes=tuple(pts), agent_counts=counts)
+    _validate_map_world(world, counts, nodes, robot_radius)
+    return world
+
+
+def _obstacle_world(path: Path, free: np.ndarray, meta: dict[str, Any], name: str | None) -> World:
+    """The world of the map's arena and obstacles (every non-free cell, merged into boxes), without
+    nodes yet: what node sampling runs on."""
+    res = meta["resolution"]
+    digits = map_digits(res)
+
+    def r(x: float) -> float:
+        return round(x, digits)
+
+    rows, cols = free.shape
+    width, height = r(cols * res), r(rows * res)
     boxes = [
         Box(
-            center=((c0 + c1) * res / 2, (r0 + r1) * res / 2),
-            size=((c1 - c0) * res, (r1 - r0) * res),
+            center=(r((c0 + c1) * res / 2), r((r0 + r1) * res / 2)),
+            size=(r((c1 - c0) * res), r((r1 - r0) * res)),
         )
         for r0, c0, r1, c1 in occupied_rectangles(~free)
+    ]
+    walls = [
+        Box((r(b.center[0]), r(b.center[1])), (r(b.size[0]), r(b.size[1])))
+        for b in boundary_boxes(width, height, max(res, 0.1))
     ]
     x0, y0, yaw = meta["origin"]
     desc = (
@@ -284,87 +318,105 @@ def load_ros_map(
         f"{res:g} m, mode {meta['mode']}). Map frame of a world point p: R(yaw) p + (x0, y0) with "
         f"x0={x0:g}, y0={y0:g}, yaw={yaw:g} rad."
     )
-    world = World(
+    return World(
         name=name or path.stem,
         width=width,
         height=height,
-        boxes=tuple(boundary_boxes(width, height, max(res, 0.1)) + boxes),
+        boxes=tuple(walls + boxes),
         circles=(),
         pairing="random",
         nodes=(),
         groups=(),
         agent_counts=(1,),
         description=desc,
-        source=src,
+        source=str(path),
     )
-    if nodes is not None:
-        c, s = math.cos(yaw), math.sin(yaw)
-        pts = []
-        for i, p in enumerate(nodes):
-            if not isinstance(p, list | tuple) or len(p) != 2:
-                raise WorldError(src, f"nodes[{i}]", f"expected a point [x, y], got {plain(p)}")
-            dx, dy = float(p[0]) - x0, float(p[1]) - y0
-            # Inverse of p_map = R(yaw) p + origin.
-            pts.append((c * dx + s * dy, -s * dx + c * dy))
-        if len(pts) < 2:
-            raise WorldError(src, "nodes", f"need at least 2 nodes, got {len(pts)}")
-    else:
-        if num_nodes is None:
-            most = max(agents) if isinstance(agents, list | tuple) and agents else agents
-            most = most if isinstance(most, int) and not isinstance(most, bool) else 0
-            num_nodes = max(16, most + 2, math.ceil(1.5 * most))
-        if num_nodes < 2:
-            raise WorldError(src, "num_nodes", f"need at least 2 nodes, got {num_nodes}")
-        # Inflating the map's own cells (not world.clearance over every rectangle) keeps this fast
-        # on large maps. A free cell centre then keeps radius + margin from every occupied cell
-        # (whose corner is up to sqrt(2)/2 cells from its centre), and a margin of half a cell makes
-        # the straight steps between free cell centres collision-free too.
-        margin = max(0.05, res / 2)
-        blocked = inflate_grid(~free, (robot_radius + margin) / res + math.sqrt(0.5))
 
-        def sample(count: int) -> list[tuple[float, float]]:
-            return sample_nodes(
-                world,
-                count,
-                rng=np.random.default_rng(seed),
-                min_clearance=robot_radius + 0.2,
-                min_spacing=max(0.8, 2 * robot_radius + 0.3),
-                blocked=blocked,
-                resolution=res,
-                candidates=max(3000, 40 * count),
-            )
 
-        pts = sample(num_nodes)
-        if len(pts) < num_nodes:
-            # The most nodes that do fit (asked for that many, with the same seed): fewer
-            # candidates are drawn for fewer nodes, so it is tried rather than assumed.
-            fit = len(pts)
-            while fit >= 2 and (got := len(sample(fit))) < fit:
-                fit = got
-            raise WorldError(src, "nodes", _too_few_nodes(meta, free, fit, num_nodes, robot_radius))
-        pts = [(round(x, 3), round(y, 3)) for x, y in pts]
+def _map_frame_nodes(
+    src: str, nodes: list[tuple[float, float]], meta: dict[str, Any]
+) -> list[tuple[float, float]]:
+    """Nodes given in the ROS map frame, as world points (the inverse of ``R(yaw) p + origin``)."""
+    x0, y0, yaw = meta["origin"]
+    c, s = math.cos(yaw), math.sin(yaw)
+    digits = map_digits(meta["resolution"])
+    pts = []
+    for i, p in enumerate(nodes):
+        if not isinstance(p, list | tuple) or len(p) != 2:
+            raise WorldError(src, f"nodes[{i}]", f"expected a point [x, y], got {plain(p)}")
+        dx, dy = float(p[0]) - x0, float(p[1]) - y0
+        pts.append((round(c * dx + s * dy, digits), round(-s * dx + c * dy, digits)))
+    if len(pts) < 2:
+        raise WorldError(src, "nodes", f"need at least 2 nodes, got {len(pts)}")
+    return pts
+
+
+def _sample_map_nodes(
+    world: World,
+    free: np.ndarray,
+    meta: dict[str, Any],
+    agents: int | list[int] | None,
+    num_nodes: int | None,
+    seed: int,
+    robot_radius: float,
+) -> list[tuple[float, float]]:
+    """``num_nodes`` start/goal nodes sampled (from ``seed``) on the largest free region of the
+    map, or a WorldError saying how many fit."""
+    src, res = world.source, meta["resolution"]
+    if num_nodes is None:
+        most = max(agents) if isinstance(agents, list | tuple) and agents else agents
+        most = most if isinstance(most, int) and not isinstance(most, bool) else 0
+        num_nodes = max(16, most + 2, math.ceil(1.5 * most))
+    if num_nodes < 2:
+        raise WorldError(src, "num_nodes", f"need at least 2 nodes, got {num_nodes}")
+    # Inflating the map's own cells (not world.clearance over every rectangle) keeps this fast
+    # on large maps. A free cell centre then keeps radius + margin from every occupied cell
+    # (whose corner is up to sqrt(2)/2 cells from its centre), and a margin of half a cell makes
+    # the straight steps between free cell centres collision-free too.
+    margin = max(0.05, res / 2)
+    blocked = inflate_grid(~free, (robot_radius + margin) / res + math.sqrt(0.5))
+
+    def sample(count: int) -> list[tuple[float, float]]:
+        return sample_nodes(
+            world,
+            count,
+            rng=np.random.default_rng(seed),
+            min_clearance=robot_radius + 0.2,
+            min_spacing=max(0.8, 2 * robot_radius + 0.3),
+            blocked=blocked,
+            resolution=res,
+            candidates=max(3000, 40 * count),
+        )
+
+    pts = sample(num_nodes)
+    if len(pts) < num_nodes:
+        # The most nodes that do fit (asked for that many, with the same seed): fewer
+        # candidates are drawn for fewer nodes, so it is tried rather than assumed.
+        fit = len(pts)
+        while fit >= 2 and (got := len(sample(fit))) < fit:
+            fit = got
+        raise WorldError(src, "nodes", _too_few_nodes(meta, free, fit, num_nodes, robot_radius))
+    return [(round(x, 3), round(y, 3)) for x, y in pts]
+
+
+def _agent_counts(src: str, agents: int | list[int] | None, num_nodes: int) -> tuple[int, ...]:
+    """The world's agent counts: ``agents`` checked, or ``min(8, nodes - 1)``."""
     if agents is None:
-        counts: tuple[int, ...] = (max(1, min(8, len(pts) - 1)),)
-    else:
-        counts = tuple(agents) if isinstance(agents, list | tuple) else (agents,)
-        for i, a in enumerate(counts):
-            if isinstance(a, bool) or not isinstance(a, int) or a < 1:
-                raise WorldError(
-                    src, f"agents[{i}]", f"expected a positive integer, got {plain(a)}"
-                )
-    world = World(
-        name=world.name,
-        width=width,
-        height=height,
-        boxes=world.boxes,
-        circles=(),
-        pairing="random",
-        nodes=tuple(pts),
-        groups=(),
-        agent_counts=counts,
-        description=desc,
-        source=src,
-    )
+        return (max(1, min(8, num_nodes - 1)),)
+    counts = tuple(agents) if isinstance(agents, list | tuple) else (agents,)
+    for i, a in enumerate(counts):
+        if isinstance(a, bool) or not isinstance(a, int) or a < 1:
+            raise WorldError(src, f"agents[{i}]", f"expected a positive integer, got {plain(a)}")
+    return counts
+
+
+def _validate_map_world(
+    world: World,
+    counts: tuple[int, ...],
+    nodes: list[tuple[float, float]] | None,
+    robot_radius: float,
+) -> None:
+    """The world's checks for each agent count; a node given in the map frame is named in it."""
     try:
         for k in counts:
             # Sampled nodes lie on one reachable region of the map's own inflated grid already.
@@ -377,4 +429,3 @@ def load_ros_map(
         raise WorldError(
             e.source, e.field, f"{e.message} (map frame {plain_point(nodes[i])})"
         ) from None
-    return world
