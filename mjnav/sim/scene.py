@@ -86,24 +86,51 @@ def build_spec(
     lidar = lidar or LidarSpec()
     spec = mujoco.MjSpec()
     spec.modelname = f"mjnav_{world.name}_{num_agents}"
+    _set_options(spec, world, dyn, timestep, jacobian)
+    _add_arena(spec, world)
+    _add_top_camera(spec, world)
+    angles = lidar.beam_angles()
+    for i in range(num_agents):
+        color = robot_color(i, num_agents)
+        base = _attach_robot(spec, i, color, dyn, params, wheel_joints)
+        if lidar_sensors:
+            _add_beam_sensors(spec, base, i, angles, lidar.range_max)
+        _add_goal_marker(spec, i, color)
+    dyn.finish_scene(spec, world, num_agents, params)
+    return spec
+
+
+_JACOBIANS = {
+    "auto": mujoco.mjtJacobian.mjJAC_AUTO,
+    "dense": mujoco.mjtJacobian.mjJAC_DENSE,
+    "sparse": mujoco.mjtJacobian.mjJAC_SPARSE,
+}
+
+
+def _set_options(
+    spec: mujoco.MjSpec, world: World, dyn: Dynamics, timestep: float, jacobian: str
+) -> None:
+    """Physics options (timestep, integrator, the dynamics' own, Jacobian), the offscreen buffer
+    and the model's statistics (the viewer's default view of the arena)."""
     spec.option.timestep = timestep
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     dyn.configure_options(spec)
-    jac = {
-        "auto": mujoco.mjtJacobian.mjJAC_AUTO,
-        "dense": mujoco.mjtJacobian.mjJAC_DENSE,
-        "sparse": mujoco.mjtJacobian.mjJAC_SPARSE,
-    }
-    if jacobian not in jac:
-        raise ConfigError("physics.jacobian", f"unknown {jacobian!r} (one of {', '.join(jac)})")
-    spec.option.jacobian = jac[jacobian]
+    if jacobian not in _JACOBIANS:
+        raise ConfigError(
+            "physics.jacobian", f"unknown {jacobian!r} (one of {', '.join(_JACOBIANS)})"
+        )
+    spec.option.jacobian = _JACOBIANS[jacobian]
     spec.visual.global_.offwidth = 1280
     spec.visual.global_.offheight = 1280
     spec.stat.extent = max(world.width, world.height)
     spec.stat.center = [world.width / 2, world.height / 2, 0.0]
 
+
+def _add_arena(spec: mujoco.MjSpec, world: World) -> None:
+    """Materials, light, floor and the world's obstacles as static geoms (no contacts: collisions
+    are decided in 2D, and the wheeled model adds its contact pairs explicitly)."""
     # Every geom gets a material: MJX's ray caster gathers mat_rgba and fails on a model without one.
-    floor_tex = spec.add_texture(
+    spec.add_texture(
         name="floor_grid",
         type=mujoco.mjtTexture.mjTEXTURE_2D,
         builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
@@ -112,7 +139,6 @@ def build_spec(
         width=64,
         height=64,
     )
-    del floor_tex
     floor_mat = spec.add_material(name="floor", texrepeat=[world.width, world.height])
     floor_mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "floor_grid"
     spec.add_material(name="wall", rgba=[0.1, 0.1, 0.12, 1.0])
@@ -152,55 +178,74 @@ def build_spec(
             conaffinity=0,
         )
 
-    # Top-down camera: MuJoCo cameras look along their -z axis, so the identity orientation looks down.
+
+def _add_top_camera(spec: mujoco.MjSpec, world: World) -> None:
+    """A top-down camera that sees the whole arena."""
+    # MuJoCo cameras look along their -z axis, so the identity orientation looks down.
     fovy = 45.0
     half_extent = max(world.width, world.height) / 2 * 1.05
-    cam_h = half_extent / math.tan(math.radians(fovy) / 2) + h
+    cam_h = half_extent / math.tan(math.radians(fovy) / 2) + world.wall_height
     spec.worldbody.add_camera(
         name="top", pos=[world.width / 2, world.height / 2, cam_h], quat=[1, 0, 0, 0], fovy=fovy
     )
 
-    angles = lidar.beam_angles()
-    for i in range(num_agents):
-        robot = mujoco.MjSpec.from_file(str(ROBOT_XML))
-        color = robot_color(i, num_agents)
-        robot.geom("deck").rgba = color
-        if not dyn.keep_wheel_joints(wheel_joints):
-            for side in ("left_wheel", "right_wheel"):
-                robot.delete(robot.joint(side))
-        # The base sits at the world origin so the planar joints' qpos are world coordinates.
-        frame = spec.worldbody.add_frame(pos=[0.0, 0.0, 0.0])
-        spec.attach(robot, prefix=f"robot{i}/", frame=frame)
-        base = spec.body(f"robot{i}/base")
-        dyn.add_robot(spec, i, params)
-        if lidar_sensors:
-            for k, ang in enumerate(angles):
-                base.add_site(
-                    name=f"robot{i}/beam{k}",
-                    pos=[0, 0, LIDAR_HEIGHT],
-                    quat=beam_site_quat(float(ang)),
-                    size=[0.005, 0.005, 0.005],
-                    group=5,
-                )
-                spec.add_sensor(
-                    name=f"robot{i}/beam{k}",
-                    type=mujoco.mjtSensor.mjSENS_RANGEFINDER,
-                    objtype=mujoco.mjtObj.mjOBJ_SITE,
-                    objname=f"robot{i}/beam{k}",
-                    cutoff=lidar.range_max,
-                    # Rangefinder data spec bitmask: distance only (one value per beam).
-                    intprm=[1 << int(mujoco.mjtRayDataField.mjRAYDATA_DIST), 0, 0],
-                )
-        goal = spec.worldbody.add_body(name=f"goal{i}", mocap=True, pos=[-2.0 - 1.0 * i, -3.0, 0.0])
-        goal.add_site(
-            name=f"goal{i}",
-            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-            size=[0.12, 0.005, 0],
-            pos=[0, 0, 0.005],
-            rgba=[color[0], color[1], color[2], 0.6],
+
+def _attach_robot(
+    spec: mujoco.MjSpec,
+    i: int,
+    color: tuple[float, float, float, float],
+    dyn: Dynamics,
+    params: WheeledParams,
+    wheel_joints: bool,
+) -> mujoco.MjsBody:
+    """Robot ``i`` from ``kobuki.xml`` under the prefix ``robot{i}/``, with the joints and actuators
+    of the dynamics model; returns its base body."""
+    robot = mujoco.MjSpec.from_file(str(ROBOT_XML))
+    robot.geom("deck").rgba = color
+    if not dyn.keep_wheel_joints(wheel_joints):
+        for side in ("left_wheel", "right_wheel"):
+            robot.delete(robot.joint(side))
+    # The base sits at the world origin so the planar joints' qpos are world coordinates.
+    frame = spec.worldbody.add_frame(pos=[0.0, 0.0, 0.0])
+    spec.attach(robot, prefix=f"robot{i}/", frame=frame)
+    base = spec.body(f"robot{i}/base")
+    dyn.add_robot(spec, i, params)
+    return base
+
+
+def _add_beam_sensors(
+    spec: mujoco.MjSpec, base: mujoco.MjsBody, i: int, angles: np.ndarray, cutoff: float
+) -> None:
+    """One site and one rangefinder sensor per beam of robot ``i`` (MuJoCo's own lidar)."""
+    for k, ang in enumerate(angles):
+        base.add_site(
+            name=f"robot{i}/beam{k}",
+            pos=[0, 0, LIDAR_HEIGHT],
+            quat=beam_site_quat(float(ang)),
+            size=[0.005, 0.005, 0.005],
+            group=5,
         )
-    dyn.finish_scene(spec, world, num_agents, params)
-    return spec
+        spec.add_sensor(
+            name=f"robot{i}/beam{k}",
+            type=mujoco.mjtSensor.mjSENS_RANGEFINDER,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            objname=f"robot{i}/beam{k}",
+            cutoff=cutoff,
+            # Rangefinder data spec bitmask: distance only (one value per beam).
+            intprm=[1 << int(mujoco.mjtRayDataField.mjRAYDATA_DIST), 0, 0],
+        )
+
+
+def _add_goal_marker(spec: mujoco.MjSpec, i: int, color: tuple[float, float, float, float]) -> None:
+    """Robot ``i``'s goal: a visual-only mocap disc in its colour (rays never hit sites)."""
+    goal = spec.worldbody.add_body(name=f"goal{i}", mocap=True, pos=[-2.0 - 1.0 * i, -3.0, 0.0])
+    goal.add_site(
+        name=f"goal{i}",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[0.12, 0.005, 0],
+        pos=[0, 0, 0.005],
+        rgba=[color[0], color[1], color[2], 0.6],
+    )
 
 
 def _empty() -> np.ndarray:
