@@ -450,6 +450,19 @@ def _check_inside_arena(
         )
 
 
+_WORLD_FIELDS = (
+    "name",
+    "description",
+    "arena",
+    "obstacles",
+    "pairing",
+    "nodes",
+    "groups",
+    "agents",
+    "wall_height",
+)
+
+
 def world_from_dict(
     d: Any, source: str = "<memory>", *, robot_radius: float | None = ROBOT_RADIUS
 ) -> World:
@@ -463,23 +476,39 @@ def world_from_dict(
     src = source
     if not isinstance(d, dict):
         raise WorldError(src, "", f"expected a mapping, got {type(d).__name__}")
-    known = {
-        "name",
-        "description",
-        "arena",
-        "obstacles",
-        "pairing",
-        "nodes",
-        "groups",
-        "agents",
-        "wall_height",
-    }
-    unknown = sorted(set(d) - known)
+    unknown = sorted(set(d) - set(_WORLD_FIELDS))
     if unknown:
-        raise WorldError(src, unknown[0], f"unknown field (known: {', '.join(sorted(known))})")
+        known = ", ".join(sorted(_WORLD_FIELDS))
+        raise WorldError(src, unknown[0], f"unknown field (known: {known})")
     name = d.get("name") or Path(source).stem
     if not isinstance(name, str):
         raise WorldError(src, "name", f"expected a string, got {plain(name)}")
+    width, height, walls = _parse_arena(src, d)
+    wall_height = _num(src, "wall_height", d.get("wall_height", 0.5), positive=True)
+    boxes, circles = _parse_obstacles(src, d.get("obstacles", []) or [], width, height)
+    pairing, nodes, groups = _parse_pairing(src, d)
+    world = World(
+        name=name,
+        width=width,
+        height=height,
+        boxes=tuple(walls + boxes),
+        circles=tuple(circles),
+        pairing=pairing,
+        nodes=nodes,
+        groups=tuple(groups),
+        agent_counts=_parse_agents(src, d.get("agents", None), pairing, nodes, groups),
+        description=str(d.get("description", "")),
+        wall_height=wall_height,
+        source=source,
+    )
+    if robot_radius is not None:
+        for k in world.agent_counts:
+            world.validate_for(k, robot_radius)
+    return world
+
+
+def _parse_arena(src: str, d: dict) -> tuple[float, float, list[Box]]:
+    """``(width, height, boundary walls)`` of the ``arena`` field."""
     arena = _require(src, d, "arena")
     if not isinstance(arena, dict):
         raise WorldError(
@@ -488,27 +517,26 @@ def world_from_dict(
     width = _num(src, "arena.width", _require(src, arena, "width", "arena."), positive=True)
     height = _num(src, "arena.height", _require(src, arena, "height", "arena."), positive=True)
     wall_t = _num(src, "arena.wall_thickness", arena.get("wall_thickness", 0.1), positive=True)
-    wall_height = _num(src, "wall_height", d.get("wall_height", 0.5), positive=True)
+    walls = boundary_boxes(width, height, wall_t) if arena.get("boundary", True) else []
+    return width, height, walls
 
-    boxes: list[Box] = boundary_boxes(width, height, wall_t) if arena.get("boundary", True) else []
-    circles: list[Circle] = []
-    obstacles = d.get("obstacles", []) or []
+
+def _parse_obstacles(
+    src: str, obstacles: Any, width: float, height: float
+) -> tuple[list[Box], list[Circle]]:
+    """The ``obstacles`` list as boxes (polylines and polygons cut into one box per segment) and
+    circles, each checked to lie (at least partly) inside the arena."""
     if not isinstance(obstacles, list):
         raise WorldError(src, "obstacles", f"expected a list, got {plain(obstacles)}")
+    boxes: list[Box] = []
+    circles: list[Circle] = []
     for i, ob in enumerate(obstacles):
         f = f"obstacles[{i}]"
         if not isinstance(ob, dict):
             raise WorldError(src, f, f"expected a mapping, got {plain(ob)}")
         kind = ob.get("type")
         if kind == "box":
-            center = _point(src, f"{f}.center", _require(src, ob, "center", f"{f}."))
-            size = _point(src, f"{f}.size", _require(src, ob, "size", f"{f}."))
-            if size[0] <= 0 or size[1] <= 0:
-                raise WorldError(src, f"{f}.size", f"sizes must be positive, got {plain(size)}")
-            angle = math.radians(_num(src, f"{f}.angle", ob.get("angle", 0.0)))
-            ext = box_extent(*center, size[0] / 2, size[1] / 2, angle)
-            _check_inside_arena(src, f, "box", ext, width, height)
-            boxes.append(Box(center, size, angle))
+            boxes.append(_parse_box(src, f, ob, width, height))
         elif kind == "circle":
             center = _point(src, f"{f}.center", _require(src, ob, "center", f"{f}."))
             radius = _num(src, f"{f}.radius", _require(src, ob, "radius", f"{f}."), positive=True)
@@ -516,82 +544,83 @@ def world_from_dict(
             _check_inside_arena(src, f, "circle", ext, width, height)
             circles.append(Circle(center, radius))
         elif kind in ("polyline", "polygon"):
-            pts = _points(src, f"{f}.points", _require(src, ob, "points", f"{f}."), min_len=2)
-            thick = _num(src, f"{f}.thickness", ob.get("thickness", 0.1), positive=True)
-            closed = kind == "polygon" or bool(ob.get("closed", False))
-            seq = list(pts) + ([pts[0]] if closed else [])
-            pieces = [
-                segment_box(a, b, thick) for a, b in zip(seq[:-1], seq[1:], strict=True) if a != b
-            ]
-            if pieces:
-                exts = np.asarray(
-                    [box_extent(*b.center, b.size[0] / 2, b.size[1] / 2, b.angle) for b in pieces]
-                )
-                ext = (*exts[:, :2].min(0).tolist(), *exts[:, 2:].max(0).tolist())
-                _check_inside_arena(src, f, kind, ext, width, height)
-            boxes += pieces
+            boxes += _parse_polyline(src, f, ob, kind, width, height)
         else:
             raise WorldError(
                 src,
                 f"{f}.type",
                 f"unknown obstacle type {plain(kind)} (box, circle, polyline, polygon)",
             )
+    return boxes, circles
 
+
+def _parse_box(src: str, f: str, ob: dict, width: float, height: float) -> Box:
+    """A ``type: box`` obstacle (``center``, ``size``, ``angle`` in degrees)."""
+    center = _point(src, f"{f}.center", _require(src, ob, "center", f"{f}."))
+    size = _point(src, f"{f}.size", _require(src, ob, "size", f"{f}."))
+    if size[0] <= 0 or size[1] <= 0:
+        raise WorldError(src, f"{f}.size", f"sizes must be positive, got {plain(size)}")
+    angle = math.radians(_num(src, f"{f}.angle", ob.get("angle", 0.0)))
+    ext = box_extent(*center, size[0] / 2, size[1] / 2, angle)
+    _check_inside_arena(src, f, "box", ext, width, height)
+    return Box(center, size, angle)
+
+
+def _parse_polyline(
+    src: str, f: str, ob: dict, kind: str, width: float, height: float
+) -> list[Box]:
+    """A ``polyline``/``polygon`` obstacle as one box per (non-degenerate) segment."""
+    pts = _points(src, f"{f}.points", _require(src, ob, "points", f"{f}."), min_len=2)
+    thick = _num(src, f"{f}.thickness", ob.get("thickness", 0.1), positive=True)
+    closed = kind == "polygon" or bool(ob.get("closed", False))
+    seq = list(pts) + ([pts[0]] if closed else [])
+    pieces = [segment_box(a, b, thick) for a, b in zip(seq[:-1], seq[1:], strict=True) if a != b]
+    if pieces:
+        exts = np.asarray(
+            [box_extent(*b.center, b.size[0] / 2, b.size[1] / 2, b.angle) for b in pieces]
+        )
+        ext = (*exts[:, :2].min(0).tolist(), *exts[:, 2:].max(0).tolist())
+        _check_inside_arena(src, f, kind, ext, width, height)
+    return pieces
+
+
+def _parse_pairing(src: str, d: dict) -> tuple[str, tuple[tuple[float, float], ...], list[Group]]:
+    """``(pairing, nodes, groups)``: random pairing over ``nodes``, or ``groups`` of starts and
+    goals."""
     pairing = d.get("pairing", "groups" if "groups" in d else "random")
     if pairing not in PAIRINGS:
         raise WorldError(
             src, "pairing", f"unknown pairing {plain(pairing)} (one of {', '.join(PAIRINGS)})"
         )
-    nodes: tuple[tuple[float, float], ...] = ()
-    groups: list[Group] = []
     if pairing == "random":
-        nodes = _points(src, "nodes", _require(src, d, "nodes"), min_len=2)
-    else:
-        raw = _require(src, d, "groups")
-        if not isinstance(raw, list) or not raw:
-            raise WorldError(
-                src, "groups", f"expected a non-empty list of groups, got {plain(raw)}"
-            )
-        for g, gr in enumerate(raw):
-            if not isinstance(gr, dict):
-                raise WorldError(src, f"groups[{g}]", f"expected a mapping, got {plain(gr)}")
-            starts = _points(
-                src, f"groups[{g}].starts", _require(src, gr, "starts", f"groups[{g}].")
-            )
-            goals = _points(src, f"groups[{g}].goals", _require(src, gr, "goals", f"groups[{g}]."))
-            groups.append(Group(starts, goals))
+        return pairing, _points(src, "nodes", _require(src, d, "nodes"), min_len=2), []
+    raw = _require(src, d, "groups")
+    if not isinstance(raw, list) or not raw:
+        raise WorldError(src, "groups", f"expected a non-empty list of groups, got {plain(raw)}")
+    groups: list[Group] = []
+    for g, gr in enumerate(raw):
+        if not isinstance(gr, dict):
+            raise WorldError(src, f"groups[{g}]", f"expected a mapping, got {plain(gr)}")
+        starts = _points(src, f"groups[{g}].starts", _require(src, gr, "starts", f"groups[{g}]."))
+        goals = _points(src, f"groups[{g}].goals", _require(src, gr, "goals", f"groups[{g}]."))
+        groups.append(Group(starts, goals))
+    return pairing, (), groups
 
-    agents = d.get("agents", None)
+
+def _parse_agents(
+    src: str, agents: Any, pairing: str, nodes: tuple, groups: list[Group]
+) -> tuple[int, ...]:
+    """The ``agents`` field (a count or a list of counts); by default ``min(nodes - 1, 4)`` for
+    random pairing, the number of groups otherwise."""
     if agents is None:
-        counts = (min(len(nodes) - 1, 4) if pairing == "random" else len(groups),)
-    else:
-        agents = agents if isinstance(agents, list) else [agents]
-        if not agents:
-            raise WorldError(src, "agents", "expected an agent count or a list of counts")
-        for i, a in enumerate(agents):
-            if isinstance(a, bool) or not isinstance(a, int) or a < 1:
-                raise WorldError(
-                    src, f"agents[{i}]", f"expected a positive integer, got {plain(a)}"
-                )
-        counts = tuple(agents)
-    world = World(
-        name=name,
-        width=width,
-        height=height,
-        boxes=tuple(boxes),
-        circles=tuple(circles),
-        pairing=pairing,
-        nodes=nodes,
-        groups=tuple(groups),
-        agent_counts=counts,
-        description=str(d.get("description", "")),
-        wall_height=wall_height,
-        source=source,
-    )
-    if robot_radius is not None:
-        for k in counts:
-            world.validate_for(k, robot_radius)
-    return world
+        return (min(len(nodes) - 1, 4) if pairing == "random" else len(groups),)
+    agents = agents if isinstance(agents, list) else [agents]
+    if not agents:
+        raise WorldError(src, "agents", "expected an agent count or a list of counts")
+    for i, a in enumerate(agents):
+        if isinstance(a, bool) or not isinstance(a, int) or a < 1:
+            raise WorldError(src, f"agents[{i}]", f"expected a positive integer, got {plain(a)}")
+    return tuple(agents)
 
 
 # libyaml's parser when PyYAML was built with it: the same documents, several times faster than the
