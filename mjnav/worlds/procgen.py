@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+from typing import Any
 
 import numpy as np
 
@@ -295,6 +296,38 @@ def generate(
       WorldError: bad arguments, or no valid world in ``max_attempts`` attempts (arena too small).
     """
     name = name or f"procgen-{seed}"
+    _check_arguments(name, seed, num_agents, robot_radius, clutter)
+    # Every argument by name (the layout's parameters among them), with the arena size and the
+    # node count resolved: what each attempt reads.
+    args = {**locals(), **_arena_and_nodes(name, seed, width, height, num_agents, num_nodes)}
+    last_reason = ""
+    for attempt in range(max_attempts):
+        if isinstance(world := _attempt(args, attempt), World):
+            return world
+        last_reason = world
+    raise WorldError(name, "arena", f"no valid world in {max_attempts} attempts ({last_reason})")
+
+
+# The arguments of generate that parameterise the room layout (_Layout's ``p``).
+_LAYOUT_PARAMS = (
+    "min_room",
+    "max_depth",
+    "door_width",
+    "corridor_width",
+    "corridor_prob",
+    "dead_end_prob",
+    "loop_prob",
+    "wall_thickness",
+)
+# Grid of the reachability check: inflating by radius + half a cell makes a free 4-connected
+# cell path a truly collision-free path (clearance is 1-Lipschitz between cell centres).
+_GRID_RES = 0.1
+
+
+def _check_arguments(
+    name: str, seed: int, num_agents: int, robot_radius: float, clutter: float
+) -> None:
+    """Refuse a bad seed, agent count, robot radius or clutter, naming the argument."""
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise WorldError(name, "seed", f"expected a non-negative integer, got {plain(seed)}")
     if num_agents < 1:
@@ -303,6 +336,18 @@ def generate(
         raise WorldError(name, "robot.radius", f"must be positive, got {robot_radius}")
     if clutter < 0:
         raise WorldError(name, "clutter", f"must not be negative, got {clutter}")
+
+
+def _arena_and_nodes(
+    name: str,
+    seed: int,
+    width: float | None,
+    height: float | None,
+    num_agents: int,
+    num_nodes: int | None,
+) -> dict[str, float | int]:
+    """``{"width", "height", "num_nodes"}``: the arena (drawn from the seed's size stream where not
+    given, at least 7 m^2 per agent) and the node count."""
     size_rng = np.random.default_rng([int(seed), _SIZE_STREAM])
     w = float(width) if width is not None else round(float(size_rng.uniform(10, 20)) * 2) / 2
     h = float(height) if height is not None else round(float(size_rng.uniform(10, 20)) * 2) / 2
@@ -318,77 +363,77 @@ def generate(
             "nodes",
             f"too few nodes for {plural(num_agents, 'agent')}: at least {num_agents + 1} are needed",
         )
-    params = {
-        "min_room": min_room,
-        "max_depth": max_depth,
-        "door_width": door_width,
-        "corridor_width": corridor_width,
-        "corridor_prob": corridor_prob,
-        "dead_end_prob": dead_end_prob,
-        "loop_prob": loop_prob,
-        "wall_thickness": wall_thickness,
-    }
-    # Grid of the reachability check: inflating by radius + half a cell makes a free 4-connected
-    # cell path a truly collision-free path (clearance is 1-Lipschitz between cell centres).
-    res = 0.1
-    inflate = robot_radius + res / 2
-    last_reason = ""
-    for attempt in range(max_attempts):
-        rng = np.random.default_rng([int(seed), _LAYOUT_STREAM, attempt])
-        # Later attempts thin the clutter; the last has none, leaving the always-connected layout.
-        amount = clutter * (1 - attempt / max(1, max_attempts - 1))
-        layout = _Layout(rng, params)
-        layout.split(_Rect(0.0, 0.0, w, h), 0)
-        layout.dead_ends()
-        # max_boxes caps the whole world (the ray caster's cost), so clutter gets what walls leave.
-        box_room = max(0, max_boxes - 4 - len(layout.walls))
-        c_boxes, c_circles = layout.clutter(amount, box_room, max_circles)
-        world = World(
-            name=name,
-            width=w,
-            height=h,
-            boxes=tuple(boundary_boxes(w, h, 0.1) + layout.walls + c_boxes),
-            circles=tuple(c_circles),
-            pairing="random",
-            nodes=(),
-            groups=(),
-            agent_counts=(num_agents,),
-            description="",
-            source=name,
-        )
-        grid, origin, _ = occupancy_grid(world, res, inflate)
-        nodes = sample_nodes(
-            world,
-            n_nodes,
-            rng=rng,
-            min_clearance=robot_radius + 0.3,
-            min_spacing=max(0.8, 2 * robot_radius + 0.3),
-            blocked=grid,
-            origin=origin,
-            resolution=res,
-        )
-        if len(nodes) < n_nodes:
-            last_reason = f"only {len(nodes)} of {n_nodes} nodes fit"
-            continue
-        # Reject layouts whose clutter sealed off much of the free space: the world would be smaller
-        # than it looks and the sealed rooms would be pure lidar decoration.
-        cell = world_to_cell(nodes[0], origin, res)
-        region = reachable(grid, cell).sum()
-        if region < 0.75 * (~grid).sum():
-            last_reason = "clutter sealed off more than a quarter of the free space"
-            continue
-        nodes = [(_r(x), _r(y)) for x, y in nodes]
-        desc = (
-            f"Procedural world (seed {seed}, attempt {attempt}): {len(layout.leaves)} rooms and "
-            f"corridors, {len(layout.doors)} doors, {len(c_boxes)} clutter boxes and "
-            f"{len(c_circles)} circles, {n_nodes} nodes for {num_agents} agents."
-        )
-        world = dataclasses.replace(world, nodes=tuple(nodes), description=desc)
-        # The nodes were sampled on one reachable region of a grid inflated by more than the radius,
-        # so the loader's reachability check would only repeat that work.
-        world.validate_for(num_agents, robot_radius, check_reachable=False)
-        return world
-    raise WorldError(name, "arena", f"no valid world in {max_attempts} attempts ({last_reason})")
+    return {"width": w, "height": h, "num_nodes": n_nodes}
+
+
+def _attempt(args: dict[str, Any], attempt: int) -> World | str:
+    """Attempt ``attempt`` of :func:`generate` with its ``args``: the valid world, or why this
+    layout was rejected."""
+    rng = np.random.default_rng([int(args["seed"]), _LAYOUT_STREAM, attempt])
+    # Later attempts thin the clutter; the last has none, leaving the always-connected layout.
+    amount = args["clutter"] * (1 - attempt / max(1, args["max_attempts"] - 1))
+    w, h, name = args["width"], args["height"], args["name"]
+    layout = _Layout(rng, {k: args[k] for k in _LAYOUT_PARAMS})
+    layout.split(_Rect(0.0, 0.0, w, h), 0)
+    layout.dead_ends()
+    # max_boxes caps the whole world (the ray caster's cost), so clutter gets what walls leave.
+    box_room = max(0, args["max_boxes"] - 4 - len(layout.walls))
+    c_boxes, c_circles = layout.clutter(amount, box_room, args["max_circles"])
+    world = World(
+        name=name,
+        width=w,
+        height=h,
+        boxes=tuple(boundary_boxes(w, h, 0.1) + layout.walls + c_boxes),
+        circles=tuple(c_circles),
+        pairing="random",
+        nodes=(),
+        groups=(),
+        agent_counts=(args["num_agents"],),
+        description="",
+        source=name,
+    )
+    nodes = _reachable_nodes(world, args, rng)
+    if isinstance(nodes, str):
+        return nodes
+    n_nodes, num_agents = args["num_nodes"], args["num_agents"]
+    desc = (
+        f"Procedural world (seed {args['seed']}, attempt {attempt}): {len(layout.leaves)} rooms "
+        f"and corridors, {len(layout.doors)} doors, {len(c_boxes)} clutter boxes and "
+        f"{len(c_circles)} circles, {n_nodes} nodes for {num_agents} agents."
+    )
+    world = dataclasses.replace(world, nodes=tuple(nodes), description=desc)
+    # The nodes were sampled on one reachable region of a grid inflated by more than the radius,
+    # so the loader's reachability check would only repeat that work.
+    world.validate_for(num_agents, args["robot_radius"], check_reachable=False)
+    return world
+
+
+def _reachable_nodes(
+    world: World, args: dict[str, Any], rng: np.random.Generator
+) -> list[tuple[float, float]] | str:
+    """The start/goal nodes of a layout (rounded to millimetres), or why it has none: too few fit,
+    or its clutter sealed off too much of the free space."""
+    radius, n_nodes, res = args["robot_radius"], args["num_nodes"], _GRID_RES
+    grid, origin, _ = occupancy_grid(world, res, radius + res / 2)
+    nodes = sample_nodes(
+        world,
+        n_nodes,
+        rng=rng,
+        min_clearance=radius + 0.3,
+        min_spacing=max(0.8, 2 * radius + 0.3),
+        blocked=grid,
+        origin=origin,
+        resolution=res,
+    )
+    if len(nodes) < n_nodes:
+        return f"only {len(nodes)} of {n_nodes} nodes fit"
+    # Reject layouts whose clutter sealed off much of the free space: the world would be smaller
+    # than it looks and the sealed rooms would be pure lidar decoration.
+    cell = world_to_cell(nodes[0], origin, res)
+    region = reachable(grid, cell).sum()
+    if region < 0.75 * (~grid).sum():
+        return "clutter sealed off more than a quarter of the free space"
+    return [(_r(x), _r(y)) for x, y in nodes]
 
 
 def generate_from_name(name: str) -> World:
