@@ -14,9 +14,9 @@ def cmd_export_policy(args: argparse.Namespace) -> None:
     from mjnav.errors import MjnavError
     from mjnav.export import NumpyPolicy, export_numpy
 
-    out = check_output("export-policy", args.output, force=args.force)  # before the run is read
     if not Path(args.run_dir).is_dir():
         raise MjnavError(f"{args.run_dir}: policy directory not found")
+    out = check_output("export-policy", args.output, force=args.force)  # before the run is read
     out = export_numpy(args.run_dir, out)
     policy = NumpyPolicy.load(out)  # read back, so a bad export fails here and not on the robot
     lay = policy.layout

@@ -136,7 +136,22 @@ def check_output_file(
       add_suffix: a name without a suffix gets ``suffixes[0]`` (``map`` -> ``map.png``), and the
         path returned is the one written.
     """
-    out = _check_file_name(str(path), option, suffixes)
+    try:
+        return _checked_file(str(path), force, suffixes, option, inputs, add_suffix)
+    except OSError as e:  # a name the file system refuses (too long, ...)
+        raise MjnavError(f"{option} {path}: not a usable file name ({e.strerror or e})") from None
+
+
+def _checked_file(
+    text: str,
+    force: bool,
+    suffixes: Sequence[str] | None,
+    option: str,
+    inputs: Sequence[str | Path],
+    add_suffix: bool,
+) -> Path:
+    """The checks of :func:`check_output_file`, in order."""
+    out = _check_file_name(text, option, suffixes)
     if add_suffix and suffixes and not out.suffix:
         out = out.with_name(out.name + suffixes[0])
         if out.is_dir():
