@@ -7,8 +7,8 @@ import os
 from pathlib import Path
 from typing import Any
 
-from mjnav.cli.args import positive_float, positive_int
-from mjnav.cli.outputs import add_force_option
+from mjnav.cli.args import TRAIN_BAR_HELP, positive_float, positive_int
+from mjnav.cli.outputs import add_force_option, check_output, check_output_dir
 
 
 def _count(value: str) -> int:
@@ -39,12 +39,11 @@ def _train_config(args: argparse.Namespace, **extra: Any):
 
 def cmd_bench_train(args: argparse.Namespace) -> None:
     """Measure training throughput with learning (agent-steps/s of the jitted update)."""
-    from mjnav.cli.outputs import check_output_file
     from mjnav.eval.bench import format_train_report, run_train_bench
     from mjnav.files import atomic_write
 
     # Before the measurement, as for every command that writes a file.
-    out = check_output_file(args.json, force=args.force, option="--json") if args.json else None
+    out = check_output("bench-train", args.json, force=args.force, option="--json")
     cfg = _train_config(args, out="")
     if os.environ.get(
         "MJNAV_COMPILE_CACHE"
@@ -203,24 +202,50 @@ def cmd_ship_policy(args: argparse.Namespace) -> None:
     """Copy a trained run's policy (no value network, no checkpoints) into a folder to ship."""
     from mjnav.learn.runs import ship_policy
 
+    check_output_dir(args.out, option="-o")  # a file or an unwritable folder, before any work
     card = {"note": args.note} if args.note else None
     dest = ship_policy(args.run, args.out, card, force=args.force, best=args.best)
+    _tidy_card(dest / "card.json")
     size = sum(f.stat().st_size for f in dest.iterdir())
     which = "best checkpoint of " if args.best else ""
     print(f"shipped {which}{args.run} -> {dest} ({size / 1e6:.1f} MB)")
+
+
+def _tidy_card(card: Path) -> None:
+    """Rewrite ``card.json`` for people: the curve's float32 values rounded to what they hold
+    (``0.6000000238418579`` -> ``0.6``), through :func:`mjnav.files.tidy_json`."""
+    import json
+
+    from mjnav.files import atomic_write, tidy_json
+
+    atomic_write(card, tidy_json(json.loads(card.read_text())) + "\n")
 
 
 def cmd_pack_run(args: argparse.Namespace) -> None:
     """Pack a run to continue elsewhere: its settings, curve, latest and best checkpoints."""
     from mjnav.learn.runs import pack_run
 
-    dest, members = pack_run(args.run, args.out)
+    dest = check_output("pack-run", args.out, force=args.force)
+    dest, members = pack_run(args.run, dest) if not dest.exists() else _repack(args.run, dest)
     size = dest.stat().st_size
     print(f"packed {args.run} -> {dest} ({size / 1e6:.1f} MB): {' '.join(members)}")
     print(
         f"continue it with: tar xzf {dest.name} -C DIR && "
         f"mjnav train --out DIR/{Path(args.run).resolve().name} --resume"
     )
+
+
+def _repack(run: str, dest: Path) -> tuple[Path, list[str]]:
+    """``pack-run --force`` onto an existing archive: packed beside it, then renamed over it, so a
+    failed pack keeps the old one."""
+    import tempfile
+
+    from mjnav.learn.runs import pack_run
+
+    with tempfile.TemporaryDirectory(prefix=".mjnav-pack-", dir=dest.parent) as tmp:
+        packed, members = pack_run(run, Path(tmp) / dest.name)
+        os.replace(packed, dest)
+    return dest, members
 
 
 def cmd_unpack_state(args: argparse.Namespace) -> None:
@@ -245,7 +270,10 @@ def cmd_unpack_state(args: argparse.Namespace) -> None:
 def register(sub: Any) -> None:
     """Add this group's commands to the ``mjnav`` sub-parsers."""
     s = sub.add_parser(
-        "train", help="train a policy (PPO / A2C / DDQN)", description=cmd_train.__doc__
+        "train",
+        help="train a policy (PPO / A2C / DDQN)",
+        description=cmd_train.__doc__,
+        epilog=TRAIN_BAR_HELP,
     )
     s.add_argument("--preset", default=None, help="smoke (default), compare, generalize or known")
     s.add_argument("--algo", default=None, help="ppo (default), a2c or ddqn")
@@ -340,7 +368,8 @@ def register(sub: Any) -> None:
         description=cmd_pack_run.__doc__,
     )
     s.add_argument("run", help="training run directory")
-    s.add_argument("-o", "--out", required=True, help="the .tar.gz to write (never overwritten)")
+    s.add_argument("-o", "--out", required=True, help="the .tar.gz (or .tgz) to write")
+    add_force_option(s)
     s.set_defaults(func=cmd_pack_run)
 
     s = sub.add_parser(
@@ -361,10 +390,16 @@ def register(sub: Any) -> None:
     s.add_argument("--preset", default="known", help="smoke, compare, generalize or known")
     s.add_argument("--algo", default="ppo", help="ppo or a2c")
     s.add_argument("--worlds", nargs="+", default=None, help="NAME[:AGENTS[:INSTANCES]] entries")
-    s.add_argument("--set", action="append", default=None, metavar="FIELD=VALUE")
+    s.add_argument(
+        "--set",
+        action="append",
+        default=None,
+        metavar="FIELD=VALUE",
+        help="training hyperparameter override, repeatable (as for train)",
+    )
     s.add_argument("--compute-dtype", default=None, help="float32 (default) or bfloat16")
     s.add_argument("--updates", type=positive_int, default=10, help="timed updates after compile")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=int, default=0, help="random seed")
     s.add_argument("--json", default=None, help="also write the result as one JSON line here")
     s.add_argument(
         "--split",
