@@ -45,9 +45,7 @@ def cmd_bench_train(args: argparse.Namespace) -> None:
     # Before the measurement, as for every command that writes a file.
     out = check_output("bench-train", args.json, force=args.force, option="--json")
     cfg = _train_config(args, out="")
-    if os.environ.get(
-        "MJNAV_COMPILE_CACHE"
-    ):  # as `train`: the device matrix fills the card's cache
+    if os.environ.get("MJNAV_COMPILE_CACHE"):  # as `train` (the device matrix fills the cache)
         from mjnav.learn.increment import enable_compile_cache
 
         enable_compile_cache(os.environ["MJNAV_COMPILE_CACHE"])
