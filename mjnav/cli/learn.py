@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -87,55 +88,14 @@ def _curve_update(out: Path) -> int:
     return int(recs[-1].get("update", 0)) if recs else 0
 
 
-def cmd_train(args: argparse.Namespace) -> None:
-    """Train a shared policy with PPO, A2C or DDQN (resumable PPO/A2C, Orbax checkpoints, TensorBoard)."""
-    import jax
-
-    from mjnav.eval.policies import random_policy
-    from mjnav.eval.rollout import evaluate, markdown_table
-    from mjnav.learn import increment
+def _run_config(args: argparse.Namespace, out: Path):
+    """The config ``train`` runs: the run's own on ``--resume`` (None when it has already trained
+    its budget: nothing to do), else the options' (preset, worlds, overrides)."""
     from mjnav.learn.config import parse_env_override
-    from mjnav.learn.loop import train, train_ddqn
-    from mjnav.learn.runs import check_output_dir, load_run, make_policy, read_curve
-    from mjnav.sim.env import make_env
+    from mjnav.learn.runs import read_curve
 
-    out = Path(args.out or f"runs/{args.preset or 'smoke'}")
-    check_output_dir(out)  # an unwritable --out is refused before anything is built or printed
-    clock = increment.PhaseClock(lambda s: print(s, flush=True))
-    clock.mark("imports")
-    cache = args.compile_cache or os.environ.get("MJNAV_COMPILE_CACHE") or None
-    if cache:
-        increment.enable_compile_cache(cache)
-    if args.state and increment.has_compact_state(args.state):
-        meta = increment.read_compact_meta(args.state)
-        if not (out / "config.json").is_file() or _curve_update(out) < meta["update"]:
-            # A fresh machine (or an older run folder): the state's run files make the run.
-            names = increment.unpack_run_files(args.state, out)
-            print(f"run files of update {meta['update']} from {args.state}: {' '.join(names)}")
-        args.resume = True
-    if args.resume:
-        cfg = _resume_config(args, out)
-        done = read_curve(out / "progress.jsonl")
-        trained = int(done[-1].get("agent_steps", 0)) if done else 0
-        updates = int(done[-1].get("update", 0)) if done else 0
-        # The loop trains whole updates, so a budget is reached at ceil(budget / per update).
-        needed = -(-cfg.num_timesteps // (trained // updates)) if updates else 1
-        if needed < updates:
-            from mjnav.errors import ConfigError
-
-            raise ConfigError(
-                "timesteps",
-                f"{cfg.num_timesteps:,} agent-steps: the run in {out} has already trained "
-                f"{trained:,}; give a larger --timesteps",
-            )
-        if needed == updates and cfg.algo != "ddqn":
-            print(
-                f"{out}: already trained its {trained:,} agent-steps; nothing to do "
-                "(--timesteps N continues it)"
-            )
-            return
-    else:
-        cfg = _train_config(
+    if not args.resume:
+        return _train_config(
             args,
             num_timesteps=args.timesteps,
             seed=args.seed,
@@ -143,27 +103,42 @@ def cmd_train(args: argparse.Namespace) -> None:
             env_overrides=dict(parse_env_override(t) for t in args.env) if args.env else None,
             init_from=args.init_from,
         )
-    log = lambda s: print(s, flush=True)  # noqa: E731
-    if cfg.algo == "ddqn":
-        train_ddqn(cfg, resume=args.resume, log=log)
-    else:
-        train(
-            cfg,
-            resume=args.resume,
-            checkpoint_every=args.checkpoint_every,
-            time_limit_s=None if args.max_minutes is None else 60.0 * args.max_minutes,
-            log=log,
-            state_dir=args.state,
-            compile_cache=cache,
-            clock=clock,
-        )
-    if args.no_eval:
-        return
-    _, spec, params = load_run(out)
-    # Every trained world, at its trained agent count (4 parallel instances each, a quick look;
-    # `mjnav eval`/`paper` give the tables with intervals).
-    from mjnav.learn.config import parse_world_spec
+    cfg = _resume_config(args, out)
+    done = read_curve(out / "progress.jsonl")
+    trained = int(done[-1].get("agent_steps", 0)) if done else 0
+    updates = int(done[-1].get("update", 0)) if done else 0
+    # The loop trains whole updates, so a budget is reached at ceil(budget / per update).
+    needed = -(-cfg.num_timesteps // (trained // updates)) if updates else 1
+    if needed < updates:
+        from mjnav.errors import ConfigError
 
+        raise ConfigError(
+            "timesteps",
+            f"{cfg.num_timesteps:,} agent-steps: the run in {out} has already trained "
+            f"{trained:,}; give a larger --timesteps",
+        )
+    if needed == updates and cfg.algo != "ddqn":
+        print(
+            f"{out}: already trained its {trained:,} agent-steps; nothing to do "
+            "(--timesteps N continues it)"
+        )
+        return None
+    return cfg
+
+
+def _evaluation_table(cfg: Any, out: Path) -> str:
+    """Every trained world at its trained agent count, the trained policy beside the random one
+    (4 parallel instances each, a quick look; ``mjnav eval``/``paper`` give the tables with
+    intervals)."""
+    import jax
+
+    from mjnav.eval.policies import random_policy
+    from mjnav.eval.rollout import evaluate, markdown_table
+    from mjnav.learn.config import parse_world_spec
+    from mjnav.learn.runs import load_run, make_policy
+    from mjnav.sim.env import make_env
+
+    _, spec, params = load_run(out)
     rows, key = [], jax.random.PRNGKey(cfg.seed + 1)
     seen = []
     for entry in cfg.worlds:
@@ -183,7 +158,67 @@ def cmd_train(args: argparse.Namespace) -> None:
         label = f"{name} x{env.num_agents}"
         rows.append((f"{label} ({cfg.algo})", evaluate(env, policy, key, 4, cfg.max_steps)))
         rows.append((f"{label} (random)", evaluate(env, random_policy(env), key, 4, cfg.max_steps)))
-    print(markdown_table(rows))
+    return markdown_table(rows)
+
+
+def _start_from_state(args: argparse.Namespace, out: Path) -> None:
+    """``--state DIR`` holding a compact state: a fresh machine (or an older run folder) gets the
+    state's run files, and the run resumes."""
+    from mjnav.learn import increment
+
+    meta = increment.read_compact_meta(args.state)
+    if not (out / "config.json").is_file() or _curve_update(out) < meta["update"]:
+        names = increment.unpack_run_files(args.state, out)
+        print(f"run files of update {meta['update']} from {args.state}: {' '.join(names)}")
+    args.resume = True
+
+
+def cmd_train(args: argparse.Namespace) -> None:
+    """Train a shared policy with PPO, A2C or DDQN (resumable PPO/A2C, Orbax checkpoints, TensorBoard).
+
+    Ctrl-C (SIGINT) or SIGTERM stops PPO/A2C after the update in progress with a checkpoint and
+    says how to resume (exit code 130 or 143)."""
+    from mjnav.learn import increment
+    from mjnav.learn.loop import TrainingInterrupted, check_init_from, train, train_ddqn
+    from mjnav.learn.runs import check_output_dir
+
+    out = Path(args.out or f"runs/{args.preset or 'smoke'}")
+    check_output_dir(out)  # an unwritable --out is refused before anything is built or printed
+    if args.init_from:  # a missing or wrong folder is named now, not after building the worlds
+        check_init_from(args.init_from)
+    if args.state:  # a file given as the state folder (a packed run?) is refused as early
+        increment.check_state_dir(args.state, must_exist=False)
+    clock = increment.PhaseClock(lambda s: print(s, flush=True))
+    clock.mark("imports")
+    cache = args.compile_cache or os.environ.get("MJNAV_COMPILE_CACHE") or None
+    if cache:
+        increment.enable_compile_cache(cache)
+    if args.state and increment.has_compact_state(args.state):
+        _start_from_state(args, out)
+    cfg = _run_config(args, out)
+    if cfg is None:
+        return
+    log = lambda s: print(s, flush=True)  # noqa: E731
+    if cfg.algo == "ddqn":
+        train_ddqn(cfg, resume=args.resume, log=log)
+    else:
+        try:
+            train(
+                cfg,
+                resume=args.resume,
+                checkpoint_every=args.checkpoint_every,
+                time_limit_s=None if args.max_minutes is None else 60.0 * args.max_minutes,
+                log=log,
+                state_dir=args.state,
+                compile_cache=cache,
+                clock=clock,
+            )
+        except TrainingInterrupted as e:  # saved what it had: say so, exit as the signal does
+            print(f"mjnav train: {e}", file=sys.stderr, flush=True)
+            raise SystemExit(e.exit_code) from None
+    if args.no_eval:
+        return
+    print(_evaluation_table(cfg, out))
     written = sorted(p.name + ("/" if p.is_dir() else "") for p in out.iterdir())
     print(f"saved {out}: {' '.join(written)}")
 
@@ -231,11 +266,18 @@ def cmd_unpack_state(args: argparse.Namespace) -> None:
     )
 
 
-def register(sub: Any) -> None:
-    """Add this group's commands to the ``mjnav`` sub-parsers."""
+def _add_train(sub: Any) -> None:
+    """``mjnav train``: what to train (``_train_what``), where and how to run it (``_train_run``)."""
     s = sub.add_parser(
         "train", help="train a policy (PPO / A2C / DDQN)", description=cmd_train.__doc__
     )
+    _train_what(s)
+    _train_run(s)
+    s.set_defaults(func=cmd_train)
+
+
+def _train_what(s: argparse.ArgumentParser) -> None:
+    """The options that say what is trained: preset, algorithm, worlds, budget, overrides, seed."""
     s.add_argument("--preset", default=None, help="smoke (default), compare, generalize or known")
     s.add_argument("--algo", default=None, help="ppo (default), a2c or ddqn")
     s.add_argument("--worlds", nargs="+", default=None, help="NAME[:AGENTS[:INSTANCES]] entries")
@@ -243,8 +285,8 @@ def register(sub: Any) -> None:
         "--timesteps",
         type=_count,
         default=None,
-        help="agent-steps to train (2048, 1e6, 2_000_000; default: the preset's, or the run's "
-        "on --resume)",
+        help="agent-steps to train, rounded up to whole updates (2048, 1e6, 2_000_000; default: "
+        "the preset's, or the run's on --resume)",
     )
     s.add_argument(
         "--env",
@@ -273,11 +315,17 @@ def register(sub: Any) -> None:
         help="float32 (default, the paper) or bfloat16 arithmetic in the networks' torsos",
     )
     s.add_argument("--seed", type=int, default=None, help="the run's seed (default 0)")
+
+
+def _train_run(s: argparse.ArgumentParser) -> None:
+    """The options that say where the run lives and how it runs: output, resume, checkpoints,
+    time limit, the compact state and the compile cache."""
     s.add_argument("--out", default=None, help="output directory (default runs/PRESET)")
     s.add_argument(
         "--resume",
         action="store_true",
-        help="continue the run in --out from its latest checkpoint, with its own settings",
+        help="continue the run in --out from its latest checkpoint (Ctrl-C or SIGTERM writes one "
+        "before it stops), with its own settings",
     )
     s.add_argument(
         "--checkpoint-every", type=positive_int, default=10, help="updates between checkpoints"
@@ -307,8 +355,10 @@ def register(sub: Any) -> None:
     s.add_argument(
         "--no-eval", action="store_true", help="skip the evaluation table after training"
     )
-    s.set_defaults(func=cmd_train)
 
+
+def _add_ship_policy(sub: Any) -> None:
+    """``mjnav ship-policy``."""
     s = sub.add_parser(
         "ship-policy", help="copy a run's policy into a folder", description=cmd_ship_policy.__doc__
     )
@@ -323,6 +373,9 @@ def register(sub: Any) -> None:
     )
     s.set_defaults(func=cmd_ship_policy)
 
+
+def _add_pack_run(sub: Any) -> None:
+    """``mjnav pack-run``."""
     s = sub.add_parser(
         "pack-run",
         help="pack a run (settings, curve, latest + best checkpoint) to resume elsewhere",
@@ -332,6 +385,9 @@ def register(sub: Any) -> None:
     s.add_argument("-o", "--out", required=True, help="the .tar.gz to write (never overwritten)")
     s.set_defaults(func=cmd_pack_run)
 
+
+def _add_unpack_state(sub: Any) -> None:
+    """``mjnav unpack-state``."""
     s = sub.add_parser(
         "unpack-state",
         help="a run folder of a compact state (train --state DIR)",
@@ -342,6 +398,9 @@ def register(sub: Any) -> None:
     s.add_argument("--force", action="store_true", help="write into a folder that is not empty")
     s.set_defaults(func=cmd_unpack_state)
 
+
+def _add_bench_train(sub: Any) -> None:
+    """``mjnav bench-train``."""
     s = sub.add_parser(
         "bench-train",
         help="training throughput benchmark (agent-steps/s with learning)",
@@ -363,3 +422,9 @@ def register(sub: Any) -> None:
     )
     add_force_option(s)
     s.set_defaults(func=cmd_bench_train)
+
+
+def register(sub: Any) -> None:
+    """Add this group's commands to the ``mjnav`` sub-parsers."""
+    for add in (_add_train, _add_ship_policy, _add_pack_run, _add_unpack_state, _add_bench_train):
+        add(sub)

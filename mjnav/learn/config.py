@@ -271,7 +271,12 @@ def check_resume(saved: TrainConfig, now: TrainConfig, where: str) -> None:
     if changed:
         a, b = json.loads(saved.to_json()), json.loads(now.to_json())
         detail = ", ".join(f"{k}: {a[k]!r} there, {b[k]!r} now" for k in changed)
-        raise ConfigError("resume", f"{where} differs ({detail})")
+        # Keyed "out": the message starts with the run's file, not with a config field's name.
+        raise ConfigError(
+            "out",
+            f"{where}: the run was trained with other settings ({detail}); --resume continues it "
+            "with its own (only --timesteps and the stopping rule may change), or start a new --out",
+        )
 
 
 def resumed_config(saved: TrainConfig, **given: Any) -> TrainConfig:
@@ -282,7 +287,8 @@ def resumed_config(saved: TrainConfig, **given: Any) -> TrainConfig:
     any other difference is refused (:func:`check_resume`).
     """
     now = dataclasses.replace(saved, **{k: v for k, v in given.items() if v is not None})
-    check_resume(saved, now, "the run's config.json")
+    where = f"{given['out']}/config.json" if given.get("out") else "the run's config.json"
+    check_resume(saved, now, where)
     return now
 
 

@@ -257,13 +257,45 @@ def has_compact_state(directory: str | Path | None) -> bool:
     return directory is not None and (Path(directory) / RUN_ARCHIVE).is_file()
 
 
+def state_dir_problem(directory: str | Path, must_exist: bool = True) -> str | None:
+    """What keeps ``directory`` from being a compact-state folder (``train --state DIR``), said
+    in the user's terms; None where it is one (or, ``must_exist`` off, where it can become one)."""
+    directory = Path(directory)
+    made_by = "the folder `mjnav train --state DIR` writes"
+    if directory.is_file():
+        if directory.name.endswith((".tar.gz", ".tgz")):
+            return (
+                f"{directory}: a .tar.gz file, not a compact-state folder ({made_by}); a run "
+                f"packed by `mjnav pack-run` is unpacked with `tar xzf {directory.name} -C DIR` "
+                "and continued with `mjnav train --out DIR/<run> --resume`"
+            )
+        return f"{directory}: a file, not a compact-state folder ({made_by})"
+    if not must_exist:
+        return None
+    if not directory.is_dir():
+        return f"{directory}: no such folder (a compact state is {made_by})"
+    if not (directory / RUN_ARCHIVE).is_file():
+        return f"{directory}: no {RUN_ARCHIVE}, so not a compact state ({made_by})"
+    return None
+
+
+def check_state_dir(directory: str | Path, must_exist: bool = True) -> Path:
+    """``directory`` as a compact-state folder, else MjnavError in :func:`state_dir_problem`'s
+    words."""
+    problem = state_dir_problem(directory, must_exist)
+    if problem:
+        raise MjnavError(problem)
+    return Path(directory)
+
+
 def read_compact_meta(directory: str | Path) -> dict[str, Any]:
     """``state.json`` of a compact state, checked against the two weight files' digests.
 
     Raises:
-      MjnavError: a file is missing, damaged or of another format (names the file and what is off).
+      MjnavError: not a state folder, or a file is missing, damaged or of another format (names
+        the file and what is off).
     """
-    directory = Path(directory)
+    directory = check_state_dir(directory)
     try:
         with tarfile.open(directory / RUN_ARCHIVE, "r:gz") as tar:
             member = tar.extractfile(STATE_META)
@@ -440,6 +472,7 @@ __all__ = [
     "cache_archive_name",
     "card_name",
     "check_return_sizes",
+    "check_state_dir",
     "compact_bytes",
     "config_digest",
     "count_cache_entries",
@@ -452,6 +485,7 @@ __all__ = [
     "read_compact_meta",
     "return_sizes",
     "save_compact_state",
+    "state_dir_problem",
     "state_to_run",
     "unpack_compile_cache",
     "unpack_run_files",

@@ -14,6 +14,10 @@ import collections
 import dataclasses
 import json
 import math
+import os
+import shlex
+import signal
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -22,7 +26,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from mjnav.errors import ConfigError, MjnavError
+from mjnav.errors import ConfigError, MjnavError, plural
 from mjnav.learn import increment, runs
 from mjnav.learn.config import TrainConfig, check_resume
 from mjnav.learn.networks import default_network_spec
@@ -85,13 +89,9 @@ def start_from_policy(state: TrainState, spec: dict[str, Any], source: str | Pat
       ConfigError: ``source``'s network differs from ``spec`` (beams, frames, action space, ...).
       MjnavError: ``source`` is not a readable run or policy directory.
     """
-    if not Path(source).is_dir():
-        raise ConfigError("init_from", f"{source}: no such run or policy directory")
     # The networks are compared before any weights are read: a policy of another beam count,
     # frame count or head is named as such, not reported as unreadable weights.
-    source_spec = runs.load_spec(source)
-    if runs.is_ddqn_spec(source_spec):
-        raise ConfigError("init_from", f"{source}: a DDQN Q-network, not a PPO/A2C policy")
+    source_spec = check_init_from(source)
     # Keys an older spec lacks take today's defaults; the arithmetic dtype is not part of the
     # weights (a float32 policy may fine-tune in bfloat16).
     base = default_network_spec()
@@ -120,11 +120,28 @@ def start_from_policy(state: TrainState, spec: dict[str, Any], source: str | Pat
     return state.replace(params=params, normalizer_params=normalizer)
 
 
+def check_init_from(source: str | Path) -> dict[str, Any]:
+    """``--init-from``'s folder checked without reading weights or building anything: a run or
+    policy folder (in :func:`runs.policy_dir_problem`'s words) of a PPO/A2C policy. Returns its
+    network spec.
+
+    Raises:
+      MjnavError: not a run or policy folder; ConfigError: a DDQN Q-network.
+    """
+    runs.check_policy_dir(source)
+    spec = runs.load_spec(source)
+    if runs.is_ddqn_spec(spec):
+        raise ConfigError("init_from", f"{source}: a DDQN Q-network, not a PPO/A2C policy")
+    return spec
+
+
 def _prepare_out(cfg: TrainConfig, resume: bool, log: Callable[[str], None]) -> TrainConfig:
     """Check ``cfg.out`` before any work: a fresh run refuses a folder with a run that has learned
     something and takes over one a failed start left behind; a resume needs the run and refuses
     changed settings. Returns the config to run (with the saved provenance of ``init_from``)."""
     out = runs.check_output_dir(cfg.out)
+    if cfg.init_from and not resume:  # before any world is built (a resume ignores it)
+        check_init_from(cfg.init_from)
     if resume:
         if not (out / "config.json").is_file():
             raise ConfigError("out", f"{out} holds no run to resume")
@@ -148,6 +165,109 @@ def _header(cfg: TrainConfig, env: Any) -> str:
         f"training {cfg.algo} preset {cfg.preset} on {', '.join(cfg.worlds)} ({env.num_envs} agents) "
         f"for {cfg.num_timesteps:,} agent-steps ({jax.default_backend()}) -> {cfg.out}"
     )
+
+
+FAULT_ENV = "MJNAV_FAULT_AT"
+
+
+def fault_point(point: str, update: int) -> None:
+    """Tests' fault injection: SIGKILL this process at ``point`` when ``$MJNAV_FAULT_AT`` names it
+    (``compile``, ``between:K`` after update K's curve line, ``checkpoint:K`` while checkpoint K is
+    written). ``compile`` kills from a timer 1 s into the session's first update, the compilation.
+    Without the variable (every real run) this does nothing."""
+    want = os.environ.get(FAULT_ENV)
+    if not want:
+        return
+    name, _, at = want.partition(":")
+    if name != point or (at and int(at) != update):
+        return
+    if point == "compile":
+        threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGKILL)).start()
+    else:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM stopped :func:`train`, after what it had saved (said in the message):
+    ``signum``, the ``update`` and ``agent_steps`` saved (None where the session saved nothing)."""
+
+    def __init__(self, message: str, signum: int, update: int | None, agent_steps: int | None):
+        super().__init__(message)
+        self.signum, self.update, self.agent_steps = signum, update, agent_steps
+
+    @property
+    def exit_code(self) -> int:
+        """The shell's code of a process ended by the signal: 130 (SIGINT), 143 (SIGTERM)."""
+        return 128 + self.signum
+
+
+class StopSignals:
+    """SIGINT and SIGTERM while training: the first is noted and the loop stops after the update in
+    progress with a checkpoint; one that comes while it saves is said and otherwise ignored, so a
+    second Ctrl-C cannot cut the save short (SIGKILL still can; the save is atomic either way).
+
+    A context manager; outside the main thread (where Python cannot take signals) it does nothing.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, log: Callable[[str], None]) -> None:
+        self.log = log
+        self.received: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    @property
+    def name(self) -> str:
+        """``SIGINT`` or ``SIGTERM`` (of the first signal received)."""
+        return signal.Signals(self.received).name if self.received is not None else ""
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        name = signal.Signals(signum).name
+        if self.received is None:
+            self.received = signum
+            self.log(f"\n{name}: stopping after the update in progress, with a checkpoint")
+        else:
+            self.log(f"{name}: still saving the checkpoint; wait (kill -9 stops without it)")
+
+    def __enter__(self) -> StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+
+def _resume_command(out: Path, state_dir: Any, compile_cache: Any) -> str:
+    """The command line that continues the run in ``out`` (with its state and cache folders)."""
+    cmd = ["mjnav", "train", "--out", str(out), "--resume"]
+    if state_dir is not None:
+        cmd += ["--state", str(state_dir)]
+    if compile_cache is not None:
+        cmd += ["--compile-cache", str(compile_cache)]
+    return shlex.join(cmd)
+
+
+def _interrupted(
+    signals: StopSignals, out: Path, records: list[dict[str, Any]], resumed: int | None, cmd: str
+) -> TrainingInterrupted:
+    """The one line an interrupted run ends with: what was saved and the command that resumes."""
+    assert signals.received is not None
+    if records:
+        last = records[-1]
+        update, steps = int(last["update"]), int(last["agent_steps"])
+        saved = f"{out}/checkpoints/{update} and {out}/params.msgpack"
+        text = f"saved update {update} ({steps:,} agent-steps): {saved}; resume with: {cmd}"
+    elif resumed is not None:
+        update, steps = None, None
+        text = f"nothing new since checkpoint {resumed} of {out}; resume with: {cmd}"
+    else:
+        update, steps = None, None
+        text = "before the first update: nothing trained, nothing kept; start it again"
+    return TrainingInterrupted(f"{signals.name}: {text}", signals.received, update, steps)
 
 
 def train(
@@ -175,6 +295,11 @@ def train(
     is the folder of JAX's persistent compilation cache, packed into ``state_dir`` after the first
     update. ``clock`` logs each start-up phase with its seconds.
 
+    SIGINT (Ctrl-C) or SIGTERM stops the run after the update in progress with a checkpoint and
+    ``params.msgpack``, as a time limit does, then raises :class:`TrainingInterrupted`, whose
+    message names the update and agent-steps saved and the command that resumes; a second signal
+    during the save is ignored.
+
     Nothing is written until the worlds are built, the program is compiled and the starting weights
     (``init_from`` or the checkpoint) are loaded; a run that fails before its first checkpoint
     removes what it wrote, so the corrected retry is not blocked. Writes into ``cfg.out``:
@@ -195,6 +320,59 @@ def train(
     env, spec, _, init, update = make_trainer(cfg)  # builds every world: bad names fail here
     clock.mark("worlds built", f"{len(env.slots)} worlds, {env.num_envs} agents")
     log(_header(cfg, env))
+    state, resumed_step = _starting_state(cfg, out, init, spec, resume, state_dir, clock, log)
+    resume_cmd = _resume_command(out, state_dir, compile_cache)
+    inc = _Increment(state_dir, compile_cache, increment.config_digest(cfg), clock, log)
+    with StopSignals(log) as signals:  # SIGINT/SIGTERM: a checkpoint, then TrainingInterrupted
+        try:
+            runs.write_run_header(out, cfg, spec)
+            manager = runs.checkpoint_manager(out / "checkpoints")
+            best_manager = runs.checkpoint_manager(out / "best", max_to_keep=1)
+            state, records, stop_reason, _ = _run_updates(
+                cfg,
+                out,
+                env,
+                update,
+                state,
+                manager,
+                best_manager,
+                checkpoint_every,
+                time_limit_s,
+                log,
+                progress_bar,
+                ocp,
+                SummaryWriter,
+                tqdm,
+                inc,
+                signals,
+            )
+            if signals.received is not None and not records:  # stopped before any update
+                raise _interrupted(signals, out, records, resumed_step, resume_cmd)
+        except BaseException:
+            # A start that never reached a checkpoint leaves nothing that could block the retry.
+            if resumed_step is None and not runs.has_checkpoint(out):
+                runs.clear_half_made(out)
+            raise
+        log(f"stopped after {int(state.env_steps):,} agent-steps: {stop_reason}")
+        params = (state.normalizer_params, state.params.policy, state.params.value)
+        runs.save_run(out, cfg, params, spec, None, env)
+    if signals.received is not None:
+        raise _interrupted(signals, out, records, resumed_step, resume_cmd)
+    return state, spec, records
+
+
+def _starting_state(
+    cfg: TrainConfig,
+    out: Path,
+    init: Callable[[jax.Array], TrainState],
+    spec: dict[str, Any],
+    resume: bool,
+    state_dir: str | Path | None,
+    clock: increment.PhaseClock,
+    log: Callable[[str], None],
+) -> tuple[TrainState, int | None]:
+    """The state the session starts from, and the update it resumes (None: a fresh run): fresh
+    weights, those of ``init_from``, or the run's newest checkpoint (its curve cut back to it)."""
     state = init(jax.random.PRNGKey(cfg.seed))
     jax.block_until_ready(state)
     clock.mark("weights initialised")
@@ -208,38 +386,7 @@ def train(
     elif cfg.init_from:
         state = start_from_policy(state, spec, cfg.init_from)
         log(f"policy and normaliser start from {cfg.init_from}")
-    fresh = resumed_step is None  # nothing learned is in the folder yet
-    saved_any = False
-    try:
-        runs.write_run_header(out, cfg, spec)
-        manager = runs.checkpoint_manager(out / "checkpoints")
-        best_manager = runs.checkpoint_manager(out / "best", max_to_keep=1)
-        state, records, stop_reason, saved_any = _run_updates(
-            cfg,
-            out,
-            env,
-            update,
-            state,
-            manager,
-            best_manager,
-            checkpoint_every,
-            time_limit_s,
-            log,
-            progress_bar,
-            ocp,
-            SummaryWriter,
-            tqdm,
-            _Increment(state_dir, compile_cache, increment.config_digest(cfg), clock, log),
-        )
-    except BaseException:
-        # A start that never reached a checkpoint leaves nothing that could block the retry.
-        if fresh and not saved_any and not runs.has_checkpoint(out):
-            runs.clear_half_made(out)
-        raise
-    log(f"stopped after {int(state.env_steps):,} agent-steps: {stop_reason}")
-    params = (state.normalizer_params, state.params.policy, state.params.value)
-    runs.save_run(out, cfg, params, spec, None, env)
-    return state, spec, records
+    return state, resumed_step
 
 
 def _restore(
@@ -330,6 +477,174 @@ class _Increment:
             self.log(f"compile cache not kept: {e}")
 
 
+def _reset_and_shard(
+    out: Path, env: Any, state: TrainState, done_updates: int, inc: _Increment, log: Any
+) -> tuple[TrainState, Any]:
+    """Reset the worlds with a key of the (restored) RNG, spread the batch over the devices and
+    record this session's split in ``devices.jsonl`` (a resumed run may use another count)."""
+    rng_env = jax.random.fold_in(state.rng, 7)
+    env_state = jax.jit(env.reset)(jax.random.split(rng_env, env.num_envs))
+    jax.block_until_ready(env_state)
+    inc.clock.mark("worlds reset", f"{env.num_envs} agents")
+    state, env_state, n_dev = shard_over_devices(state, env_state, env)
+    if n_dev > 1:
+        log(f"data-parallel over {n_dev} devices: {env.num_envs // n_dev} agents each")
+    with (out / "devices.jsonl").open("a") as f:
+        split = {s.label: s.num_worlds // n_dev for s in env.slots}
+        rec = {"devices": n_dev, "platform": jax.default_backend(), "from_update": done_updates}
+        f.write(
+            json.dumps({**rec, "agents_per_device": env.num_envs // n_dev, "worlds": split}) + "\n"
+        )
+    return state, env_state
+
+
+def _budget_updates(cfg: TrainConfig, per_update: int, log: Callable[[str], None]) -> int:
+    """The updates that reach the budget: whole updates, so a budget that is not a multiple of
+    one update is rounded up, and said so in the option's own name."""
+    total = max(1, -(-cfg.num_timesteps // per_update))
+    if total * per_update != cfg.num_timesteps:
+        log(
+            f"--timesteps {cfg.num_timesteps:,} rounded up to {plural(total, 'whole update')} of "
+            f"{per_update:,} agent-steps: {total * per_update:,} agent-steps"
+        )
+    return total
+
+
+def _carry_over(out: Path, done_updates: int, tracker: SuccessTracker) -> tuple[float, float]:
+    """What a resumed run carries over from its curve: the wall clock and the criterion's window
+    (fed into ``tracker``); returns ``(wall seconds before, best success so far)``. A fresh run:
+    ``(0, -1)``, so its first update is the best so far by definition and ``best/`` exists."""
+    if not done_updates:
+        return 0.0, -1.0
+    wall_before = 0.0
+    for rec in runs.read_curve(out / "progress.jsonl"):
+        wall_before = rec.get("time/wall_s", wall_before)
+        tracker.add(rec)
+    best = runs.read_best(out)
+    return wall_before, best["success"] if best else -1.0
+
+
+@dataclasses.dataclass
+class _Timing:
+    """The loop's clocks: the rate of each update, the curve's wall clock (carried over a resume)
+    and the time limit, which counts from the end of the session's first (compiling) update."""
+
+    per_update: int
+    first: int
+    wall_before: float
+    inc: _Increment
+    t_start: float = dataclasses.field(default_factory=time.time)
+    t_last: float = 0.0
+    t_trained: float | None = None
+
+    def after_update(self, u: int) -> dict[str, float]:
+        """Mark update ``u`` (0-based) done; returns its ``perf/`` and ``time/`` metrics."""
+        now = time.time()
+        if self.t_trained is None:
+            self.inc.clock.mark("first update (compile + run)", f"{self.per_update:,} agent-steps")
+            self.inc.first_update_done()
+            self.t_trained = time.time()
+        elif u == self.first + 1:
+            self.inc.clock.mark("second update (run only)")
+        rate = self.per_update / max(now - (self.t_last or self.t_start), 1e-9)
+        self.t_last = now
+        return {
+            "perf/agent_steps_per_s": rate,
+            "time/wall_s": self.wall_before + now - self.t_start,
+        }
+
+    def trained_s(self) -> float:
+        """Seconds of training since the end of the first update."""
+        return time.time() - (self.t_trained or time.time())
+
+
+def _save_best(
+    out: Path, best_manager: Any, ocp: Any, state: TrainState, update: int, success: float
+) -> None:
+    """Keep ``state`` as the best checkpoint (it survives a later decay: Orbax keeps the last 3)."""
+    for stale in best_manager.all_steps():
+        # A best saved after the checkpoint a resume started from was worse than this one (else
+        # success would not exceed it); Orbax keeps the highest step.
+        if stale >= update:
+            best_manager.delete(stale)
+    best_manager.save(update, args=ocp.args.StandardSave(state), force=True)
+    best_manager.wait_until_finished()
+    runs.write_best(
+        out, {"update": update, "agent_steps": int(state.env_steps), "success": success}
+    )
+
+
+def _stop_reason(
+    cfg: TrainConfig,
+    tracker: SuccessTracker,
+    timing: _Timing,
+    time_limit_s: float | None,
+    signals: StopSignals | None,
+) -> str | None:
+    """Why the loop stops after this update (None: it goes on to the budget)."""
+    if signals is not None and signals.received is not None:
+        return f"interrupted by {signals.name}"
+    if cfg.success_target is not None and tracker.reached(cfg.success_target):
+        return f"success target {cfg.success_target} reached"
+    if time_limit_s is not None and timing.trained_s() >= time_limit_s:
+        return f"time limit of {time_limit_s:.0f} s of training reached"
+    return None
+
+
+def _checkpoint(
+    out: Path, manager: Any, ocp: Any, state: TrainState, update: int, inc: _Increment
+) -> None:
+    """Save ``state`` as checkpoint ``update`` (and the compact state), complete when it returns."""
+    manager.save(update, args=ocp.args.StandardSave(state))
+    fault_point("checkpoint", update)  # tests: a kill while the checkpoint is being written
+    manager.wait_until_finished()
+    inc.checkpoint(out, state, update)
+
+
+class _Outputs:
+    """Where each update's record goes: a line of ``progress.jsonl`` (flushed, so a kill loses at
+    most the update in progress), TensorBoard scalars and the agent-step bar."""
+
+    def __init__(
+        self, out: Path, summary_writer: Any, tqdm: Any, total: int, per_update: int, show: bool
+    ) -> None:
+        self.writer = summary_writer(str(out / "tb"))
+        self.curve = (out / "progress.jsonl").open("a")
+        self.tqdm, self.total, self.per_update, self.show = tqdm, total, per_update, show
+        self.bar: Any = None
+
+    def add(self, rec: dict[str, float]) -> None:
+        """Write one update's record (``update``, ``agent_steps`` and its metrics)."""
+        self.curve.write(json.dumps(rec) + "\n")
+        self.curve.flush()
+        steps = int(rec["agent_steps"])
+        for k, v in rec.items():
+            if k not in ("update", "agent_steps"):
+                self.writer.add_scalar(k, v, steps)
+        if self.bar is None:  # made after the first update: its rate and ETA omit the compilation
+            self.bar = self.tqdm(
+                total=self.total * self.per_update,
+                initial=int(rec["update"]) * self.per_update,
+                unit="agent-step",
+                unit_scale=True,
+                disable=not self.show,
+                dynamic_ncols=True,
+            )
+        else:
+            self.bar.update(self.per_update)
+        self.bar.set_postfix(
+            success=f"{rec['episode/goal_rate']:.3f}",
+            worlds=f"{rec['success/mean_over_worlds']:.3f}",
+        )
+
+    def close(self) -> None:
+        """Close the bar, the TensorBoard writer and the curve file."""
+        if self.bar is not None:
+            self.bar.close()
+        self.writer.close()
+        self.curve.close()
+
+
 def _run_updates(
     cfg: TrainConfig,
     out: Path,
@@ -346,107 +661,46 @@ def _run_updates(
     summary_writer: Any,
     tqdm: Any,
     inc: _Increment,
+    signals: StopSignals | None = None,
 ) -> tuple[TrainState, list[dict[str, float]], str, bool]:
     """The update loop of :func:`train`: (state, new curve records, stop reason, checkpointed)."""
     per_update = cfg.unroll_length * env.num_envs
     done_updates = int(state.env_steps) // per_update
-    rng_env = jax.random.fold_in(state.rng, 7)
-    env_state = jax.jit(env.reset)(jax.random.split(rng_env, env.num_envs))
-    jax.block_until_ready(env_state)
-    inc.clock.mark("worlds reset", f"{env.num_envs} agents")
-    state, env_state, n_dev = shard_over_devices(state, env_state, env)
-    if n_dev > 1:
-        log(f"data-parallel over {n_dev} devices: {env.num_envs // n_dev} agents each")
-    # How this session split the batch (a resumed run may use another device count).
-    with (out / "devices.jsonl").open("a") as f:
-        split = {s.label: s.num_worlds // n_dev for s in env.slots}
-        rec = {"devices": n_dev, "platform": jax.default_backend(), "from_update": done_updates}
-        f.write(
-            json.dumps({**rec, "agents_per_device": env.num_envs // n_dev, "worlds": split}) + "\n"
-        )
-
-    total_updates = max(1, -(-cfg.num_timesteps // per_update))
-    writer = summary_writer(str(out / "tb"))
-    records: list[dict[str, float]] = []
+    state, env_state = _reset_and_shard(out, env, state, done_updates, inc, log)
+    total_updates = _budget_updates(cfg, per_update, log)
     tracker = SuccessTracker([s.label for s in env.slots], cfg.success_window)
-    wall_before = 0.0
-    if done_updates:  # carry the curve's wall clock and the criterion's window over a resume
-        for rec in runs.read_curve(out / "progress.jsonl"):
-            wall_before = rec.get("time/wall_s", wall_before)
-            tracker.add(rec)
-    best = runs.read_best(out) if done_updates else None
-    # The first update is the best so far by definition: best/ exists from then on.
-    best_success = best["success"] if best else -1.0
-    bar = None
-    t_start = t_last = time.time()
-    t_trained = None  # the time limit counts from the end of the first (compiling) update
-    stop_reason = "num_timesteps reached"
-    saved_any = False
-    with (out / "progress.jsonl").open("a") as curve:
+    wall_before, best_success = _carry_over(out, done_updates, tracker)
+    timing = _Timing(per_update, done_updates, wall_before, inc)
+    outputs = _Outputs(out, summary_writer, tqdm, total_updates, per_update, progress_bar)
+    records: list[dict[str, float]] = []
+    stop_reason, saved_any = "--timesteps budget reached", False
+    try:
         for u in range(done_updates, total_updates):
+            if u == done_updates:
+                if signals is not None and signals.received is not None:
+                    stop_reason = f"interrupted by {signals.name}"  # before any update: no save
+                    break
+                fault_point("compile", u + 1)  # tests: a kill inside the first (compiling) update
             state, env_state, metrics = update(state, env_state)
             metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
-            now = time.time()
-            if t_trained is None:
-                t_trained = now
-                inc.clock.mark("first update (compile + run)", f"{per_update:,} agent-steps")
-                inc.first_update_done()
-                t_trained = time.time()
-            elif u == done_updates + 1:
-                inc.clock.mark("second update (run only)")
-            metrics["perf/agent_steps_per_s"] = per_update / max(now - t_last, 1e-9)
-            metrics["time/wall_s"] = wall_before + now - t_start
-            t_last = now
+            metrics.update(timing.after_update(u))
             tracker.add(metrics)
             metrics.update(tracker.metrics())
-            steps = int(state.env_steps)
-            rec = {"update": u + 1, "agent_steps": steps, **metrics}
-            records.append(rec)
-            curve.write(json.dumps(rec) + "\n")
-            curve.flush()
-            for k, v in metrics.items():
-                writer.add_scalar(k, v, steps)
-            if bar is None:
-                # Made after the first update, so its rate and ETA do not count the compilation.
-                bar = tqdm(
-                    total=total_updates * per_update,
-                    initial=(u + 1) * per_update,
-                    unit="agent-step",
-                    unit_scale=True,
-                    disable=not progress_bar,
-                    dynamic_ncols=True,
-                )
-            else:
-                bar.update(per_update)
-            success = metrics["success/mean_over_worlds"]
-            bar.set_postfix(success=f"{metrics['episode/goal_rate']:.3f}", worlds=f"{success:.3f}")
-            if success > best_success:
-                # The best point of the run survives a later decay (Orbax keeps only the last 3).
-                for stale in best_manager.all_steps():
-                    # A best saved after the checkpoint a resume started from was worse than
-                    # this one (else success would not exceed it); Orbax keeps the highest step.
-                    if stale >= u + 1:
-                        best_manager.delete(stale)
-                best_manager.save(u + 1, args=ocp.args.StandardSave(state), force=True)
-                best_manager.wait_until_finished()
-                runs.write_best(out, {"update": u + 1, "agent_steps": steps, "success": success})
-                best_success = success
-            stop = None
-            if cfg.success_target is not None and tracker.reached(cfg.success_target):
-                stop = f"success target {cfg.success_target} reached"
-            elif time_limit_s is not None and time.time() - t_trained >= time_limit_s:
-                stop = f"time limit of {time_limit_s:.0f} s of training reached"
+            records.append({"update": u + 1, "agent_steps": int(state.env_steps), **metrics})
+            outputs.add(records[-1])
+            fault_point("between", u + 1)  # tests: a kill after the curve line, before any save
+            if metrics["success/mean_over_worlds"] > best_success:
+                best_success = metrics["success/mean_over_worlds"]
+                _save_best(out, best_manager, ocp, state, u + 1, best_success)
+            stop = _stop_reason(cfg, tracker, timing, time_limit_s, signals)
             if stop or (u + 1) % checkpoint_every == 0 or u + 1 == total_updates:
-                manager.save(u + 1, args=ocp.args.StandardSave(state))
-                manager.wait_until_finished()
+                _checkpoint(out, manager, ocp, state, u + 1, inc)
                 saved_any = True
-                inc.checkpoint(out, state, u + 1)
             if stop:
                 stop_reason = stop
                 break
-    if bar is not None:
-        bar.close()
-    writer.close()
+    finally:
+        outputs.close()
     return state, records, stop_reason, saved_any
 
 
@@ -525,4 +779,14 @@ def train_ddqn(
     return state, spec, records
 
 
-__all__ = ["SuccessTracker", "start_from_policy", "train", "train_ddqn", "ddqn_config_for"]
+__all__ = [
+    "StopSignals",
+    "SuccessTracker",
+    "TrainingInterrupted",
+    "check_init_from",
+    "ddqn_config_for",
+    "fault_point",
+    "start_from_policy",
+    "train",
+    "train_ddqn",
+]

@@ -23,6 +23,7 @@ import json
 import os
 import re
 import shutil
+import sys
 import tarfile
 from collections.abc import Callable
 from pathlib import Path
@@ -202,11 +203,51 @@ def save_run(
     return out
 
 
-def load_run(path: str | Path) -> tuple[TrainConfig, dict[str, Any], Any]:
+def policy_dir_problem(path: str | Path) -> str | None:
+    """What keeps ``path`` from being a run or policy folder, in one wording for every command that
+    takes one (``eval``, ``export-policy``, ``export-onnx``, ``replay``, ``train --init-from``);
+    None where it is one. Cheap (reads no weights), so commands check it before any work."""
+    path = Path(path)
+    if path.is_file():
+        kind = f"a {path.suffix} file" if path.suffix else "a file"
+        return (
+            f"{path}: {kind}, not a run or policy folder (pass the folder `mjnav train` or "
+            "`mjnav ship-policy` wrote; an exported .npz or .onnx runs without mjnav)"
+        )
+    if not path.is_dir():
+        return f"{path}: no such run or policy folder"
+    missing = [n for n in ("config.json", "network.json") if not (path / n).is_file()]
+    weights = ("params.msgpack", "policy.msgpack", "checkpoints")
+    if missing or not any((path / n).exists() for n in weights):
+        what = ", ".join(missing) if missing else "params.msgpack, policy.msgpack or checkpoints/"
+        return (
+            f"{path}: not a run or policy folder (no {what}; a policy folder holds config.json, "
+            "network.json and params.msgpack or policy.msgpack)"
+        )
+    return None
+
+
+def check_policy_dir(path: str | Path) -> Path:
+    """``path`` as a run or policy folder, else MjnavError in :func:`policy_dir_problem`'s words."""
+    problem = policy_dir_problem(path)
+    if problem:
+        raise MjnavError(problem)
+    return Path(path)
+
+
+def _default_note(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def load_run(
+    path: str | Path, note: Callable[[str], None] | None = None
+) -> tuple[TrainConfig, dict[str, Any], Any]:
     """Read a saved run or shipped policy: (config, network spec, params).
 
     A training run holds ``params.msgpack`` (PPO: normalizer, policy, value; DDQN: normalizer, Q); a
-    shipped policy only ``policy.msgpack`` (normalizer and policy), which is all acting needs.
+    shipped policy only ``policy.msgpack`` (normalizer and policy), which is all acting needs. A run
+    stopped before its end (killed, or still training) has neither: its newest checkpoint that
+    reads back is used, and ``note`` (default: a line on stderr) says which update.
 
     Raises:
       MjnavError: a file is missing or cannot be read (names the file).
@@ -214,17 +255,18 @@ def load_run(path: str | Path) -> tuple[TrainConfig, dict[str, Any], Any]:
     from flax import serialization
 
     path = Path(path)
-    if not path.is_dir():
-        raise MjnavError(f"{path}: policy directory not found")
+    if path.is_file() or not path.is_dir():
+        check_policy_dir(path)
     weights = "params.msgpack" if (path / "params.msgpack").is_file() else "policy.msgpack"
+    if not (path / weights).is_file() and (path / "checkpoints").is_dir():
+        cfg, spec = load_config(path), load_spec(path)
+        _, params = newest_checkpoint_params(path, note or _default_note)
+        return cfg, spec, params
     for name in ("config.json", "network.json", weights):
         if not (path / name).is_file():
-            hint = ""
-            if name == weights and (path / "checkpoints").is_dir():
-                hint = "; the run has checkpoints: `mjnav ship-policy` takes its latest"
             raise MjnavError(
                 f"{path / name}: missing (a policy directory holds config.json, network.json and "
-                f"params.msgpack or policy.msgpack{hint})"
+                f"params.msgpack or policy.msgpack)"
             )
     cfg, spec = load_config(path), load_spec(path)
     try:
@@ -240,6 +282,39 @@ def load_run(path: str | Path) -> tuple[TrainConfig, dict[str, Any], Any]:
             f"{path / weights}: cannot be read as this network's params: {e}"
         ) from None
     return cfg, spec, params
+
+
+def newest_checkpoint_params(
+    run: str | Path, note: Callable[[str], None] = _default_note
+) -> tuple[int, tuple[Any, Any, Any]]:
+    """``(update, (normalizer, policy, value))`` of the newest checkpoint of ``run/checkpoints``
+    that reads back, for a run without final weights (killed, or still training). A checkpoint cut
+    off mid-write (an Orbax tmp folder) is never one of them; a damaged newer one is said and
+    skipped, as ``--resume`` skips it. ``note`` gets one line naming the update used.
+
+    Raises:
+      MjnavError: no checkpoint reads back (names the folder).
+    """
+    run = Path(run)
+    directory = run / "checkpoints"
+    steps = sorted(checkpoint_manager(directory).all_steps(), reverse=True)
+    for step in steps:
+        try:
+            params = params_from_checkpoint(run, step)
+        except MjnavError as e:
+            note(f"{e}; skipped (damaged)")
+            continue
+        rec = next((r for r in read_curve(run / "progress.jsonl") if r.get("update") == step), {})
+        trained = f", {int(rec['agent_steps']):,} agent-steps" if "agent_steps" in rec else ""
+        note(
+            f"{run}: no params.msgpack (the run stopped before its end, or is still training); "
+            f"using its newest checkpoint that reads back, update {step}{trained}"
+        )
+        return step, params
+    raise MjnavError(
+        f"{directory}: no checkpoint that reads back ({len(steps)} found); "
+        "the run has no weights to use"
+    )
 
 
 def has_checkpoint(out: str | Path) -> bool:
@@ -508,8 +583,7 @@ def ship_policy(
         params = params_from_checkpoint(run, upto, folder="best")
     elif not (run / "params.msgpack").is_file() and (run / "checkpoints").is_dir():
         cfg, spec = load_config(run), load_spec(run)
-        upto = checkpoint_manager(run / "checkpoints").latest_step()
-        params = params_from_checkpoint(run, upto)
+        upto, params = newest_checkpoint_params(run)
     else:
         cfg, spec, params = load_run(run)
     save_params(dest, tuple(params[:2]), "policy.msgpack")
@@ -571,6 +645,11 @@ def pack_run(
     check_output_dir(dest.parent)
     if not (run / "config.json").is_file():
         raise MjnavError(f"{run}: not a training run (no config.json)")
+    if load_config(run).algo == "ddqn":
+        raise MjnavError(
+            f"{run}: a DDQN run, which cannot be continued (it keeps no replay buffer), so there "
+            "is nothing to pack; `mjnav ship-policy` copies its policy"
+        )
     latest = _newest_readable(run / "checkpoints", log)
     if latest is None:
         raise MjnavError(f"{run}/checkpoints: no checkpoint to pack (none that reads back)")
@@ -597,6 +676,7 @@ __all__ = [
     "DDQN_SPEC_NAME",
     "atomic_write",
     "check_output_dir",
+    "check_policy_dir",
     "checkpoint_manager",
     "clean_checkpoint_tmp",
     "clear_half_made",
@@ -609,8 +689,10 @@ __all__ = [
     "load_run",
     "load_spec",
     "make_policy",
+    "newest_checkpoint_params",
     "pack_run",
     "param_template",
+    "policy_dir_problem",
     "params_from_checkpoint",
     "read_best",
     "read_curve",
