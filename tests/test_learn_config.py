@@ -92,6 +92,12 @@ def test_resume_takes_the_runs_own_settings() -> None:
         resumed_config(saved, preset="smoke")
     with pytest.raises(ConfigError, match="algo"):
         resumed_config(saved, algo="ppo")
+    # Said with the run's file and the options a user has, no internal key ("config resume").
+    with pytest.raises(ConfigError) as refused:
+        resumed_config(saved, algo="ppo", out="runs/x")
+    text = str(refused.value)
+    assert text.startswith("runs/x/config.json: the run was trained with other settings (algo:")
+    assert "--resume continues it with its own" in text and "config resume" not in text
 
 
 def test_config_round_trips_through_json() -> None:

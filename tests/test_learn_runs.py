@@ -138,3 +138,78 @@ def test_cli_resume_alone_continues_the_runs_own_settings(tmp_path: Path, capsys
     archive = tmp_path / "run.tar.gz"
     assert main(["pack-run", str(run), "-o", str(archive)]) == 0 and archive.stat().st_size > 0
     assert main(["pack-run", str(run), "-o", str(archive)]) == 2
+
+
+def _error_line(capsys) -> str:
+    """The message of the one error line a command printed (after ``mjnav CMD: error: ``)."""
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    return err[0].split(": error: ", 1)[1]
+
+
+def test_a_policy_file_gets_one_wording_from_every_command(tmp_path: Path, capsys) -> None:
+    """``pol.npz`` given where a run or policy folder belongs: the same line from eval,
+    export-policy, export-onnx, replay and train --init-from, and train refuses it before
+    building any world."""
+    from mjnav.cli import main
+
+    pol = tmp_path / "pol.npz"
+    pol.write_bytes(b"PK\x03\x04")
+    commands = [
+        ["eval", "--policy", str(pol)],
+        ["export-policy", str(pol), "-o", str(tmp_path / "x.npz")],
+        ["export-onnx", str(pol), "-o", str(tmp_path / "x.onnx")],
+        ["replay", "--policy", str(pol), "-o", str(tmp_path / "r.html")],
+        ["train", "--init-from", str(pol), "--out", str(tmp_path / "run")],
+    ]
+    lines = set()
+    for argv in commands:
+        assert main(argv) == 2, argv
+        lines.add(_error_line(capsys))
+    assert lines == {runs.policy_dir_problem(pol)}, lines
+    assert "a .npz file, not a run or policy folder" in lines.pop()
+    assert not (tmp_path / "run").exists()
+
+
+def test_train_checks_init_from_with_the_other_arguments(tmp_path: Path, capsys) -> None:
+    """A missing --init-from folder, or one that is no run or policy, is refused before any world
+    is built (nothing announced, nothing written)."""
+    from mjnav.cli import main
+
+    (tmp_path / "notes").mkdir()
+    for source, said in (
+        (tmp_path / "gone", "gone: no such run or policy folder"),
+        (tmp_path / "notes", "notes: not a run or policy folder (no config.json, network.json"),
+    ):
+        out = tmp_path / "run"
+        assert main(["train", "--init-from", str(source), "--out", str(out)]) == 2
+        captured = capsys.readouterr()
+        assert said in captured.err
+        assert "worlds built" not in captured.out and "training" not in captured.out
+        assert not out.exists()
+    assert runs.policy_dir_problem(DEFAULT) is None
+
+
+def test_unpack_state_and_pack_run_say_what_is_wrong(tmp_path: Path, capsys) -> None:
+    """unpack-state on a missing folder or a .tar.gz, pack-run on a DDQN run: a line in the
+    user's terms, no ``[Errno ...]``."""
+    from mjnav.cli import main
+
+    packed = tmp_path / "run.tar.gz"
+    packed.write_bytes(b"\x1f\x8b")
+    (tmp_path / "notes").mkdir()
+    for state, said in (
+        (tmp_path / "none", "none: no such folder"),
+        (packed, "run.tar.gz: a .tar.gz file, not a compact-state folder"),
+        (tmp_path / "notes", "notes: no run.tar.gz, so not a compact state"),
+    ):
+        assert main(["unpack-state", str(state), "-o", str(tmp_path / "o")]) == 2
+        line = _error_line(capsys)
+        assert said in line and "Errno" not in line, line
+    ddqn = tmp_path / "ddqn_run"
+    ddqn.mkdir()
+    cfg = json.loads((DEFAULT / "config.json").read_text())
+    (ddqn / "config.json").write_text(json.dumps({**cfg, "algo": "ddqn"}))
+    assert main(["pack-run", str(ddqn), "-o", str(tmp_path / "d.tar.gz")]) == 2
+    line = _error_line(capsys)
+    assert "a DDQN run, which cannot be continued" in line and "reads back" not in line

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import Any
 
 from mjnav.cli.outputs import add_force_option, check_output_file
@@ -11,11 +10,10 @@ from mjnav.cli.outputs import add_force_option, check_output_file
 
 def cmd_export_policy(args: argparse.Namespace) -> None:
     """Export a trained run's deterministic policy as a numpy .npz file for a robot computer."""
-    from mjnav.errors import MjnavError
     from mjnav.export import NumpyPolicy, export_numpy
+    from mjnav.learn.runs import check_policy_dir
 
-    if not Path(args.run_dir).is_dir():
-        raise MjnavError(f"{args.run_dir}: policy directory not found")
+    check_policy_dir(args.run_dir)
     out = check_output_file(args.output, force=args.force)
     out = export_numpy(args.run_dir, out)
     policy = NumpyPolicy.load(out)  # read back, so a bad export fails here and not on the robot

@@ -54,6 +54,10 @@ def check_policy_arg(arg: str) -> None:
     closest built-in name (``scriptd`` -> ``scripted``); cheap, so commands call it before any work."""
     if arg in BUILTIN_POLICIES or Path(arg).is_dir():
         return
+    if Path(arg).is_file():  # one wording for a file in every command that takes a policy
+        from mjnav.learn.runs import policy_dir_problem
+
+        raise MjnavError(policy_dir_problem(arg))
     close = difflib.get_close_matches(arg, BUILTIN_POLICIES, n=1, cutoff=0.6)
     hint = f"did you mean {close[0]!r}? " if close else ""
     what = "is a file, not a policy directory" if Path(arg).exists() else "policy not found"

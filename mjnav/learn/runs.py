@@ -211,8 +211,8 @@ def policy_dir_problem(path: str | Path) -> str | None:
     if path.is_file():
         kind = f"a {path.suffix} file" if path.suffix else "a file"
         return (
-            f"{path}: {kind}, not a run or policy folder (pass the folder `mjnav train` or "
-            "`mjnav ship-policy` wrote; an exported .npz or .onnx runs without mjnav)"
+            f"{path}: {kind}, not a run or policy folder (pass the folder that `mjnav train` or "
+            "`mjnav ship-policy` wrote; .npz and .onnx exports run a policy outside mjnav)"
         )
     if not path.is_dir():
         return f"{path}: no such run or policy folder"
