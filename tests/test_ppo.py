@@ -1,14 +1,10 @@
-"""The resumable PPO loop: checkpoints, resume after kill -9, saved policy gives identical actions."""
+"""The resumable PPO loop: checkpoints, resume, the saved policy acts as the live state (the kills
+and Ctrl-C: test_interrupts.py)."""
 
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import jax
@@ -79,45 +75,6 @@ def test_resume_continues_steps_and_curve(tmp_path):
 def test_resume_without_run_is_refused(tmp_path):
     with pytest.raises(ConfigError, match="no run to resume"):
         train(tiny(tmp_path / "none", 1), resume=True, progress_bar=False)
-
-
-@pytest.mark.slow
-def test_kill_9_then_resume(tmp_path):
-    out = tmp_path / "run"
-    cmd = [
-        sys.executable,
-        "-m",
-        "mjnav",
-        "train",
-        "--preset",
-        "smoke",
-        "--out",
-        str(out),
-        "--checkpoint-every",
-        "2",
-        "--timesteps",
-        str(1024 * 40),
-    ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    ckpt = out / "checkpoints"
-    deadline = time.time() + 300
-    while time.time() < deadline and not (
-        ckpt.is_dir() and any(p.name.isdigit() for p in ckpt.iterdir())
-    ):
-        time.sleep(0.5)
-    time.sleep(2.0)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    saved = sorted(int(p.name) for p in ckpt.iterdir() if p.name.isdigit())
-    assert saved, "no checkpoint before the kill"
-    state, _, rec = train(
-        tiny(out, saved[-1] + 1), resume=True, progress_bar=False, log=lambda s: None
-    )
-    assert rec[0]["update"] == saved[-1] + 1
-    curve = [
-        json.loads(line)["update"] for line in (out / "progress.jsonl").read_text().splitlines()
-    ]
-    assert curve == list(range(1, saved[-1] + 2))  # no gap, no duplicate
 
 
 def test_resume_with_another_network_is_refused(tmp_path):

@@ -112,10 +112,10 @@ def _run_config(args: argparse.Namespace, out: Path):
     if needed < updates:
         from mjnav.errors import ConfigError
 
-        raise ConfigError(
-            "timesteps",
-            f"{cfg.num_timesteps:,} agent-steps: the run in {out} has already trained "
-            f"{trained:,}; give a larger --timesteps",
+        raise ConfigError(  # keyed "out": the line starts with the run, not a config field
+            "out",
+            f"{out}: already trained {trained:,} agent-steps, more than --timesteps "
+            f"{cfg.num_timesteps:,}; give a larger --timesteps",
         )
     if needed == updates and cfg.algo != "ddqn":
         print(

@@ -26,7 +26,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from mjnav.errors import ConfigError, MjnavError, plural
+from mjnav.errors import ConfigError, MjnavError
 from mjnav.learn import increment, runs
 from mjnav.learn.config import TrainConfig, check_resume
 from mjnav.learn.networks import default_network_spec
@@ -173,16 +173,24 @@ FAULT_ENV = "MJNAV_FAULT_AT"
 def fault_point(point: str, update: int) -> None:
     """Tests' fault injection: SIGKILL this process at ``point`` when ``$MJNAV_FAULT_AT`` names it
     (``compile``, ``between:K`` after update K's curve line, ``checkpoint:K`` while checkpoint K is
-    written). ``compile`` kills from a timer 1 s into the session's first update, the compilation.
-    Without the variable (every real run) this does nothing."""
+    written); ``sigint:K`` sends SIGINT after update K's curve line and again during the save it
+    causes (Ctrl-C twice). ``compile`` kills from a timer 1 s into the session's first update, the
+    compilation. Without the variable (every real run) this does nothing."""
     want = os.environ.get(FAULT_ENV)
     if not want:
         return
     name, _, at = want.partition(":")
-    if name != point or (at and int(at) != update):
+    if at and int(at) != update:
+        return
+    if name == "sigint" and point in ("between", "checkpoint"):
+        os.kill(os.getpid(), signal.SIGINT)
+        return
+    if name != point:
         return
     if point == "compile":
-        threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGKILL)).start()
+        timer = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGKILL))
+        timer.daemon = True
+        timer.start()
     else:
         os.kill(os.getpid(), signal.SIGKILL)
 
@@ -227,7 +235,10 @@ class StopSignals:
             self.received = signum
             self.log(f"\n{name}: stopping after the update in progress, with a checkpoint")
         else:
-            self.log(f"{name}: still saving the checkpoint; wait (kill -9 stops without it)")
+            self.log(
+                f"{name}: already stopping (the update in progress, then a checkpoint); wait, "
+                "or kill -9 to stop without the checkpoint"
+            )
 
     def __enter__(self) -> StopSignals:
         if threading.current_thread() is threading.main_thread():
@@ -504,7 +515,8 @@ def _budget_updates(cfg: TrainConfig, per_update: int, log: Callable[[str], None
     total = max(1, -(-cfg.num_timesteps // per_update))
     if total * per_update != cfg.num_timesteps:
         log(
-            f"--timesteps {cfg.num_timesteps:,} rounded up to {plural(total, 'whole update')} of "
+            f"--timesteps {cfg.num_timesteps:,} rounded up to {total:,} whole "
+            f"{'update' if total == 1 else 'updates'} of "
             f"{per_update:,} agent-steps: {total * per_update:,} agent-steps"
         )
     return total

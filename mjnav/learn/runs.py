@@ -215,7 +215,7 @@ def policy_dir_problem(path: str | Path) -> str | None:
             "`mjnav ship-policy` wrote; .npz and .onnx exports run a policy outside mjnav)"
         )
     if not path.is_dir():
-        return f"{path}: no such run or policy folder"
+        return f"{path}: run or policy folder not found"
     missing = [n for n in ("config.json", "network.json") if not (path / n).is_file()]
     weights = ("params.msgpack", "policy.msgpack", "checkpoints")
     if missing or not any((path / n).exists() for n in weights):
@@ -564,8 +564,9 @@ def ship_policy(
     and policy, no value network: half the size) and ``card.json`` (where it came from).
 
     ``best`` ships the best-by-success checkpoint (``best/``) instead of the final weights. A run
-    still training (no ``params.msgpack``) ships its latest checkpoint. The card holds ``card`` plus
-    the run's curve record of the weights shipped (agent-steps, wall time, success).
+    still training (no ``params.msgpack``) ships its newest checkpoint that reads back. The card
+    holds ``card`` plus the run's curve record of the weights shipped (agent-steps, wall time,
+    success).
 
     Raises:
       ConfigError: ``dest`` is not empty and ``force`` is off (nothing is overwritten).
