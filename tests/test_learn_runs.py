@@ -178,7 +178,7 @@ def test_train_checks_init_from_with_the_other_arguments(tmp_path: Path, capsys)
 
     (tmp_path / "notes").mkdir()
     for source, said in (
-        (tmp_path / "gone", "gone: no such run or policy folder"),
+        (tmp_path / "gone", "gone: run or policy folder not found"),
         (tmp_path / "notes", "notes: not a run or policy folder (no config.json, network.json"),
     ):
         out = tmp_path / "run"
