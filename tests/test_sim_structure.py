@@ -149,7 +149,7 @@ def test_nan_action_is_the_stop_command(quiet_env, states):
 def test_wrong_action_shape_is_a_clear_error(quiet_env):
     s = jax.eval_shape(quiet_env.reset, jax.random.PRNGKey(0))
     for bad in (jnp.zeros((3,)), jnp.zeros((2, 3)), jnp.zeros((4, 3, 2))):
-        with pytest.raises(ConfigError, match=r"expected shape \(3, 2\).*got \("):
+        with pytest.raises(ConfigError, match=r"^env.step action: expected shape \(3, 2\).*got \("):
             jax.eval_shape(quiet_env.step, s, bad)
 
 

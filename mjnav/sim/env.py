@@ -46,7 +46,7 @@ import numpy as np
 from brax.envs.base import Env, State
 from ml_collections import config_dict
 
-from mjnav.errors import ConfigError, plural
+from mjnav.errors import ConfigError, MjnavError, plural
 from mjnav.sim import randomize
 from mjnav.sim._mjx import mjx
 from mjnav.sim.collision import robot_collisions, world_collisions
@@ -103,6 +103,15 @@ _PARK = -1000.0
 _PAD_NODE_GROUP = -2
 _PAD_AGENT_GROUP = -1
 _PAD_FAR = 1.0e5
+
+
+class ActionShapeError(ConfigError):
+    """An action of the wrong shape given to :meth:`NavEnv.step` (a ``ConfigError`` of key
+    ``action``, worded for a caller of the Python API rather than as a configuration value)."""
+
+    def __init__(self, message: str) -> None:
+        self.key, self.message = "action", message
+        MjnavError.__init__(self, f"env.step action: {message}")
 
 
 class WorldArrays(NamedTuple):
@@ -828,8 +837,7 @@ class NavEnv(Env):
                 if self.config.action_space == "continuous"
                 else "(agents,): indices into DISCRETE_ACTIONS"
             )
-            raise ConfigError(
-                "action",
+            raise ActionShapeError(
                 f"expected shape {want} {what}, got {tuple(action.shape)} "
                 f"(one world of {plural(self.num_agents, 'agent')}; vmap env.step over worlds)",
             )
