@@ -17,7 +17,8 @@ scan over time), and multiplied by how often it runs::
 
 (the update's metrics, a few sums over the outcome codes, are left out). A loop that cannot be unrolled
 (a ``while_loop`` with a data-dependent trip count) stays counted once; ``loops_left`` says how many
-remained in each piece.
+remained in each piece (``rng_loops``: those inside JAX's random-number kernels, whose few integer
+operations per random number are then undercounted).
 """
 
 from __future__ import annotations
@@ -41,7 +42,10 @@ def loops_unrolled() -> Iterator[None]:
 
     For costing only: a program traced here holds every iteration of its loops, so XLA's cost
     analysis counts them all. Callers look these functions up on ``jax.lax`` when they run (the
-    lidar, the dynamics, brax's GAE), which is what makes the patch reach them.
+    lidar, the dynamics, brax's GAE), which is what makes the patch reach them. JAX's trace caches
+    are cleared on entry (a function traced before, by ``jax.eval_shape`` say, would otherwise come
+    back from the cache with its loops rolled) and on exit (so no later program of the process
+    reuses an unrolled trace).
     """
     scan, fori = jax.lax.scan, jax.lax.fori_loop
 
@@ -56,11 +60,13 @@ def loops_unrolled() -> Iterator[None]:
             kwargs["unroll"] = True
         return fori(lower, upper, body, init, **kwargs)
 
+    jax.clear_caches()
     jax.lax.scan, jax.lax.fori_loop = full_scan, full_fori
     try:
         yield
     finally:
         jax.lax.scan, jax.lax.fori_loop = scan, fori
+        jax.clear_caches()
 
 
 def compiled_cost(fn: Callable[..., Any], *args: Any, unroll: bool = True) -> dict[str, float]:
@@ -79,13 +85,31 @@ def compiled_cost(fn: Callable[..., Any], *args: Any, unroll: bool = True) -> di
         analysis = analysis[0]
     if not analysis:
         raise MjnavError("cost: this backend's compiler gives no cost analysis")
-    loops = len(re.findall(r"\bwhile\(", compiled.as_text()))
+    loops, rng_loops = _while_loops(compiled.as_text())
     return {
         "flops": float(analysis.get("flops", 0.0)),
         "bytes": float(analysis.get("bytes accessed", 0.0)),
         "compile_s": seconds,
         "loops_left": loops,
+        "rng_loops": rng_loops,
     }
+
+
+def _while_loops(hlo: str) -> tuple[int, int]:
+    """(while loops, of which inside JAX's random-number kernels) of an optimised HLO module.
+
+    The threefry hash runs its rounds in a loop of JAX's own (not ``jax.lax``'s, so it stays
+    rolled); its few integer operations per random number are then counted once, not per round.
+    """
+    loops = rng = 0
+    for line in hlo.splitlines():
+        if re.search(r"\bwhile\(", line):
+            name = re.search(r'op_name="([^"]*)"', line)
+            if name and re.search(r"threefry|_uniform|_gumbel|_normal", name.group(1)):
+                rng += 1
+            else:
+                loops += 1
+    return loops, rng
 
 
 def _stacked(tree: Any, *lead: int) -> Any:
