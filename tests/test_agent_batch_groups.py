@@ -73,14 +73,14 @@ def test_grouped_batch_steps_each_world_as_itself(slots):
     assert set(np.unique(np.asarray(out_m))) <= {0, 1, 2, 3, 4}
 
 
-def test_known_preset_compiles_five_steps_instead_of_eleven():
+def test_known_preset_compiles_three_steps_instead_of_eleven():
     from mjnav.learn.agent_batch import build_batch_env
     from mjnav.learn.config import make_config
 
     env = build_batch_env(make_config("known", out="", num_beams=BEAMS))
-    assert len(env.slots) == 11 and len(env.groups) == 5
+    assert len(env.slots) == 11 and len(env.groups) == 3
     members = sorted(k for g in env.groups for k in g.members)
     assert members == list(range(11))  # every world in exactly one group
     padded = sum(g.num_slots for g in env.groups)
-    assert env.num_envs == 3968 and 3968 <= padded <= 1.1 * 3968
+    assert env.num_envs == 3968 and padded == 4864
     assert len(group_slots(env.slots, None)) == 11

@@ -41,6 +41,13 @@ class WorldSlot:
         return f"{self.env.world.name}_{self.env.num_agents}"
 
 
+# How much padded lidar work a shared step may cost against its worlds' own (group_slots). The
+# known preset's 11 worlds then compile as 3 steps (1.89x the lidar work, 4,864 agent slots for its
+# 3,968 agents); at 1.5, 5 steps (1.35x). The environment is a few percent of an update's FLOPs
+# (docs/benchmarks.md, "Cost of an update"), so fewer programs are worth the extra rays.
+DEFAULT_MAX_PADDING = 2.5
+
+
 @dataclasses.dataclass(frozen=True)
 class StepGroup:
     """World slots stepped by one compiled step.
@@ -158,7 +165,9 @@ class AgentBatchEnv(Env):
     stay in slot order (slot ``k``'s agents are the ``k``-th range), padded agents left out.
     """
 
-    def __init__(self, slots: Sequence[WorldSlot], max_padding: float | None = 1.5) -> None:
+    def __init__(
+        self, slots: Sequence[WorldSlot], max_padding: float | None = DEFAULT_MAX_PADDING
+    ) -> None:
         if not slots:
             raise ConfigError("worlds", "at least one world is needed")
         sizes = {s.env.observation_size for s in slots}
