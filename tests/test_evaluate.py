@@ -69,7 +69,63 @@ def test_shortest_paths_straight_and_around():
     )
     d = shortest_paths(w, np.array([[1, 3.4], [1, 0.6]]), np.array([[5, 3.4], [5, 0.6]]), 0.176)
     assert d[0] == pytest.approx(4.0, abs=0.25)  # straight above the wall
-    assert d[1] > 6.0  # around the wall's top end
+    assert d[1] > 5.5  # around the wall's top end
+
+
+def _wall_geodesic(start: np.ndarray, goal: np.ndarray, radius: float) -> float:
+    """Length of the shortest path of a disc of ``radius`` around the top end (x 2.9..3.1, y 2.5)
+    of the wall of the ``wall`` world, from ``start`` on its left to ``goal`` on its right, both
+    below its top: tangent, arc around the corner (2.9, 2.5), along the top, arc, tangent."""
+
+    def side(p: np.ndarray, corner: np.ndarray) -> float:
+        # Mirror p to the corner's lower left; the tangent point is acos(r / d) round from the
+        # direction corner -> p, and the arc runs from there over to straight up.
+        q = np.array([corner[0] - abs(p[0] - corner[0]), p[1]])
+        d = float(np.linalg.norm(q - corner))
+        towards_p = math.atan2(q[1] - corner[1], q[0] - corner[0]) + 2 * math.pi
+        arc = towards_p - math.acos(radius / d) - math.pi / 2
+        return math.sqrt(d * d - radius * radius) + radius * arc
+
+    return side(start, np.array([2.9, 2.5])) + 0.2 + side(goal, np.array([3.1, 2.5]))
+
+
+def test_reference_is_the_straight_line_on_open_floor():
+    # Issue 24: on an 8-connected grid A* overestimates every diagonal (by up to 8 %), and the cell
+    # snapping of start and goal added more; the reference must be the straight line on open floor.
+    w = world_from_dict(
+        {"name": "open", "arena": {"width": 6, "height": 4}, "nodes": [[1, 1], [5, 3]]}
+    )
+    rng = np.random.default_rng(0)
+    starts = rng.uniform([0.3, 0.3], [5.7, 3.7], (40, 2))
+    goals = rng.uniform([0.3, 0.3], [5.7, 3.7], (40, 2))
+    d = shortest_paths(w, starts, goals, 0.176)
+    straight = np.linalg.norm(goals - starts, axis=-1)
+    np.testing.assert_allclose(d, straight, atol=0.01)
+    # The issue's episode: 1.224 m across open floor, reference 1.041 m after the 0.3 m tolerance.
+    s, g = np.array([[2.548, 0.493]]), np.array([[2.493, 1.716]])
+    w2 = world_from_dict(
+        {"name": "o2", "arena": {"width": 4, "height": 3}, "nodes": [[1, 1], [3, 2]]}
+    )
+    assert shortest_paths(w2, s, g, 0.176)[0] - 0.3 == pytest.approx(0.924, abs=0.01)
+
+
+def test_reference_around_one_wall_is_at_most_the_geodesic():
+    w = world_from_dict(
+        {
+            "name": "wall",
+            "arena": {"width": 6, "height": 4},
+            "obstacles": [{"type": "box", "center": [3, 1.25], "size": [0.2, 2.5]}],
+            "nodes": [[1, 3.4], [5, 3.4]],
+        }
+    )
+    starts = np.array([[1.0, 0.6], [2.0, 1.5], [0.5, 2.0]])
+    goals = np.array([[5.0, 0.6], [4.5, 0.4], [3.6, 1.0]])
+    d = shortest_paths(w, starts, goals, 0.176)
+    straight = np.linalg.norm(goals - starts, axis=-1)
+    true = np.array([_wall_geodesic(s, g, 0.176) for s, g in zip(starts, goals, strict=True)])
+    assert (d > straight + 0.5).all()  # around the wall, not through it
+    assert (d <= true + 1e-9).all()  # a lower bound of the robot's shortest path
+    assert (d >= true - 0.15).all()  # and a close one (the grid's half-cell slack)
 
 
 def test_evaluate_scripted_small_world(tiny_env):
@@ -99,6 +155,8 @@ def test_evaluate_scripted_small_world(tiny_env):
         # A successful episode drives at least the straight-line distance to the goal region.
         straight = np.linalg.norm(r.goal[goal] - r.start[goal], axis=-1) - 0.3
         assert (r.travelled[goal] >= straight - 0.05).all()
+        # The reference is never longer than a driven path (issue 24: ratio 0.906 on open floor).
+        assert (r.travelled[goal] >= r.shortest[goal] - 1e-6).all()
     d = json.loads(json.dumps(r.to_dict(episodes=True)))
     assert d["episodes"] == r.episodes and "spl" in d["metrics"]
     assert "| tiny |" in r.markdown()

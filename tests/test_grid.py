@@ -256,3 +256,24 @@ def test_inflate_grid_disk() -> None:
     out = inflate_grid(g, 2.0)
     assert out.sum() == 13  # lattice points within distance 2
     assert out[4, 2] and out[2, 4] and not out[2, 2]
+
+
+def test_line_of_sight_and_any_angle_path() -> None:
+    from mjnav.worlds.grid import any_angle_path, line_of_sight
+
+    g = np.zeros((10, 10), bool)
+    g[2:8, 5] = True  # a wall, column 5, rows 2..7 (x 0.5..0.6, y 0.2..0.8)
+    o, res = (0.0, 0.0), 0.1
+    assert line_of_sight(g, o, res, (0.05, 0.05), (0.95, 0.15))  # below the wall
+    assert not line_of_sight(g, o, res, (0.05, 0.5), (0.95, 0.5))  # through it
+    # Clipping the corner of cell (2, 5) is blocked; running along its lower edge is not.
+    assert not line_of_sight(g, o, res, (0.45, 0.15), (0.65, 0.25))
+    assert line_of_sight(g, o, res, (0.3, 0.2), (0.9, 0.2))
+    p = any_angle_path(g, o, res, (0.25, 0.5), (0.85, 0.5))
+    assert p is not None and p[0].tolist() == [0.25, 0.5] and p[-1].tolist() == [0.85, 0.5]
+    # Around the wall's end over its corners (0.5, 0.8) and (0.6, 0.8): the geodesic of the cells.
+    best = math.hypot(0.25, 0.3) + 0.1 + math.hypot(0.25, 0.3)
+    assert path_length(p) == pytest.approx(best, abs=1e-9)
+    # Open floor: the straight segment.
+    q = any_angle_path(np.zeros((10, 10), bool), o, res, (0.12, 0.07), (0.93, 0.71))
+    assert len(q) == 2 and path_length(q) == pytest.approx(math.hypot(0.81, 0.64))

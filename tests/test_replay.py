@@ -231,9 +231,8 @@ def test_replay_is_the_rollout(recorded):
         assert ep["duration"][e] == pytest.approx((t - ep["start_frame"][e]) * env.config.ctrl_dt)
         assert tr["outcome"][t, w, a] == ep["outcome"][e]
         np.testing.assert_allclose(ep["end"][e], tr["end_xy"][t, w, a], atol=1e-5)
-    # The A* path of each episode runs from its start to its goal, no shorter than the straight line
-    # and as long as the rollout's shortest path (grid A*, less the goal tolerance), up to the ends:
-    # the drawn path starts and ends at the exact points, the measured one at cell centres.
+    # The reference path of each episode runs from its start to its goal, no shorter than the
+    # straight line, and is the path the rollout's shortest measures (less the goal tolerance).
     from mjnav.worlds.grid import path_length
 
     for e in range(len(ep["outcome"])):
@@ -244,7 +243,7 @@ def test_replay_is_the_rollout(recorded):
         np.testing.assert_allclose(p[-1], ep["goal"][e], atol=1e-9)
         assert path_length(p) >= np.linalg.norm(p[-1] - p[0]) - 1e-9
         tol = env.config.goal_tolerance
-        assert max(path_length(p) - tol, 0) == pytest.approx(ep["shortest"][e], abs=0.3)
+        assert max(path_length(p) - tol, 0) == pytest.approx(ep["shortest"][e], abs=1e-6)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -6,8 +6,8 @@ its observation summary (goal bearing and distance, measured v and omega of the 
 its outcome and where a finished episode ended, plus the lidar ranges of one chosen robot. On the host,
 :func:`build_replay` turns that trace and the rollout's finished episodes into a :class:`Replay`: the
 world's geometry, per-agent-episode rows (outcome, time to goal, path ratio, start and end frames) and the
-A* path of each episode (:func:`mjnav.worlds.grid.astar` on the occupancy grid inflated by the robot
-radius, the grid the rollout's shortest paths are measured on, drawn as ``plan_path`` draws it).
+reference path of each episode (:func:`mjnav.eval.rollout.reference_paths`: any-angle, the very path
+whose length the rollout's shortest is).
 
 :func:`encode_replay` quantizes it into a JSON document of base64 little-endian integer arrays
 (positions as int16 centimetres, angles as int16 fractions of pi, ranges as uint16 centimetres) and
@@ -78,8 +78,9 @@ class Replay:
       episodes: one row per agent-episode, columns of equal length: ``world``, ``agent``,
         ``start_frame``, ``end_frame``, ``outcome`` (0: still running at the last frame),
         ``start``, ``goal``, ``end`` (``[n, 2]``), ``duration`` (s), ``travelled`` (m), ``shortest``
-        (m, A* minus the goal tolerance; ``inf`` unknown), ``path`` (index into ``paths``, -1 none).
-      paths: the A* polylines ``[k, 2]`` (m) the episodes refer to.
+        (m, the reference path less the goal tolerance; ``inf`` unknown), ``path`` (index into
+        ``paths``, -1 none).
+      paths: the reference polylines ``[k, 2]`` (m) the episodes refer to.
     """
 
     meta: dict[str, Any]
@@ -233,56 +234,34 @@ def _world_dict(world: World) -> dict[str, Any]:
     }
 
 
-def _simplify(path: np.ndarray) -> np.ndarray:
-    """Drop the interior points of straight runs of a grid path (same drawing, a fraction of the size)."""
-    if len(path) < 3:
-        return path
-    d = np.diff(path, axis=0)
-    cross = d[:-1, 0] * d[1:, 1] - d[:-1, 1] * d[1:, 0]
-    dot = (d[:-1] * d[1:]).sum(-1)
-    keep = np.concatenate([[True], (np.abs(cross) > 1e-9) | (dot <= 0), [True]])
-    return path[keep]
-
-
 def astar_paths(
     world: World, starts: np.ndarray, goals: np.ndarray, radius: float, resolution: float = 0.1
 ) -> tuple[np.ndarray, list[np.ndarray]]:
-    """The A* path of every ``(start, goal)`` pair on the grid inflated by ``radius``.
+    """The reference path of every ``(start, goal)`` pair: the one the rollout's shortest is.
 
-    The grid is the one :func:`mjnav.eval.rollout.shortest_paths` measures on. A start or goal whose
-    cell is blocked after inflation (a node close to a wall) plans from the nearest free cell within
-    two cells, as there. Equal pairs share one path.
+    :func:`mjnav.eval.rollout.reference_paths` (A* on the grid, string-pulled by line of sight), so
+    the page draws the path whose length the table's ``shortest`` is. Equal pairs share one path.
 
     Returns:
       ``(index [n], paths)``: ``paths[index[i]]`` is pair ``i``'s polyline, ``index[i] = -1`` none.
     """
-    from mjnav.worlds.grid import (
-        astar,
-        cell_to_world,
-        nearest_free_cell,
-        occupancy_grid,
-        world_to_cell,
-    )
+    from mjnav.eval.rollout import reference_paths
 
-    grid, origin, res = occupancy_grid(world, resolution=resolution, inflate=radius)
+    starts = np.asarray(starts, np.float64).reshape(-1, 2)
+    goals = np.asarray(goals, np.float64).reshape(-1, 2)
     index = np.full(len(starts), -1, np.int32)
     paths: list[np.ndarray] = []
     seen: dict[tuple[float, ...], int] = {}
-    for i, (s, g) in enumerate(zip(starts, goals, strict=True)):
-        key = (*np.round(s, 3), *np.round(g, 3))
-        if key not in seen:
-            sc = nearest_free_cell(grid, world_to_cell(s, origin, res))
-            gc = nearest_free_cell(grid, world_to_cell(g, origin, res))
-            cells = astar(grid, sc, gc) if sc is not None and gc is not None else None
-            if cells is None:
-                seen[key] = -1
-            else:
-                # As plan_path draws it: from the start through the inner cells' centres to the goal.
-                pts = cell_to_world(np.asarray(cells).reshape(-1, 2), origin, res)
-                pts = np.concatenate([np.asarray(s)[None], pts[1:-1], np.asarray(g)[None]])
-                seen[key] = len(paths)
-                paths.append(_simplify(pts))
-        index[i] = seen[key]
+    keys = [(*np.round(s, 3), *np.round(g, 3)) for s, g in zip(starts, goals, strict=True)]
+    first = {k: i for i, k in reversed(list(enumerate(keys)))}
+    order = sorted(first.values())
+    planned = reference_paths(world, starts[order], goals[order], radius, resolution)
+    for i, path in zip(order, planned, strict=True):
+        seen[keys[i]] = -1 if path is None else len(paths)
+        if path is not None:
+            paths.append(path)
+    for i, k in enumerate(keys):
+        index[i] = seen[k]
     return index, paths
 
 

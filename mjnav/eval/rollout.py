@@ -4,10 +4,13 @@
 environment on MJX under a policy ``(obs [A, D], rng) -> action`` and records every agent-episode that
 ends: its outcome, its duration (steps x ``ctrl_dt``), the distance its robot drove (summed per-step
 displacement, carried through the scan), its start position and its goal, plus the per-step reward-term
-metrics of the environment. On the host, each episode's shortest path is the A* length on the world's
-occupancy grid inflated by the robot radius (one :func:`mjnav.worlds.grid.distance_field` per distinct
-goal node, cached), which gives the path-length ratio (driven / shortest, successful episodes) and SPL
-(success weighted by shortest / max(driven, shortest), all episodes; Anderson et al. 2018).
+metrics of the environment. On the host, each episode's shortest path is the any-angle shortest path
+on the world's occupancy grid (A* down one :func:`mjnav.worlds.grid.distance_field` per distinct goal
+node, cached, then string-pulled by line of sight; the grid blocks only cells the robot centre cannot
+enter, so the reference is a lower bound of any driven path), less the goal tolerance (the robot stops
+that far short of the goal, and its driven distance is measured to where it stopped). That gives the
+path-length ratio (driven / shortest, successful episodes, never below 1 but for float rounding) and
+SPL (success weighted by shortest / max(driven, shortest), all episodes; Anderson et al. 2018).
 
 Episodes still running when the rollout ends are not counted; continuing a rollout in chunks
 (:func:`evaluate_episodes`) keeps that censoring to the last chunk only. :func:`markdown_table` is the
@@ -17,7 +20,6 @@ outcome table of every command (train's end-of-run table, eval, demo).
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -49,11 +51,77 @@ Trace = Callable[[Any], Any]
 
 _FIELDS: dict[tuple[Any, ...], np.ndarray] = {}
 _GRIDS: dict[tuple[Any, ...], tuple[np.ndarray, tuple[float, float], float]] = {}
+# Agents start and restart at world nodes, so the same (start, goal) pairs come back all the time.
+_PATHS: dict[tuple[Any, ...], np.ndarray | None] = {}
 
 
 def _world_key(world: World) -> tuple[Any, ...]:
     # World is a frozen dataclass of tuples: hashable by value, so equal worlds share a cache entry.
     return (world.name, world.width, world.height, world.boxes, world.circles)
+
+
+def reference_grid(
+    world: World, radius: float, resolution: float = 0.1
+) -> tuple[np.ndarray, tuple[float, float], float]:
+    """The occupancy grid reference paths are measured on (cached per world, radius, resolution).
+
+    Inflated by :func:`mjnav.worlds.grid.reference_inflation`: only cells that a robot centre of
+    ``radius`` cannot enter are blocked, so the shortest path through the free ones is a lower bound
+    of every path the robot drives.
+    """
+    from mjnav.worlds.grid import occupancy_grid, reference_inflation
+
+    gkey = (_world_key(world), float(radius), float(resolution))
+    if gkey not in _GRIDS:
+        inflate = reference_inflation(radius, resolution)
+        _GRIDS[gkey] = occupancy_grid(world, resolution=resolution, inflate=inflate)
+    return _GRIDS[gkey]
+
+
+def reference_paths(
+    world: World,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    radius: float,
+    resolution: float = 0.1,
+) -> list[np.ndarray | None]:
+    """The any-angle shortest path (world points) of every ``(start, goal)`` pair; None unreachable.
+
+    On :func:`reference_grid`: the 8-connected route down the goal's distance field (one Dijkstra
+    per distinct goal, cached across calls: goals are world nodes), string-pulled by line of sight
+    (:func:`mjnav.worlds.grid.any_angle_path`); each exact pair's path is cached too (starts are
+    nodes as well). A start or goal whose cell is blocked (a point right
+    at a wall) plans from the nearest free cell within two cells.
+    """
+    from mjnav.worlds.grid import any_angle_path, distance_field, nearest_free_cell, world_to_cell
+
+    grid, origin, res = reference_grid(world, radius, resolution)
+    gkey = (_world_key(world), float(radius), float(resolution))
+    starts = np.asarray(starts, np.float64).reshape(-1, 2)
+    goals = np.asarray(goals, np.float64).reshape(-1, 2)
+    out: list[np.ndarray | None] = [None] * len(starts)
+    keys = np.round(goals, 3)
+    for g in np.unique(keys, axis=0):
+        fkey = (gkey, float(g[0]), float(g[1]))
+        if fkey not in _FIELDS:
+            cell = nearest_free_cell(grid, world_to_cell(g, origin, res))
+            _FIELDS[fkey] = (
+                np.full(grid.shape, np.inf) if cell is None else distance_field(grid, cell)
+            )
+        field = _FIELDS[fkey]
+        for i in np.nonzero((keys == g).all(-1))[0]:
+            pkey = (gkey, *starts[i].tolist(), *goals[i].tolist())
+            if pkey not in _PATHS:
+                cell = nearest_free_cell(grid, world_to_cell(starts[i], origin, res))
+                _PATHS[pkey] = (
+                    None
+                    if cell is None
+                    else any_angle_path(
+                        grid, origin, res, starts[i], goals[i], field=field, start_cell=cell
+                    )
+                )
+            out[i] = _PATHS[pkey]
+    return out
 
 
 def shortest_paths(
@@ -63,48 +131,16 @@ def shortest_paths(
     radius: float,
     resolution: float = 0.1,
 ) -> np.ndarray:
-    """A* path lengths (m) from ``starts [n, 2]`` to ``goals [n, 2]`` on the inflated occupancy grid.
+    """Shortest path lengths (m) from ``starts [n, 2]`` to ``goals [n, 2]``; ``inf`` unreachable.
 
-    The grid is inflated by the robot ``radius`` so the path is one of the robot's centre. Goals are
-    nodes of the world, so one Dijkstra field per distinct goal (cached across calls) answers every
-    start. A start or goal whose cell is blocked after inflation (a node close to a wall) is moved to
-    the nearest free cell within two cells; otherwise the length is ``inf``.
+    The lengths of :func:`reference_paths`: any-angle, from the exact start point to the exact goal
+    point, on the grid that blocks only what the robot cannot enter, so never longer than a path the
+    robot drives from the start to the goal, and equal to the straight line on open floor.
     """
-    from mjnav.worlds.grid import distance_field, occupancy_grid, world_to_cell
+    from mjnav.worlds.grid import path_length
 
-    gkey = (_world_key(world), float(radius), float(resolution))
-    if gkey not in _GRIDS:
-        _GRIDS[gkey] = occupancy_grid(world, resolution=resolution, inflate=radius)
-    grid, origin, res = _GRIDS[gkey]
-    starts = np.asarray(starts, np.float64).reshape(-1, 2)
-    goals = np.asarray(goals, np.float64).reshape(-1, 2)
-    out = np.full(len(starts), np.inf)
-    ny, nx = grid.shape
-
-    def free_cell(cell: np.ndarray) -> tuple[int, int] | None:
-        r0, c0 = int(cell[0]), int(cell[1])
-        best, best_d = None, math.inf
-        for dr in range(-2, 3):
-            for dc in range(-2, 3):
-                r, c = r0 + dr, c0 + dc
-                if 0 <= r < ny and 0 <= c < nx and not grid[r, c] and dr * dr + dc * dc < best_d:
-                    best, best_d = (r, c), dr * dr + dc * dc
-        return best
-
-    keys = np.round(goals, 3)
-    for g in np.unique(keys, axis=0):
-        fkey = (gkey, float(g[0]), float(g[1]))
-        if fkey not in _FIELDS:
-            cell = free_cell(world_to_cell(g, origin, res))
-            _FIELDS[fkey] = (
-                np.full(grid.shape, np.inf) if cell is None else distance_field(grid, cell)
-            )
-        field = _FIELDS[fkey]
-        for i in np.nonzero((keys == g).all(-1))[0]:
-            cell = free_cell(world_to_cell(starts[i], origin, res))
-            if cell is not None:
-                out[i] = field[cell] * res
-    return out
+    paths = reference_paths(world, starts, goals, radius, resolution)
+    return np.array([np.inf if p is None else path_length(p) for p in paths], np.float64)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -126,7 +162,8 @@ class EvalResult:
       duration: ``[n]`` seconds from the episode's start to its end.
       travelled: ``[n]`` metres driven by the robot during the episode.
       start, goal: ``[n, 2]`` the episode's start position and goal.
-      shortest: ``[n]`` A* length (m) from start to goal, minus the goal tolerance (``inf`` unknown).
+      shortest: ``[n]`` any-angle shortest path (m) from start to goal, minus the goal tolerance
+        (``inf`` unknown; see :func:`shortest_paths`).
       step_metrics: the environment's per-step ``metrics`` (reward terms, events), averaged over
         every step of every world.
       carry: the rollout state to continue from (not serialised).
@@ -333,7 +370,7 @@ def _collect(env: NavEnv, rec: dict[str, Any], resolution: float) -> dict[str, A
     mask = rec["outcome"] > 0
     start = rec["start"][mask].astype(np.float64)
     goal = rec["goal"][mask].astype(np.float64)
-    astar = shortest_paths(env.world, start, goal, env.config.robot.radius, resolution)
+    reference = shortest_paths(env.world, start, goal, env.config.robot.radius, resolution)
     return {
         "outcome": rec["outcome"][mask].astype(np.int32),
         "duration": rec["steps"][mask].astype(np.float64) * env.config.ctrl_dt,
@@ -341,7 +378,7 @@ def _collect(env: NavEnv, rec: dict[str, Any], resolution: float) -> dict[str, A
         "start": start,
         "goal": goal,
         # The episode ends within goal_tolerance of the goal, so that much of the path is never driven.
-        "shortest": np.maximum(astar - env.config.goal_tolerance, 0.0),
+        "shortest": np.maximum(reference - env.config.goal_tolerance, 0.0),
         "step_metrics": {k: float(np.mean(v)) for k, v in rec["metrics"].items()},
     }
 
@@ -434,5 +471,7 @@ __all__ = [
     "evaluate",
     "evaluate_episodes",
     "markdown_table",
+    "reference_grid",
+    "reference_paths",
     "shortest_paths",
 ]

@@ -443,3 +443,216 @@ def sample_nodes(
         if all(math.hypot(p[0] - q[0], p[1] - q[1]) >= min_spacing for q in chosen):
             chosen.append((float(p[0]), float(p[1])))
     return chosen
+
+
+# --------------------------------------------------------------------------------------------------
+# Any-angle shortest paths: the reference the evaluation measures driven paths against
+
+
+def reference_inflation(radius: float, resolution: float) -> float:
+    """The inflation of the grid that reference paths are measured on: ``radius - resolution / sqrt 2``.
+
+    Clearance is 1-Lipschitz and a cell's points lie within half a diagonal of its centre, so a cell
+    whose centre is closer than this to an obstacle holds no point a robot centre of ``radius`` can
+    reach. Only such cells are blocked: every path the robot can drive lies in the free cells, and
+    the shortest path through them is never longer than the robot's (a lower bound; inflating by the
+    full radius would block cells the robot may cross and make the reference too long).
+    """
+    return max(float(radius) - float(resolution) / SQRT2, 0.0)
+
+
+_PADDED: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _padded(grid: np.ndarray) -> np.ndarray:
+    """``grid`` with a blocked border of one cell, cached per grid object (line of sight asks
+    thousands of times per path set; the grid itself is held so its id is not reused)."""
+    hit = _PADDED.get(id(grid))
+    if hit is None or hit[0] is not grid:
+        if len(_PADDED) > 64:
+            _PADDED.clear()
+        hit = (grid, np.pad(np.asarray(grid, bool), 1, constant_values=True))
+        _PADDED[id(grid)] = hit
+    return hit[1]
+
+
+def line_of_sight(
+    grid: np.ndarray,
+    origin: tuple[float, float],
+    resolution: float,
+    p: Sequence[float],
+    q: Sequence[float],
+) -> bool:
+    """Whether the segment ``p -> q`` (world points) crosses only free cells of ``grid``.
+
+    Exact: the segment is cut where it crosses grid lines and the cell of each piece's midpoint is
+    tested, so a segment that clips a blocked cell's corner is blocked, one that runs along the edge
+    of a free cell or through a corner between two diagonal blocked cells is not (a zero-width
+    touch). Off the grid counts as blocked.
+    """
+    ny, nx = grid.shape
+    ax, ay = (p[0] - origin[0]) / resolution, (p[1] - origin[1]) / resolution
+    bx, by = (q[0] - origin[0]) / resolution, (q[1] - origin[1]) / resolution
+    if not (0 <= ax <= nx and 0 <= bx <= nx and 0 <= ay <= ny and 0 <= by <= ny):
+        return False
+    dx, dy = bx - ax, by - ay
+    ts = [np.array([0.0, 1.0])]
+    for a0, b0, d in ((ax, bx, dx), (ay, by, dy)):
+        if abs(d) > 1e-12:
+            lo, hi = (a0, b0) if a0 < b0 else (b0, a0)
+            ts.append((np.arange(math.ceil(lo), math.floor(hi) + 1, dtype=np.float64) - a0) / d)
+    t = np.sort(np.concatenate(ts))
+    tm = (t[:-1] + t[1:])[np.diff(t) > 1e-12] / 2
+    if len(tm) == 0:
+        tm = np.zeros(1)
+    mx, my = ax + tm * dx, ay + tm * dy
+    padded = _padded(grid)
+    # A piece on a grid line (running along a cell edge) has a cell on each side: blocked only if
+    # both are. Elsewhere both floors agree and this is the piece's one cell. The +1 is the border.
+    eps = 1e-9
+    r0, r1 = (np.floor(my - eps) + 1).astype(np.intp), (np.floor(my + eps) + 1).astype(np.intp)
+    c0, c1 = (np.floor(mx - eps) + 1).astype(np.intp), (np.floor(mx + eps) + 1).astype(np.intp)
+    blocked = padded[r0, c0] & padded[r0, c1] & padded[r1, c0] & padded[r1, c1]
+    return not bool(blocked.any())
+
+
+def field_path(field: np.ndarray, start_cell: Sequence[int]) -> list[Cell] | None:
+    """The cells of a shortest 8-connected path from ``start_cell`` down a :func:`distance_field`.
+
+    Each step goes to the neighbour that minimises step cost plus remaining distance (a diagonal
+    only where both orthogonal cells beside it are finite, as the field was built), so the path has
+    the field's length. None when the start's distance is infinite.
+    """
+    ny, nx = field.shape
+    r, c = int(start_cell[0]), int(start_cell[1])
+    if not (0 <= r < ny and 0 <= c < nx) or not math.isfinite(field[r, c]):
+        return None
+    path = [(r, c)]
+    while field[r, c] > 0:
+        best, best_v = None, field[r, c]
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                rr, cc = r + dr, c + dc
+                if (dr or dc) and 0 <= rr < ny and 0 <= cc < nx:
+                    if (
+                        dr
+                        and dc
+                        and not (math.isfinite(field[r, cc]) and math.isfinite(field[rr, c]))
+                    ):
+                        continue
+                    v = field[rr, cc] + (SQRT2 if dr and dc else 1.0)
+                    if v < best_v + 1e-9 and (best is None or v < best_v):
+                        best, best_v = (rr, cc), v
+        if best is None:  # float ties only; the field always has a descending neighbour
+            return None
+        r, c = best
+        path.append(best)
+    return path
+
+
+def string_pull(
+    grid: np.ndarray, origin: tuple[float, float], resolution: float, points: np.ndarray
+) -> np.ndarray:
+    """Shorten a polyline by line of sight: from each kept point, jump to the last point it sees.
+
+    The kept points are a subset of ``points`` (first and last always kept), consecutive kept points
+    see each other (or were neighbours already), so the result is no longer than the input and is
+    free wherever the input was.
+    """
+    pts = np.asarray(points, np.float64).reshape(-1, 2)
+    if len(pts) <= 2:
+        return pts
+    keep = [0]
+    i = 0
+    while i < len(pts) - 1:
+        j = i + 1
+        # Advance while the next point is visible from the anchor; at least one step is always taken.
+        while j + 1 < len(pts) and line_of_sight(grid, origin, resolution, pts[i], pts[j + 1]):
+            j += 1
+        keep.append(j)
+        i = j
+    return pts[keep]
+
+
+def tighten_corners(
+    grid: np.ndarray,
+    origin: tuple[float, float],
+    resolution: float,
+    points: np.ndarray,
+    reach: int = 1,
+) -> np.ndarray:
+    """Move the inner corners of a string-pulled path onto nearby cell corners where that is shorter.
+
+    String pulling leaves bends at the centres of cells beside an obstacle, up to half a cell
+    diagonal outside it; the shortest path through the free cells bends at the corners of blocked
+    cells instead. Each inner point may move to a grid point within ``reach + 1/2`` cells of it (or
+    stay); the best choice of all of them together, with line of sight between consecutive points,
+    is a shortest path through a small layered graph (one layer per inner point), so the result is
+    never longer than the input and stays free.
+    """
+    pts = np.asarray(points, np.float64).reshape(-1, 2)
+    if len(pts) <= 2:
+        return pts
+    h = resolution / 2
+    steps = [(2 * i + 1) * h for i in range(-reach - 1, reach + 1)]
+    offsets = np.array([[0.0, 0.0]] + [[dx, dy] for dx in steps for dy in steps])
+    layers = [pts[:1]] + [p + offsets for p in pts[1:-1]] + [pts[-1:]]
+    cost = [np.zeros(1)]
+    back: list[np.ndarray] = []
+    for prev, cur in zip(layers[:-1], layers[1:], strict=True):
+        c = np.full(len(cur), np.inf)
+        arg = np.zeros(len(cur), np.int64)
+        for j, q in enumerate(cur):
+            for i in np.argsort(cost[-1] + np.hypot(*(prev - q).T)):
+                step = cost[-1][i] + math.hypot(*(prev[i] - q))
+                if not math.isfinite(step) or step >= c[j]:
+                    break
+                # The candidates are tried from the cheapest; the first one in sight is the best.
+                if line_of_sight(grid, origin, resolution, prev[i], q):
+                    c[j], arg[j] = step, i
+                    break
+        cost.append(c)
+        back.append(arg)
+    if not math.isfinite(cost[-1][0]):
+        return pts
+    out, j = [pts[-1]], 0
+    for layer, arg in zip(reversed(layers[:-1]), reversed(back), strict=True):
+        j = int(arg[j])
+        out.append(layer[j])
+    return np.asarray(out[::-1])
+
+
+def any_angle_path(
+    grid: np.ndarray,
+    origin: tuple[float, float],
+    resolution: float,
+    start_xy: Sequence[float],
+    goal_xy: Sequence[float],
+    field: np.ndarray | None = None,
+    start_cell: Sequence[int] | None = None,
+) -> np.ndarray | None:
+    """A shortest any-angle path between two world points: A* on the grid, then string pulling.
+
+    The 8-connected grid path (down ``field``, the goal's :func:`distance_field`, when given, else
+    :func:`astar`) gives the route around obstacles; its points are the start, the centres of its
+    inner cells and the goal, and :func:`string_pull` replaces every run of them that a straight line
+    joins by that line; :func:`tighten_corners` then moves its bends onto the blocked cells' corners.
+    On open floor the result is the straight segment; around an obstacle it bends at the obstacle's
+    corners on the grid. ``start_cell`` overrides the start's own cell (a start whose
+    cell is blocked plans from a free one nearby).
+
+    Returns:
+      World points ``[n, 2]`` from ``start_xy`` to ``goal_xy``, or None when the goal is unreachable.
+    """
+    s = np.asarray(start_xy, np.float64)
+    g = np.asarray(goal_xy, np.float64)
+    sc = world_to_cell(s, origin, resolution) if start_cell is None else start_cell
+    if field is not None:
+        cells = field_path(field, sc)
+    else:
+        cells = astar(grid, sc, world_to_cell(g, origin, resolution))
+    if cells is None:
+        return None
+    inner = cell_to_world(np.asarray(cells, np.float64).reshape(-1, 2), origin, resolution)[1:-1]
+    pts = string_pull(grid, origin, resolution, np.concatenate([s[None], inner, g[None]]))
+    return string_pull(grid, origin, resolution, tighten_corners(grid, origin, resolution, pts))
