@@ -147,6 +147,9 @@ def test_evaluate_scripted_small_world(tiny_env):
         assert 0.0 <= lo <= rates[k] <= hi <= 1.0
     assert np.isfinite(r.shortest).all()
     assert (r.travelled >= 0).all() and (r.duration > 0).all()
+    # Where each episode began: at or after the reset, and it ended within the rollout.
+    ends = r.start_step + np.round(r.duration / r.ctrl_dt).astype(int)
+    assert (r.start_step >= 0).all() and (ends >= 1).all() and (ends <= r.steps).all()
     m = r.metrics()
     assert math.isfinite(m["spl"][0]) and 0.0 <= m["spl"][0] <= 1.0
     if rates["goal"] > 0:
@@ -253,6 +256,56 @@ def test_paper_quick_rows_and_a_subset_of_rows(monkeypatch):
     assert "Only 1 of the table's 2 rows" in text and "1 world per row" in text
     with pytest.raises(MjnavError, match="rows 0 to 1, got"):
         paper_tables("multi", "scripted", rows=[2], **kw)
+
+
+def _episodes(outcome, start_step, steps):
+    from mjnav.eval.rollout import EvalResult
+
+    n = len(outcome)
+    one = np.ones(n)
+    return EvalResult(
+        "multi", 2, 1, steps, 0.25, 500, np.asarray(outcome, np.int32), one, one,
+        np.zeros((n, 2)), np.ones((n, 2)), one, start_step=np.asarray(start_step, np.int64),
+    )  # fmt: skip
+
+
+def test_paper_protocol_is_stated_and_a_short_run_marks_timeout_na(monkeypatch):
+    # Issue 24: `paper --steps 100` printed "Timeout 0.00 %" beside the paper although a 100-step
+    # row cannot time out; the table must say how it was measured and mark what it cannot measure.
+    import mjnav.eval.evaluate as ev
+
+    ran: list[int] = []
+
+    def fake(env, policy, rng, num_worlds, num_steps):
+        ran.append(num_steps)
+        # Two goals that began early, a timeout that began at step 10 and ended at 510, and a goal
+        # that began late (after steps - timeout): not followed to its end by the long protocol.
+        return _episodes([1, 1, 4, 1], [0, 5, 10, num_steps - 20], num_steps)
+
+    monkeypatch.setattr(ev, "evaluate", fake)
+    w = world_from_dict(tiny_world_dict("multi"))
+    kw = dict(num_worlds=3, num_beams=8, worlds={"multi": w}, max_agents=2, rows=[0])
+    short = paper_tables("multi", "scripted", num_steps=100, **kw)
+    row = next(ln for ln in short.splitlines() if ln.startswith("| multi"))
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    assert cells[2:5] == ["500", "100", "4"] and cells[7] == "n/a (steps 100 < timeout 500)"
+    assert "only the agent-episodes that ended within 100 steps" in short
+    assert "3 worlds per row" in short and "deterministic" in short
+    # The default protocol (4 timeouts of steps) counts what began in the first 1500 steps.
+    full = paper_tables("multi", "scripted", **kw)
+    assert ran[-1] == 2000
+    row = next(ln for ln in full.splitlines() if ln.startswith("| multi"))
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    assert cells[3:5] == ["2000", "3"] and cells[7].startswith("33.33 %")
+    assert "began in the first 1500 steps, each followed to its end" in full
+
+
+def test_started_before_selects_on_start_step():
+    r = _episodes([1, 4, 2], [0, 40, 90], 100)
+    kept = r.started_before(50)
+    assert kept.episodes == 2 and kept.outcome.tolist() == [1, 4]
+    merged = r.merge(_episodes([1], [3], 20))
+    assert merged.start_step.tolist() == [0, 40, 90, 103]
 
 
 def test_paper_tables_unknown_kind():

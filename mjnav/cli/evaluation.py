@@ -335,7 +335,10 @@ def register(sub: Any) -> None:
         "--steps",
         type=positive_int,
         default=None,
-        help=f"steps per row (default: 4 x the row's timeout, {QUICK_STEPS} with --quick)",
+        help=f"steps per row (default: 4 x the row's timeout, {QUICK_STEPS} with --quick); the "
+        "episodes that began before the last timeout's worth of steps are counted, each followed "
+        "to its end; with steps not above the timeout only the episodes that ended are counted "
+        "and Timeout reads n/a",
     )
     s.add_argument(
         "--beams", type=positive_int, default=None, help="lidar beams (default: policy's)"

@@ -12,6 +12,7 @@ The rollout engine and the outcome table are :mod:`mjnav.eval.rollout`, the stat
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import json
 import time
@@ -232,9 +233,10 @@ def paper_tables(
       kind: ``known`` (Table 3), ``unknown`` (Table 4) or ``multi`` (Table 5).
       policy_arg: as :func:`policy_from_arg`.
       num_worlds: parallel world instances per row.
-      episodes_scale: steps per row are ``episodes_scale * 4 * max_steps`` (enough for several
-        episodes per agent even when some time out), unless ``num_steps`` is given.
-      num_steps: steps per row (overrides ``episodes_scale``).
+      episodes_scale: steps per row are ``episodes_scale * 4 * max_steps`` (the episodes of the
+        first three timeouts' worth, each followed to its end), unless ``num_steps`` is given.
+      num_steps: steps per row (overrides ``episodes_scale``); see :class:`PaperProtocol` for
+        what is counted, and for the Timeout column when it is not above the row's timeout.
       num_beams: lidar beams (default: the policy's, else 1081).
       seed: evaluation seed.
       worlds: replace registered world names by these worlds (tests use tiny worlds).
@@ -250,8 +252,6 @@ def paper_tables(
       MjnavError: an unknown table or policy, a row index out of range, or a row in which no
         agent-episode ended (too few steps: the message says to raise ``--steps``).
     """
-    from mjnav.sim.env import make_env
-
     if kind not in PAPER_TABLES:
         raise MjnavError(f"unknown table {kind!r} (one of {', '.join(PAPER_TABLES)})")
     check_policy_arg(policy_arg)
@@ -261,59 +261,148 @@ def paper_tables(
     if bad or not picked:
         raise MjnavError(f"table {kind} has rows 0 to {len(table) - 1}, got {picked}")
     beams = num_beams or policy_beams(policy_arg) or 1081
-    subset = (
-        ""
-        if len(picked) == len(table)
-        else f" Only {len(picked)} of the table's {len(table)} rows (a quick run)."
-    )
-    lines = [
-        f"### {title}",
-        "",
-        f"Policy `{policy_arg}`, {beams} beams, {plural(num_worlds, 'world')} per row; ours with "
-        f"95 % Wilson intervals, collision = world + robot.{subset}",
-        "",
-        "| Environment | Num. agents | Steps before timeout | Episodes | Reached goal (ours) | "
-        "paper | Timeout (ours) | paper | Collision (ours) | paper | Path ratio | SPL |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
+    protocol = PaperProtocol(num_worlds, episodes_scale, num_steps, seed, deterministic)
+    lines = _paper_header(title, policy_arg, beams, protocol, table, picked)
     bar = Progress(len(picked), "rows", f"paper {kind}", progress, every_s=0.0)
     for done, i in enumerate(picked, start=1):
-        name, agents, max_steps, p_goal, p_to, p_col = table[i]
         t0 = time.time()
-        world: str | World = (worlds or {}).get(name, name)
-        n = min(agents, max_agents) if max_agents else agents
-        env = make_env(
-            world,
-            n,
-            lidar__num_beams=beams,
-            max_steps=max_steps,
-            action_space=policy_action_space(policy_arg),
-        )
-        policy = policy_from_arg(policy_arg, env, deterministic)
-        steps = num_steps or max(1, int(round(episodes_scale * 4 * max_steps)))
-        r = evaluate(env, policy, jax.random.PRNGKey(seed + i), num_worlds, steps)
-        r.require_episodes(f"raise --steps (now {steps}; an episode lasts up to {max_steps} steps)")
-        rt, ci, m = r.rates(), r.rate_cis(), r.metrics()
-        label = str(agents) if n == agents else f"{agents} (ran {n})"
-        cells = [name, label, str(max_steps), str(r.episodes)]
-        cells += [rate_cell(rt["goal"], ci["goal"]), f"{p_goal:.2f} %"]
-        cells += [rate_cell(rt["timeout"], ci["timeout"]), f"{p_to:.2f} %"]
-        cells += [rate_cell(rt["collision"], ci["collision"]), f"{p_col:.2f} %"]
-        cells += [mean_cell(m["path_ratio"]), mean_cell(m["spl"])]
-        lines.append("| " + " | ".join(cells) + " |")
+        world: str | World = (worlds or {}).get(table[i][0], table[i][0])
+        line, episodes = _paper_row(table[i], world, policy_arg, beams, protocol, i, max_agents)
+        lines.append(line)
         bar.update(
             done,
-            f"{name} {plural(agents, 'agent')}: {plural(r.episodes, 'agent-episode')} in "
-            f"{time.time() - t0:.1f} s",
+            f"{table[i][0]} {plural(table[i][1], 'agent')}: "
+            f"{plural(episodes, 'agent-episode')} in {time.time() - t0:.1f} s",
         )
         if on_row is not None:
             on_row("\n".join(lines), done, len(picked))
     return "\n".join(lines)
 
 
+@dataclasses.dataclass(frozen=True)
+class PaperProtocol:
+    """How each row of a paper table is measured (what the table's protocol line states).
+
+    A row runs :meth:`steps` steps of ``num_worlds`` worlds. When that is more than the row's
+    timeout, only the episodes that began in the first ``steps - timeout`` steps are counted: each
+    was followed to its end, so timeouts and long episodes count as they happen (the paper's
+    protocol). Otherwise only the episodes that ended within the steps are counted: no timeout can
+    happen in them and long episodes drop out, so the Timeout column is ``n/a`` (a short run).
+    """
+
+    num_worlds: int
+    episodes_scale: float
+    num_steps: int | None
+    seed: int
+    deterministic: bool
+
+    def steps(self, max_steps: int) -> int:
+        """Steps run for a row whose episodes time out after ``max_steps``."""
+        return self.num_steps or max(1, int(round(self.episodes_scale * 4 * max_steps)))
+
+    def complete(self, max_steps: int) -> bool:
+        """Whether a row of this timeout follows its counted episodes to their end."""
+        return self.steps(max_steps) > max_steps
+
+    def describe(self, timeouts: Sequence[int]) -> str:
+        """The protocol line of a table whose rows have these timeouts."""
+        mode = "deterministic" if self.deterministic else "stochastic"
+        head = f"Protocol: {plural(self.num_worlds, 'world')} per row, {mode} actions, seed "
+        head += f"{self.seed}; "
+        parts = []
+        for t in sorted(set(timeouts)):
+            n = self.steps(t)
+            if self.complete(t):
+                parts.append(
+                    f"timeout {t}: {n} steps per row, counting the agent-episodes that began in "
+                    f"the first {n - t} steps, each followed to its end (timeouts included)"
+                )
+            else:
+                parts.append(
+                    f"timeout {t}: {n} steps per row, not more than the timeout, so only the "
+                    f"agent-episodes that ended within {n} steps are counted (long ones drop out, "
+                    "no timeout can occur: Timeout n/a); the paper's protocol needs more steps "
+                    "than the timeout"
+                )
+        return head + "; ".join(parts) + "."
+
+
+def _paper_header(
+    title: str,
+    policy_arg: str,
+    beams: int,
+    protocol: PaperProtocol,
+    table: list[PaperRow],
+    picked: list[int],
+) -> list[str]:
+    """The title, policy and protocol lines and the column header of a paper table."""
+    subset = (
+        ""
+        if len(picked) == len(table)
+        else f" Only {len(picked)} of the table's {len(table)} rows (a quick run)."
+    )
+    return [
+        f"### {title}",
+        "",
+        f"Policy `{policy_arg}`, {beams} beams, {plural(protocol.num_worlds, 'world')} per row; "
+        f"ours with 95 % Wilson intervals, collision = world + robot.{subset}",
+        "",
+        protocol.describe([table[i][2] for i in picked]),
+        "",
+        "| Environment | Num. agents | Steps before timeout | Steps run | Episodes | "
+        "Reached goal (ours) | paper | Timeout (ours) | paper | Collision (ours) | paper | "
+        "Path ratio | SPL |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+
+
+def _paper_row(
+    row: PaperRow,
+    world: str | World,
+    policy_arg: str,
+    beams: int,
+    protocol: PaperProtocol,
+    index: int,
+    max_agents: int | None,
+) -> tuple[str, int]:
+    """One row of a paper table, measured: ``(Markdown line, agent-episodes counted)``."""
+    from mjnav.sim.env import make_env
+
+    name, agents, max_steps, p_goal, p_to, p_col = row
+    n = min(agents, max_agents) if max_agents else agents
+    env = make_env(
+        world,
+        n,
+        lidar__num_beams=beams,
+        max_steps=max_steps,
+        action_space=policy_action_space(policy_arg),
+    )
+    policy = policy_from_arg(policy_arg, env, protocol.deterministic)
+    steps = protocol.steps(max_steps)
+    r = evaluate(env, policy, jax.random.PRNGKey(protocol.seed + index), protocol.num_worlds, steps)
+    complete = protocol.complete(max_steps)
+    if complete:
+        r = r.started_before(steps - max_steps)
+    r.require_episodes(f"raise --steps (now {steps}; an episode lasts up to {max_steps} steps)")
+    rt, ci, m = r.rates(), r.rate_cis(), r.metrics()
+    label = str(agents) if n == agents else f"{agents} (ran {n})"
+    timeout = (
+        rate_cell(rt["timeout"], ci["timeout"])
+        if complete
+        else f"n/a (steps {steps} {'<' if steps < max_steps else '='} timeout {max_steps})"
+    )
+    cells = [name, label, str(max_steps), str(steps), str(r.episodes)]
+    cells += [rate_cell(rt["goal"], ci["goal"]), f"{p_goal:.2f} %"]
+    cells += [timeout, f"{p_to:.2f} %"]
+    cells += [rate_cell(rt["collision"], ci["collision"]), f"{p_col:.2f} %"]
+    cells += [mean_cell(m["path_ratio"]), mean_cell(m["spl"])]
+    return "| " + " | ".join(cells) + " |", r.episodes
+
+
 __all__ = [
     "BUILTIN_POLICIES",
     "PAPER_TABLES",
+    "PaperProtocol",
     "QUICK_ROWS",
     "QUICK_STEPS",
     "QUICK_WORLDS",

@@ -169,6 +169,8 @@ class EvalResult:
       carry: the rollout state to continue from (not serialised).
       trace: what the ``trace`` function of :func:`evaluate_episodes` returned after the reset and
         after every step, stacked along a leading time axis of ``steps + 1`` (None without one).
+      start_step: ``[n]`` the rollout step (0-based, all chunks together) at which each episode
+        began (None when unknown); :meth:`started_before` selects on it.
     """
 
     world: str
@@ -186,6 +188,7 @@ class EvalResult:
     step_metrics: dict[str, float] = dataclasses.field(default_factory=dict)
     carry: Any = dataclasses.field(default=None, repr=False)
     trace: Any = dataclasses.field(default=None, repr=False)
+    start_step: np.ndarray | None = None
 
     @property
     def episodes(self) -> int:
@@ -233,6 +236,27 @@ class EvalResult:
             )
         return self
 
+    def started_before(self, step: int) -> EvalResult:
+        """The episodes that began before rollout step ``step`` (all of them without start steps).
+
+        Run ``step + max_steps`` steps and keep these: each was followed to its end (an episode
+        lasts at most ``max_steps``), so long episodes and timeouts count like short ones; which
+        episodes are kept depends only on when they started, never on how they ended.
+        """
+        if self.start_step is None:
+            return self
+        keep = self.start_step < step
+        return dataclasses.replace(
+            self,
+            outcome=self.outcome[keep],
+            duration=self.duration[keep],
+            travelled=self.travelled[keep],
+            start=self.start[keep],
+            goal=self.goal[keep],
+            shortest=self.shortest[keep],
+            start_step=self.start_step[keep],
+        )
+
     def merge(self, other: EvalResult) -> EvalResult:
         """This result followed by ``other`` (a continuation: same env, later steps)."""
         cat = np.concatenate
@@ -252,6 +276,11 @@ class EvalResult:
             shortest=cat([self.shortest, other.shortest]),
             step_metrics=metrics,
             carry=other.carry,
+            start_step=(
+                None
+                if self.start_step is None or other.start_step is None
+                else cat([self.start_step, other.start_step + self.steps])
+            ),
         )
 
     def to_dict(self, episodes: bool = False) -> dict[str, Any]:
@@ -366,8 +395,11 @@ def _make_runner(
 
 
 def _collect(env: NavEnv, rec: dict[str, Any], resolution: float) -> dict[str, Any]:
-    """Host side: the finished episodes of a chunk's records, with their shortest paths."""
+    """Host side: the finished episodes of a chunk's records, with their shortest paths and the
+    chunk step (0-based) each began at (negative: in an earlier chunk)."""
     mask = rec["outcome"] > 0
+    # Records are [step, world, agent]; an episode recorded after step t of length L began at t+1-L.
+    ended = np.nonzero(mask)[0] + 1
     start = rec["start"][mask].astype(np.float64)
     goal = rec["goal"][mask].astype(np.float64)
     reference = shortest_paths(env.world, start, goal, env.config.robot.radius, resolution)
@@ -380,6 +412,7 @@ def _collect(env: NavEnv, rec: dict[str, Any], resolution: float) -> dict[str, A
         # The episode ends within goal_tolerance of the goal, so that much of the path is never driven.
         "shortest": np.maximum(reference - env.config.goal_tolerance, 0.0),
         "step_metrics": {k: float(np.mean(v)) for k, v in rec["metrics"].items()},
+        "start_step": ended - rec["steps"][mask].astype(np.int64),
     }
 
 
