@@ -12,9 +12,12 @@ from mjnav.errors import MjnavError
 from mjnav.eval.plots import band, plot_algorithms, plot_worlds, png_path, series
 
 
-def fake_run(path, algo, rate, n=20, worlds=("tube_2", "room_5")):
+def fake_run(path, algo, rate, n=20, worlds=("tube_2", "room_5"), seed=None):
     path.mkdir(parents=True)
-    (path / "config.json").write_text(json.dumps({"algo": algo, "success_target": 0.995}))
+    cfg = {"algo": algo, "success_target": 0.995}
+    if seed is not None:
+        cfg["seed"] = seed
+    (path / "config.json").write_text(json.dumps(cfg))
     lines = []
     for i in range(n):
         r = {"update": i + 1, "agent_steps": 1000 * (i + 1), "episode/goal_rate": rate(i)}
@@ -47,8 +50,8 @@ def test_plot_algorithms_groups_seeds(tmp_path):
         fake_run(tmp_path / "ddqn0", "ddqn", lambda i: 0.0),
     ]
     out = tmp_path / "fig3.png"
-    counts = plot_algorithms(runs, out)
-    assert counts == {"ppo": 2, "a2c": 1, "ddqn": 1}
+    groups = plot_algorithms(runs, out)
+    assert {k: g.runs for k, g in groups.items()} == {"ppo": 2, "a2c": 1, "ddqn": 1}
     img = np.asarray(Image.open(out).convert("RGB"))
     assert img.shape[0] > 200 and img.std() > 10  # drawn, not blank
 
@@ -87,3 +90,36 @@ def test_plot_path_without_suffix_is_the_png_written(tmp_path, capsys):
     assert main(["plot", "worlds", str(run), "-o", str(tmp_path / "p7")]) == 0
     assert f"wrote {tmp_path / 'p7.png'} " in capsys.readouterr().out
     assert (tmp_path / "p7.png").is_file() and not (tmp_path / "p7").exists()
+
+
+def test_plot_algos_counts_distinct_seeds_and_says_where_curves_stop(tmp_path, capsys):
+    # Issue 24: three PPO runs all of seed 0 were labelled "PPO (3 seeds)", and every curve was cut
+    # at the shortest run's end without a word.
+    from mjnav.cli import main
+    from mjnav.eval.plots import algo_groups
+
+    same = [
+        fake_run(tmp_path / f"p{i}", "ppo", lambda i: i / 40, n=n, seed=0)
+        for i, n in enumerate((20, 30, 40))
+    ]
+    two = [fake_run(tmp_path / f"a{i}", "a2c", lambda i: 0.1, seed=s) for i, s in enumerate((0, 1))]
+    mixed = [
+        fake_run(tmp_path / f"d{i}", "ddqn", lambda i: 0.0, seed=s) for i, s in enumerate((3, 3, 4))
+    ]
+    groups = algo_groups([*same, *two, *mixed])
+    assert groups["ppo"].seed_text() == "3 runs, seed 0"
+    assert groups["a2c"].seed_text() == "2 seeds"
+    assert groups["ddqn"].seed_text() == "3 runs, 2 distinct seeds (3, 4)"
+    note = groups["ppo"].note()
+    assert "mean and band up to 20,000 agent-steps (the shortest run's end)" in note
+    assert "to its own end (up to 40,000)" in note
+    assert "mean and band" not in groups["a2c"].note()  # same lengths: nothing cut
+    out = tmp_path / "fig3.png"
+    assert main(["plot", "algos", *map(str, same + two), "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "PPO: 3 runs, seed 0; mean and band up to 20,000" in text and "A2C: 2 seeds" in text
+    # The runs beyond the common end are drawn: the right part of the plot is not empty.
+    img = np.asarray(Image.open(out).convert("RGB")).astype(int)
+    blue = (img[..., 2] - img[..., 0] > 60) & (img[..., 2] - img[..., 1] > 30)
+    cols = np.nonzero(blue.any(0))[0]
+    assert cols.max() > img.shape[1] * 0.8

@@ -25,9 +25,10 @@ def cmd_plot(args: argparse.Namespace) -> None:
         labels = plot_worlds(args.runs[0], out, smooth=args.smooth)
         print(f"wrote {out} ({plural(len(labels), 'world')})")
     else:
-        counts = plot_algorithms(args.runs, out, key=args.metric, smooth=args.smooth)
-        runs = ", ".join(f"{k}: {plural(v, 'run')}" for k, v in sorted(counts.items()))
-        print(f"wrote {out} ({runs})")
+        groups = plot_algorithms(args.runs, out, key=args.metric, smooth=args.smooth)
+        print(f"wrote {out}")
+        for _, group in sorted(groups.items()):
+            print(f"  {group.note()}")
 
 
 def register(sub: Any) -> None:

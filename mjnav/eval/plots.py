@@ -1,7 +1,8 @@
 """Learning-curve plots from run directories (``progress.jsonl``), as PNG.
 
 * :func:`plot_algorithms`: the paper's Figure 3, success rate over agent-steps for PPO, A2C and DDQN,
-  each algorithm's seeds interpolated onto one step grid, mean line and min-max band.
+  each algorithm's runs interpolated onto one step grid up to its shortest run's end, mean line and
+  min-max band, longer runs drawn on alone; the legend counts distinct seeds.
 * :func:`plot_worlds`: one run's per-world success rate over training (``world/<label>/goal_rate``).
 
 Matplotlib runs with the non-interactive Agg backend, so plotting works headless.
@@ -9,6 +10,7 @@ Matplotlib runs with the non-interactive Agg backend, so plotting works headless
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -98,42 +100,122 @@ def _figure():
     return plt
 
 
+@dataclasses.dataclass
+class AlgoGroup:
+    """The runs of one algorithm in a Figure 3 plot.
+
+    Attributes:
+      algo: the algorithm (``ppo``, ``a2c``, ``ddqn``).
+      seeds: each run's seed (``None`` where its config has none).
+      curves: each run's ``(agent-steps, values)``.
+    """
+
+    algo: str
+    seeds: list[int | None]
+    curves: list[tuple[np.ndarray, np.ndarray]]
+
+    @property
+    def runs(self) -> int:
+        """How many runs."""
+        return len(self.curves)
+
+    def seed_text(self) -> str:
+        """``3 seeds``, or what the runs share: ``3 runs, seed 0``, ``3 runs, 2 seeds (0, 1)``."""
+        known = sorted({s for s in self.seeds if s is not None})
+        unknown = sum(s is None for s in self.seeds)
+        if len(known) == self.runs:
+            return plural(self.runs, "seed")
+        listed = ", ".join(map(str, known)) + (", unknown" if unknown else "")
+        if len(known) + (unknown > 0) <= 1:
+            return f"{plural(self.runs, 'run')}, seed {listed or 'unknown'}"
+        return f"{plural(self.runs, 'run')}, {len(known)} distinct seeds ({listed})"
+
+    def common_end(self) -> float:
+        """Agent-steps up to which every run has data (where the mean and band end)."""
+        return min(float(x[-1]) for x, _ in self.curves)
+
+    def longest_end(self) -> float:
+        """Agent-steps where the longest run ends."""
+        return max(float(x[-1]) for x, _ in self.curves)
+
+    def note(self) -> str:
+        """What the figure and the command say of this group: seeds and where the mean stops."""
+        text = f"{self.algo.upper()}: {self.seed_text()}"
+        if self.runs > 1 and self.longest_end() > self.common_end():
+            text += (
+                f"; mean and band up to {self.common_end():,.0f} agent-steps (the shortest run's "
+                f"end), each run drawn alone to its own end (up to {self.longest_end():,.0f})"
+            )
+        return text
+
+
+def algo_groups(
+    runs: Sequence[str | Path], key: str = "episode/goal_rate", smooth: int = 5
+) -> dict[str, AlgoGroup]:
+    """The runs grouped by their config's algorithm, with their seeds and curves of ``key``."""
+    groups: dict[str, AlgoGroup] = {}
+    for run in runs:
+        cfg, recs = read_curve(run)
+        algo = str(cfg.get("algo", "ppo"))
+        group = groups.setdefault(algo, AlgoGroup(algo, [], []))
+        seed = cfg.get("seed")
+        group.seeds.append(seed if isinstance(seed, int) and not isinstance(seed, bool) else None)
+        group.curves.append(series(recs, key, smooth))
+    return groups
+
+
+def _draw_group(ax: Any, group: AlgoGroup) -> None:
+    """One algorithm: mean line and min-max band over the common range, then each run that goes
+    further as a thin line of the same colour to its own end."""
+    x, mean, lo, hi = band(group.curves)
+    color = ALGO_COLORS.get(group.algo)
+    ax.plot(x, mean, color=color, label=f"{group.algo.upper()} ({group.seed_text()})")
+    if group.runs > 1:
+        ax.fill_between(x, lo, hi, color=color, alpha=0.2, linewidth=0)
+    end = group.common_end()
+    for rx, ry in group.curves:
+        if group.runs > 1 and rx[-1] > end:
+            beyond = rx >= end
+            ax.plot(rx[beyond], ry[beyond], color=color, linewidth=0.8, alpha=0.6)
+
+
 def plot_algorithms(
     runs: Sequence[str | Path],
     out: str | Path,
     key: str = "episode/goal_rate",
     smooth: int = 5,
     title: str | None = None,
-) -> dict[str, int]:
-    """Figure 3: ``key`` over agent-steps per algorithm (mean and min-max over the runs' seeds).
+) -> dict[str, AlgoGroup]:
+    """Figure 3: ``key`` over agent-steps per algorithm (mean and min-max over its runs).
 
-    Returns the number of runs per algorithm. Written to :func:`png_path` of ``out``.
+    The legend counts distinct seeds (runs that share one say so). Mean and band cover the range
+    every run of the algorithm has; a longer run goes on alone as a thin line, and the figure's
+    footnote says where and why the mean stops. Returns the groups (see :meth:`AlgoGroup.note`).
+    Written to :func:`png_path` of ``out``.
     """
-    groups: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
-    for run in runs:
-        cfg, recs = read_curve(run)
-        groups.setdefault(str(cfg.get("algo", "ppo")), []).append(series(recs, key, smooth))
+    groups = algo_groups(runs, key, smooth)
     plt = _figure()
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
-    for algo, curves in sorted(groups.items()):
-        x, mean, lo, hi = band(curves)
-        color = ALGO_COLORS.get(algo)
-        ax.plot(x, mean, color=color, label=f"{algo.upper()} ({plural(len(curves), 'seed')})")
-        if len(curves) > 1:
-            ax.fill_between(x, lo, hi, color=color, alpha=0.2, linewidth=0)
+    fig, ax = plt.subplots(figsize=(7, 4.4), dpi=120)
+    for _, group in sorted(groups.items()):
+        _draw_group(ax, group)
     ax.set_xlabel("agent-steps")
     ax.set_ylabel(key.split("/")[-1].replace("_", " "))
     if key.endswith("_rate"):
         ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.legend()
-    ax.set_title(title or "Training algorithms (mean, min-max over seeds)")
-    fig.tight_layout()
+    ax.set_title(title or "Training algorithms (mean, min-max over runs)")
+    cut = [g.note() for _, g in sorted(groups.items()) if "mean and band up to" in g.note()]
+    if cut:
+        fig.text(0.01, 0.01, "\n".join(cut), fontsize=6, va="bottom", wrap=True)
+        fig.tight_layout(rect=(0, 0.04 * len(cut) + 0.02, 1, 1))
+    else:
+        fig.tight_layout()
     out = png_path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
     plt.close(fig)
-    return {k: len(v) for k, v in groups.items()}
+    return groups
 
 
 def plot_worlds(run: str | Path, out: str | Path, smooth: int = 1) -> list[str]:
@@ -174,6 +256,8 @@ def plot_worlds(run: str | Path, out: str | Path, smooth: int = 1) -> list[str]:
 
 
 __all__ = [
+    "AlgoGroup",
+    "algo_groups",
     "band",
     "curve_keys",
     "plot_algorithms",
