@@ -31,6 +31,7 @@ def test_render_rollout_frames_and_mp4(tmp_path, env):
     from mjnav.eval.render import render_rollout
 
     out = tmp_path / "roll.mp4"
+    lines: list[str] = []
     frames = render_rollout(
         env,
         gap_follower(env),
@@ -41,8 +42,14 @@ def test_render_rollout_frames_and_mp4(tmp_path, env):
         height=128,
         show_lidar_of=0,
         astar_of=1,
+        progress=lines.append,
     )
     assert len(frames) == 7
+    # Progress as eval prints it (issue 24: render was silent for 48 s), then the encoding.
+    assert (
+        lines[0].startswith("render tiny, 2 agents: 1/6 frames") and "compile included" in lines[0]
+    )
+    assert "6/6 frames" in lines[-2] and lines[-1].endswith(f"encoding 7 frames into {out}")
     f = frames[-1]
     assert f.shape == (128, 160, 3) and f.dtype == np.uint8
     # Not blank: floor, walls, two robot colours, goals and overlays give many distinct colours,

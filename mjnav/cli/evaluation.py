@@ -169,7 +169,7 @@ def cmd_paper(args: argparse.Namespace) -> None:
 def cmd_transfer(args: argparse.Namespace) -> None:
     """Evaluate a planar-trained policy under wheeled dynamics (MJX and MuJoCo C), with and without
     domain randomization; print the table of success, collision and timeout per world."""
-    from mjnav.eval.transfer import markdown, transfer_study
+    from mjnav.eval.transfer import markdown, rows_json, transfer_study
 
     out = check_output_file(args.output, force=args.force) if args.output else None
     if out is not None:
@@ -189,7 +189,7 @@ def cmd_transfer(args: argparse.Namespace) -> None:
     print(text)
     if out is not None:
         write_text(out, text + "\n")
-        write_text(out.with_suffix(".json"), json.dumps(rows, indent=1))
+        write_text(out.with_suffix(".json"), json.dumps(rows_json(rows), indent=1))
         print(f"wrote {out} and {out.with_suffix('.json')}")
 
 
@@ -257,7 +257,13 @@ def cmd_demo(args: argparse.Namespace) -> None:
     print(f"world map: {png}")
     try:
         render_rollout(
-            env, trained, jax.random.PRNGKey(args.seed), args.video_steps, video, show_lidar_of=0
+            env,
+            trained,
+            jax.random.PRNGKey(args.seed),
+            args.video_steps,
+            video,
+            show_lidar_of=0,
+            progress=progress_line,
         )
         print(f"video: {video}")
     except MjnavError as e:  # no GL backend: the table and the map are still useful

@@ -14,6 +14,7 @@ def cmd_render(args: argparse.Namespace) -> None:
     """Render a rollout of one world as an MP4 or GIF (trails, goals, outcome marks, lidar, A*)."""
     import jax
 
+    from mjnav.cli.evaluation import progress_line
     from mjnav.eval.evaluate import check_policy_arg, policy_beams, policy_from_arg
     from mjnav.eval.render import VIDEO_SUFFIXES, gl_backend, render_rollout
     from mjnav.sim.env import make_env
@@ -36,6 +37,7 @@ def cmd_render(args: argparse.Namespace) -> None:
         show_lidar_of=args.lidar,
         astar_of=args.astar,
         fps=args.fps,
+        progress=progress_line,
     )
     h, w = frames[0].shape[:2]
     print(f"wrote {out} ({plural(len(frames), 'frame')} {w}x{h}, GL {backend})")
@@ -78,7 +80,11 @@ def register(sub: Any) -> None:
     s.add_argument("--max-steps", type=positive_int, default=500, help="steps before a timeout")
     s.add_argument("--lidar", type=nonneg_int, default=None, metavar="ROBOT", help="draw its rays")
     s.add_argument(
-        "--astar", type=nonneg_int, default=None, metavar="ROBOT", help="draw its A* path"
+        "--astar",
+        type=nonneg_int,
+        default=None,
+        metavar="ROBOT",
+        help="draw its shortest path (the evaluation's reference)",
     )
     s.add_argument(
         "--beams", type=positive_int, default=None, help="lidar beams (default: policy's)"

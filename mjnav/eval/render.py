@@ -5,7 +5,7 @@ every step into a MuJoCo C ``MjData`` of the exported model (wheel joints kept, 
 the top camera with ``mujoco.Renderer`` and draws overlays as user geoms of the ``mjvScene``: each
 robot's trail in its colour, outcome marks where agent-episodes end (green ring goal, red cross world
 collision, magenta cross robot collision, orange ring timeout), optionally one robot's lidar rays (its
-newest observation frame) and its A* path. Videos are MP4 (H.264) through mediapy with the ffmpeg of
+newest observation frame) and its shortest path (the evaluation's reference). Videos are MP4 (H.264) through mediapy with the ffmpeg of
 ``imageio-ffmpeg``, or animated GIF through Pillow. Frames follow the world's aspect ratio (the longer
 side 640 pixels by default, both sides even for H.264) and the top camera is lowered to fit the arena.
 
@@ -19,6 +19,7 @@ attempt leaves PyOpenGL bound to EGL for the rest of the process.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import math
 import os
@@ -32,6 +33,7 @@ import jax
 import numpy as np
 
 from mjnav.errors import MjnavError, plural
+from mjnav.eval.progress import Emit, Progress
 
 Policy = Callable[[jax.Array, jax.Array], jax.Array]
 
@@ -235,6 +237,7 @@ def render_rollout(
     trail_steps: int = 60,
     mark_steps: int = 8,
     max_rays: int = 90,
+    progress: Emit | None = None,
 ) -> list[np.ndarray]:
     """Render ``num_steps`` control steps of one world under ``policy``; write an MP4 if asked.
 
@@ -247,21 +250,55 @@ def render_rollout(
       width, height: frame size in pixels (default: :func:`frame_size`, the world's aspect ratio
         with 640 pixels on the longer side; one of them given: the other from the aspect ratio).
       show_lidar_of: draw this robot's lidar rays (newest frame of its observation).
-      astar_of: draw this robot's A* path from its episode start to its goal.
+      astar_of: draw this robot's shortest path from its episode start to its goal (the reference
+        path the evaluation measures, :func:`mjnav.eval.rollout.reference_paths`).
       fps: video frame rate (default real time, ``1 / ctrl_dt``).
       trail_steps: steps of trail kept per robot.
       mark_steps: frames an outcome mark stays visible.
       max_rays: at most this many lidar rays are drawn (evenly subsampled).
+      progress: a line every few seconds with the frames rendered and an ETA (as ``eval``), and
+        one before the video is encoded.
 
     Returns:
       The frames, ``uint8 [height, width, 3]`` each.
     """
-    import mujoco
+    _check_render_args(env, num_steps, out_path, show_lidar_of, astar_of)
+    width, height = frame_size(env.world, width, height)
+    view = _View.open(env, width, height)
+    step, act = jax.jit(env.step), jax.jit(policy)
+    observe = _observer(env, 0 if show_lidar_of is None else show_lidar_of)
+    k_reset, rng = jax.random.split(rng)
+    state = jax.jit(env.reset)(k_reset)
+    obs0 = jax.device_get(observe(state))
+    overlays = _Overlays.start(env, np.asarray(obs0["poses"])[:, :2], max_rays, trail_steps)
+    label = f"render {env.world.name}, {plural(env.num_agents, 'agent')}"
+    bar = Progress(num_steps, "frames", label, progress)
+    frames = [view.frame(obs0, overlays.draw_fn(obs0, 0, show_lidar_of, astar_of, mark_steps))]
+    for t in range(1, num_steps + 1):
+        rng, k_act = jax.random.split(rng)
+        state = step(state, act(state.obs, k_act))
+        cur = jax.device_get(observe(state))
+        overlays.advance(np.asarray(cur["poses"])[:, :2], np.asarray(cur["outcome"]), t)
+        frames.append(
+            view.frame(cur, overlays.draw_fn(cur, t, show_lidar_of, astar_of, mark_steps))
+        )
+        bar.update(t)
+    view.close()
+    if out_path is not None:
+        if progress is not None:
+            progress(f"{label}: encoding {plural(len(frames), 'frame')} into {out_path}")
+        write_video(out_path, frames, fps or 1.0 / float(env.config.ctrl_dt))
+    return frames
 
-    from mjnav.eval.policies import last_frame
-    from mjnav.sim.scene import SceneIndex, robot_color
-    from mjnav.worlds.grid import occupancy_grid, plan_path
 
+def _check_render_args(
+    env: Any,
+    num_steps: int,
+    out_path: str | Path | None,
+    show_lidar_of: int | None,
+    astar_of: int | None,
+) -> None:
+    """Refuse a robot index the world lacks, a non-positive step count or a bad video path."""
     A = env.num_agents
     for name, i in (("show_lidar_of", show_lidar_of), ("astar_of", astar_of)):
         if i is not None and not 0 <= i < A:
@@ -272,19 +309,11 @@ def render_rollout(
         raise MjnavError(f"steps must be positive, got {num_steps}")
     if out_path is not None:
         check_video_path(out_path)
-    width, height = frame_size(env.world, width, height)
-    model = env.export_spec().compile()
-    _fit_camera(model, env.world, width / height)
-    data = mujoco.MjData(model)
-    index = SceneIndex.from_model(model, A, env.lidar.num_beams)
-    renderer = _renderer(model, width, height)
-    opt = mujoco.MjvOption()
-    # The exported model has one rangefinder per beam; MuJoCo would draw all of them as yellow lines.
-    opt.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = 0
 
-    step = jax.jit(env.step)
-    act = jax.jit(policy)
-    lidar_of = 0 if show_lidar_of is None else show_lidar_of
+
+def _observer(env: Any, lidar_of: int) -> Callable[[Any], dict[str, jax.Array]]:
+    """A jitted ``state -> what a frame needs`` (poses, outcomes, goals, wheels, one robot's rays)."""
+    from mjnav.eval.policies import last_frame
 
     @jax.jit
     def observe(state: Any) -> dict[str, jax.Array]:
@@ -297,84 +326,151 @@ def render_rollout(
             "ranges": last_frame(env, state.obs)[0][lidar_of],
         }
 
-    k_reset, rng = jax.random.split(rng)
-    state = jax.jit(env.reset)(k_reset)
-    obs0 = jax.device_get(observe(state))
+    return observe
 
-    colors = [robot_color(i, A) for i in range(A)]
-    trails: list[list[np.ndarray]] = [[] for _ in range(A)]
-    marks: list[tuple[np.ndarray, int, int]] = []  # (xy, outcome, frame it appeared)
-    beams = np.asarray(env.lidar.beam_angles())
-    ray_idx = np.unique(np.linspace(0, len(beams) - 1, min(max_rays, len(beams))).astype(int))
-    grid_cache: dict[str, Any] = {}
-    astar_cache: dict[tuple[float, ...], np.ndarray | None] = {}
-    episode_start = np.asarray(obs0["poses"])[:, :2].copy()
 
-    def draw(info: dict[str, np.ndarray], t: int) -> np.ndarray:
-        poses = np.asarray(info["poses"])
+@dataclasses.dataclass
+class _View:
+    """The exported MuJoCo model of a world, its ``MjData`` and a renderer on its top camera."""
+
+    env: Any
+    model: Any
+    data: Any
+    index: Any
+    renderer: Any
+    opt: Any
+
+    @classmethod
+    def open(cls, env: Any, width: int, height: int) -> _View:
+        """Compile the world's exported model and open a ``width x height`` renderer on it."""
+        import mujoco
+
+        from mjnav.sim.scene import SceneIndex
+
+        model = env.export_spec().compile()
+        _fit_camera(model, env.world, width / height)
+        index = SceneIndex.from_model(model, env.num_agents, env.lidar.num_beams)
+        opt = mujoco.MjvOption()
+        # The exported model has one rangefinder per beam; MuJoCo would draw each as a yellow line.
+        opt.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = 0
+        renderer = _renderer(model, width, height)
+        return cls(env, model, mujoco.MjData(model), index, renderer, opt)
+
+    def frame(self, info: dict[str, np.ndarray], overlay: Callable[[Any], None]) -> np.ndarray:
+        """The top view with the robots at ``info``'s poses and ``overlay(scene)`` drawn on it."""
+        import mujoco
+
+        model, data, index = self.model, self.data, self.index
         data.qpos[:] = model.qpos0
         # The dynamics model's own pose writer (planar joints, or the wheeled free joint).
-        index.dyn.set_poses_c(model, data, index, poses, np.asarray(info["wheel"]))
+        index.dyn.set_poses_c(
+            model, data, index, np.asarray(info["poses"]), np.asarray(info["wheel"])
+        )
         data.mocap_pos[index.mocap_goal, :2] = np.asarray(info["goal"])
         mujoco.mj_forward(model, data)
-        renderer.update_scene(data, camera="top", scene_option=opt)
-        scene = renderer.scene
+        self.renderer.update_scene(data, camera="top", scene_option=self.opt)
+        scene = self.renderer.scene
         # Shadows and reflections triple the frame time of software GL and add nothing top-down.
         scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-        z = 0.02
-        for i in range(A):
-            if len(trails[i]) > 1:
-                rgba = (*colors[i][:3], 0.8)
-                _add_polyline(scene, np.asarray(trails[i]), z, 0.03, rgba)
-        if astar_of is not None:
-            if "grid" not in grid_cache:
-                grid_cache["grid"] = occupancy_grid(env.world, 0.05, env.config.robot.radius)
-            g = np.asarray(info["goal"])[astar_of]
-            key = (*np.round(episode_start[astar_of], 3), *np.round(g, 3))
-            if key not in astar_cache:
-                grid, origin, res = grid_cache["grid"]
-                astar_cache[key] = plan_path(grid, origin, res, episode_start[astar_of], g)
-            path = astar_cache[key]
-            if path is not None:
-                _add_polyline(scene, path, z + 0.01, 0.04, (0.1, 0.3, 1.0, 0.7))
-        if show_lidar_of is not None:
-            ranges = np.asarray(info["ranges"])
-            x, y, yaw = poses[show_lidar_of]
-            for k in ray_idx:
-                a = yaw + beams[k]
-                r = float(ranges[k])
-                end = (x + r * math.cos(a), y + r * math.sin(a))
-                _add_segment(scene, (x, y), end, 0.25, 0.008, (1.0, 0.2, 0.1, 0.5))
-        for xy, outcome, t0 in marks:
-            if t - t0 < mark_steps:
-                _add_mark(scene, xy, outcome)
-        return renderer.render().copy()
+        overlay(scene)
+        return self.renderer.render().copy()
 
-    frames = [draw(obs0, 0)]
-    for i in range(A):
-        trails[i].append(episode_start[i])
-    prev = np.asarray(obs0["poses"])[:, :2]
-    for t in range(1, num_steps + 1):
-        rng, k_act = jax.random.split(rng)
-        state = step(state, act(state.obs, k_act))
-        cur = jax.device_get(observe(state))
-        pos = np.asarray(cur["poses"])[:, :2]
-        outcome = np.asarray(cur["outcome"])
-        for i in range(A):
+    def close(self) -> None:
+        """Free the renderer's GL context."""
+        self.renderer.close()
+
+
+@dataclasses.dataclass
+class _Overlays:
+    """What is drawn over the robots: trails, outcome marks, one robot's rays and shortest path."""
+
+    env: Any
+    colors: list[Any]
+    trails: list[list[np.ndarray]]
+    marks: list[tuple[np.ndarray, int, int]]  # (xy, outcome, frame it appeared)
+    episode_start: np.ndarray
+    prev: np.ndarray
+    beams: np.ndarray
+    ray_idx: np.ndarray
+    trail_steps: int
+    paths: dict[tuple[float, ...], np.ndarray | None] = dataclasses.field(default_factory=dict)
+
+    @classmethod
+    def start(cls, env: Any, pos: np.ndarray, max_rays: int, trail_steps: int) -> _Overlays:
+        """The overlays at the reset, every robot at ``pos [A, 2]``."""
+        from mjnav.sim.scene import robot_color
+
+        A = env.num_agents
+        beams = np.asarray(env.lidar.beam_angles())
+        ray_idx = np.unique(np.linspace(0, len(beams) - 1, min(max_rays, len(beams))).astype(int))
+        start = pos.copy()
+        return cls(
+            env,
+            [robot_color(i, A) for i in range(A)],
+            [[start[i]] for i in range(A)],
+            [],
+            start,
+            pos.copy(),
+            beams,
+            ray_idx,
+            trail_steps,
+        )
+
+    def advance(self, pos: np.ndarray, outcome: np.ndarray, t: int) -> None:
+        """After step ``t``: grow the trails, and mark and restart the robots whose episode ended."""
+        for i in range(len(pos)):
             if outcome[i] > 0:
                 # The robot was teleported to its next start; its last observed position marks the end.
-                marks.append((prev[i], int(outcome[i]), t))
-                trails[i] = [pos[i]]
-                episode_start[i] = pos[i]
+                self.marks.append((self.prev[i], int(outcome[i]), t))
+                self.trails[i] = [pos[i]]
+                self.episode_start[i] = pos[i]
             else:
-                trails[i] = (trails[i] + [pos[i]])[-trail_steps:]
-        frames.append(draw(cur, t))
-        prev = pos
-    renderer.close()
-    if out_path is not None:
-        write_video(out_path, frames, fps or 1.0 / float(env.config.ctrl_dt))
-    return frames
+                self.trails[i] = (self.trails[i] + [pos[i]])[-self.trail_steps :]
+        self.prev = pos
+
+    def path_of(self, robot: int, goal: np.ndarray) -> np.ndarray | None:
+        """The shortest path of ``robot``'s episode (cached per start and goal)."""
+        from mjnav.eval.rollout import reference_paths
+
+        start = self.episode_start[robot]
+        key = (*np.round(start, 3), *np.round(goal, 3))
+        if key not in self.paths:
+            radius = float(self.env.config.robot.radius)
+            self.paths[key] = reference_paths(self.env.world, start[None], goal[None], radius)[0]
+        return self.paths[key]
+
+    def draw_fn(
+        self,
+        info: dict[str, np.ndarray],
+        t: int,
+        show_lidar_of: int | None,
+        astar_of: int | None,
+        mark_steps: int,
+    ) -> Callable[[Any], None]:
+        """``scene -> None`` drawing the overlays of frame ``t`` (``info`` its observation)."""
+
+        def draw(scene: Any) -> None:
+            z = 0.02
+            for i, trail in enumerate(self.trails):
+                if len(trail) > 1:
+                    _add_polyline(scene, np.asarray(trail), z, 0.03, (*self.colors[i][:3], 0.8))
+            if astar_of is not None:
+                path = self.path_of(astar_of, np.asarray(info["goal"])[astar_of])
+                if path is not None:
+                    _add_polyline(scene, path, z + 0.01, 0.04, (0.1, 0.3, 1.0, 0.7))
+            if show_lidar_of is not None:
+                ranges = np.asarray(info["ranges"])
+                x, y, yaw = np.asarray(info["poses"])[show_lidar_of]
+                for k in self.ray_idx:
+                    a, r = yaw + self.beams[k], float(ranges[k])
+                    end = (x + r * math.cos(a), y + r * math.sin(a))
+                    _add_segment(scene, (x, y), end, 0.25, 0.008, (1.0, 0.2, 0.1, 0.5))
+            for xy, outcome, t0 in self.marks:
+                if t - t0 < mark_steps:
+                    _add_mark(scene, xy, outcome)
+
+        return draw
 
 
 def frame_size(world: Any, width: int | None = None, height: int | None = None, longer: int = 640):
