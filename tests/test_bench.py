@@ -12,6 +12,7 @@ import pytest
 
 from mjnav.errors import ConfigError, MjnavError
 from mjnav.eval.bench import format_report, run_bench
+from mjnav.eval.stats import rounded
 from mjnav.worlds.schema import world_from_dict
 
 SIZES = dict(num_worlds=2, steps=3)
@@ -97,7 +98,16 @@ def test_format_report_ends_with_json(result: dict[str, Any]) -> None:
     lines = text.splitlines()
     assert len(lines) > 2
     assert "agent-steps/s" in text
-    assert json.loads(lines[-1]) == json.loads(json.dumps(result))
+    assert json.loads(lines[-1]) == rounded(json.loads(json.dumps(result)), significant=6)
+
+
+def test_format_report_json_has_no_float_noise(result: dict[str, Any]) -> None:
+    # Issue 24: the bench JSON carried values like 19.999999999999996.
+    noisy = {**result, "config": {**result["config"], "probe": 19.999999999999996}}
+    noisy["time_s"] = 0.123456789123
+    line = format_report(noisy).splitlines()[-1]
+    assert '"probe": 20.0' in line and '"time_s": 0.123457' in line
+    assert "99999999" not in line and "00000000" not in line
 
 
 def test_bad_arguments(world_file: Path) -> None:

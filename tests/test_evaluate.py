@@ -308,6 +308,48 @@ def test_started_before_selects_on_start_step():
     assert merged.start_step.tolist() == [0, 40, 90, 103]
 
 
+def test_rounded_and_per_episode_json_without_float_noise():
+    from mjnav.eval.rollout import EvalResult
+    from mjnav.eval.stats import rounded
+
+    assert rounded({"a": [19.999999999999996, float("nan")], "b": 3, "c": True}, 4) == {
+        "a": [20.0, None],
+        "b": 3,
+        "c": True,
+    }
+    assert rounded(-1e-12, 3) == 0.0 and str(rounded(-1e-12, 3)) == "0.0"
+    assert rounded(0.000123456789, significant=3) == 0.000123
+    # Issue 24: `eval --per-episode` wrote starts as 9.399999618530273 (float32 positions).
+    xy = np.array([[9.4, 0.2]], np.float32).astype(np.float64)
+    one = np.array([1.0000000000000002])
+    r = EvalResult(
+        "w", 1, 1, 10, 0.05, 500, np.ones(1, np.int32), one * 2.35, one * 1.2345678, xy, xy + 1,
+        one * 0.9,
+    )  # fmt: skip
+    text = json.dumps(r.to_dict(episodes=True)["per_episode"])
+    assert '"start": [[9.4, 0.2]]' in text and '"goal": [[10.4, 1.2]]' in text
+    assert '"travelled_m": [1.235]' in text and '"duration_s": [2.35]' in text
+    assert "99999" not in text and "00000" not in text
+
+
+def test_transfer_json_rates_to_four_decimals():
+    from mjnav.eval.transfer import rows_json
+
+    row = {
+        "world": "swap",
+        "agents": 16,
+        "setting": "planar/mjx",
+        "episodes": 3,
+        "rates": {"goal": 2 / 3, "timeout": 0.0, "collision": float("nan")},
+        "cis": {"goal": [0.2076680198, 0.9385072387]},
+        "wall_s": 12.3456789,
+    }
+    out = rows_json([row])[0]
+    assert out["rates"] == {"goal": 0.6667, "timeout": 0.0, "collision": None}
+    assert out["cis"] == {"goal": [0.2077, 0.9385]} and out["wall_s"] == 12.3
+    assert row["rates"]["goal"] == 2 / 3  # the table's rows are left as they were
+
+
 def test_paper_tables_unknown_kind():
     with pytest.raises(MjnavError, match="unknown table"):
         paper_tables("bogus", "scripted")

@@ -168,6 +168,35 @@ def test_size_of_the_issue_example_is_under_5_mb():
     assert size < 5e6, size
 
 
+def test_page_size_estimate_and_the_steps_that_fit():
+    r = _synthetic(F=501, W=8, A=16, B=1081)
+    real = len(rp.replay_html(r).encode())
+    assert abs(rp.page_bytes(8, 16, 500, 1081) - real) < 0.02 * real
+    fit = rp.steps_that_fit(8, 16, 1081)
+    assert rp.page_bytes(8, 16, fit, 1081) <= rp.PAGE_BUDGET_BYTES
+    assert rp.page_bytes(8, 16, fit + 1, 1081) > rp.PAGE_BUDGET_BYTES
+    assert rp.page_size_note(8, 16, 500, 1081) is None
+    note = rp.page_size_note(8, 16, 2000, 1081)
+    assert note is not None and f"--steps {fit} fits" in note and "10.6 MB" in note
+    assert "--no-rays" not in rp.page_size_note(8, 16, 4000, None)
+    # Exactly the steps asked for, in chunks of at most 100 where a divisor allows.
+    assert [rp.replay_chunk(n) for n in (60, 500, 300, 730, 499)] == [60, 100, 100, 73, 499]
+
+
+def test_replay_says_the_page_is_too_large_before_recording(capsys, tmp_path, monkeypatch):
+    # Issue 24: `replay --steps` past what fits the page says so before the rollout.
+    def stop(*a, **kw):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rp, "record_replay", stop)
+    argv = ["replay", "--policy", "scripted", "--world", "tube", "--beams", "8"]
+    argv += ["--steps", "20000", "-o", str(tmp_path / "big.html")]
+    assert main(argv) == 130
+    err = capsys.readouterr().err
+    assert "note: 20000 steps of 8 worlds x 2 robots make a page of about" in err
+    assert "fits" in err and not (tmp_path / "big.html").exists()
+
+
 def test_template_is_package_data():
     # The wheel must carry the page template (pyproject's package-data), read through importlib.
     import tomllib
@@ -184,6 +213,10 @@ def test_template_is_package_data():
 # A recorded rollout
 
 
+# The progress lines of the `recorded` fixture's recording.
+RECORD_LINES: list[str] = []
+
+
 @pytest.fixture(scope="module")
 def recorded(small_env):
     import jax
@@ -198,8 +231,17 @@ def recorded(small_env):
         STEPS,
         rays=(0, 1),
         policy_name="scripted",
+        progress=RECORD_LINES.append,
     )
     return small_env, result, replay
+
+
+def test_recording_prints_progress(recorded):
+    # Issue 24: replay was silent for 53 s; it prints progress lines as eval does.
+    env, result, _ = recorded
+    assert RECORD_LINES[0].startswith(f"{env.world.name}, ")
+    assert f"{STEPS}/{STEPS} steps" in RECORD_LINES[0] and "compile included" in RECORD_LINES[0]
+    assert RECORD_LINES[-1] == f"building the page: {result.episodes} finished agent-episodes"
 
 
 def test_replay_is_the_rollout(recorded):

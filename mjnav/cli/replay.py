@@ -24,11 +24,13 @@ from mjnav.cli.outputs import add_force_option, check_output_file
 def cmd_replay(args: argparse.Namespace) -> None:
     """Record evaluation rollouts into one HTML file that replays them in a browser (no network, no
     server): the world top-down, robots with trails, goals and outcome marks, a timeline, one
-    robot's lidar rays, observation summaries, the agent-episode table and A* paths."""
+    robot's lidar rays, observation summaries, the agent-episode table and shortest paths. A
+    recording whose page would pass 5 MB is said so (with the --steps that fits) before it starts."""
     from mjnav.eval.evaluate import check_policy_arg
     from mjnav.eval.replay import (
         REPLAY_SUFFIXES,
         check_rays,
+        page_size_note,
         record_replay,
         replay_summary,
         write_replay,
@@ -40,6 +42,11 @@ def cmd_replay(args: argparse.Namespace) -> None:
     rays = None if args.no_rays else (args.rays_world, args.rays)
     check_rays(rays, args.worlds, env.num_agents)
     print(rollout_banner(args, env, beams), flush=True)
+    note = page_size_note(
+        args.worlds, env.num_agents, args.steps, None if rays is None else env.lidar.num_beams
+    )
+    if note is not None:  # before the rollout, which may take minutes
+        progress_line(note)
     result, replay = record_replay(
         env,
         policy,

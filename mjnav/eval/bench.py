@@ -41,6 +41,7 @@ import numpy as np
 
 from mjnav.errors import ConfigError, MjnavError
 from mjnav.eval.progress import Emit, Progress
+from mjnav.eval.stats import rounded
 
 PEERS = ("jaxnav",)
 
@@ -463,7 +464,9 @@ def format_report(result: dict[str, Any]) -> str:
         )
         lines += _timing_lines(p["name"], p)
         lines.append(f"mjnav / {p['name']} agent-steps/s: {p['ratio']:.2f}x")
-    lines.append(json.dumps(result))
+    # Six significant digits: timings and rates mean no more, and config values such as
+    # 19.999999999999996 (a product of floats) read as what they are.
+    lines.append(json.dumps(rounded(result, significant=6)))
     return "\n".join(lines)
 
 

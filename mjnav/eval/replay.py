@@ -31,7 +31,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from mjnav.errors import MjnavError
+from mjnav.errors import MjnavError, plural
 from mjnav.eval.progress import Emit
 from mjnav.eval.rollout import EvalResult, Policy, Trace, evaluate_episodes
 from mjnav.sim.env import NavEnv
@@ -198,11 +198,65 @@ def record_replay(
         rng,
         num_worlds,
         None,
-        num_steps,
+        replay_chunk(num_steps),
         progress=progress,
         trace=replay_trace(env, rays),
+        total_steps=num_steps,
     )
+    if progress is not None:
+        progress(f"building the page: {plural(result.episodes, 'finished agent-episode')}")
     return result, build_replay(env, result, rays=rays, policy_name=policy_name, seed=seed)
+
+
+def replay_chunk(num_steps: int, most: int = 100) -> int:
+    """Steps per compiled chunk of a recording: the largest divisor of ``num_steps`` up to
+    ``most`` (the recording has exactly ``num_steps`` steps, and a progress line per chunk);
+    ``num_steps`` itself, one chunk, when its divisors are all below 20 (too many short chunks)."""
+    if num_steps <= most:
+        return num_steps
+    best = max(d for d in range(1, most + 1) if num_steps % d == 0)
+    return best if best >= 20 else num_steps
+
+
+# Pages up to this size open and scrub smoothly in a browser (what --steps is checked against).
+PAGE_BUDGET_BYTES = 5_000_000
+
+
+def page_bytes(num_worlds: int, num_agents: int, steps: int, beams: int | None) -> int:
+    """About how large a replay page of this size is (bytes; within a few % of written pages).
+
+    Per frame and robot: x, y, yaw (int16 each) and the observation summary (4 x 16 bit); per
+    frame the recorded robot's ``beams`` ranges (uint16; ``None``: no rays); base64 makes 4 bytes
+    of 3; plus the page template.
+    """
+    frames = steps + 1
+    raw = frames * num_worlds * num_agents * 14 + frames * 2 * (beams or 0)
+    return int(raw * 4 / 3) + len(template().encode())
+
+
+def steps_that_fit(
+    num_worlds: int, num_agents: int, beams: int | None, budget: int = PAGE_BUDGET_BYTES
+) -> int:
+    """The most steps whose page stays within ``budget`` bytes (:func:`page_bytes`)."""
+    per_frame = page_bytes(num_worlds, num_agents, 1, beams) - page_bytes(
+        num_worlds, num_agents, 0, beams
+    )
+    return max(0, (budget - page_bytes(num_worlds, num_agents, 0, beams)) // per_frame)
+
+
+def page_size_note(num_worlds: int, num_agents: int, steps: int, beams: int | None) -> str | None:
+    """What to say before a recording whose page would pass :data:`PAGE_BUDGET_BYTES`, or None."""
+    size = page_bytes(num_worlds, num_agents, steps, beams)
+    if size <= PAGE_BUDGET_BYTES:
+        return None
+    fit = steps_that_fit(num_worlds, num_agents, beams)
+    rays = " or --no-rays" if beams else ""
+    return (
+        f"note: {plural(steps, 'step')} of {plural(num_worlds, 'world')} x "
+        f"{plural(num_agents, 'robot')} make a page of about {size / 1e6:.1f} MB, past the "
+        f"{PAGE_BUDGET_BYTES / 1e6:.0f} MB a browser replays smoothly; --steps {fit} fits "
+        f"(or fewer --worlds{rays}). Recording all {steps} anyway."
+    )
 
 
 def _world_dict(world: World) -> dict[str, Any]:
@@ -283,14 +337,39 @@ def build_replay(
     tr = result.trace
     if tr is None:
         raise MjnavError("the result carries no trace: run evaluate_episodes with replay_trace")
-    outcome = np.asarray(tr["outcome"])
-    F, W, A = outcome.shape
+    F, W, A = np.asarray(tr["outcome"]).shape
+    pose, obs = _poses_and_obs(tr)
+    rows = _finished_rows(tr, result)
+    rows += _running_rows(env, tr, pose, rows)
+    rows.sort(key=lambda r: (r["world"], r["agent"], r["start_frame"]))
+    index, paths = _reference_of_rows(env, rows)
+    return Replay(
+        meta=_replay_meta(env, result, rays, policy_name, seed, F - 1, W),
+        world=_world_dict(env.world),
+        colors=np.asarray([robot_color(i, A)[:3] for i in range(A)], np.float64),
+        pose=pose,
+        obs=obs,
+        beams=np.asarray(env.lidar.beam_angles(), np.float64),
+        rays=None if rays is None else np.asarray(tr["rays"], np.float64),
+        episodes=_episode_columns(rows, index),
+        paths=paths,
+    )
+
+
+def _poses_and_obs(tr: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """``pose [F, W, A, 3]`` (NaN where parked) and the observation summary ``[F, W, A, 4]``."""
     parked = np.asarray(tr["parked"], bool)
     pose = np.asarray(tr["pose"], np.float64).copy()
     pose[parked] = np.nan
     bearing = np.arctan2(tr["goal_dir"][..., 1], tr["goal_dir"][..., 0])
     obs = np.stack([bearing, tr["goal_dist"], tr["vel"][..., 0], tr["vel"][..., 1]], -1)
+    return pose, obs
 
+
+def _finished_rows(tr: dict[str, Any], result: EvalResult) -> list[dict[str, Any]]:
+    """One row per finished episode of ``result``, with its world, agent and frames."""
+    outcome = np.asarray(tr["outcome"])
+    _, W, A = outcome.shape
     ended = np.argwhere(outcome[1:] > 0)  # (t - 1, w, a), in the rollout's record order
     if len(ended) != result.episodes:
         raise MjnavError(f"trace has {len(ended)} finished episodes, the result {result.episodes}")
@@ -314,8 +393,19 @@ def build_replay(
             }
         )
         last_end[w, a] = t
-    # The episodes still running at the last frame (censored: not in the result's statistics).
-    tol = float(env.config.goal_tolerance)
+    return rows
+
+
+def _running_rows(
+    env: NavEnv, tr: dict[str, Any], pose: np.ndarray, finished: list[dict[str, Any]]
+) -> list[dict[str, Any]]:
+    """The episodes still running at the last frame (censored: not in the result's statistics)."""
+    F, W, A = np.asarray(tr["outcome"]).shape
+    parked = np.asarray(tr["parked"], bool)
+    last_end = np.zeros((W, A), np.int64)
+    for r in finished:
+        last_end[r["world"], r["agent"]] = max(last_end[r["world"], r["agent"]], r["end_frame"])
+    rows: list[dict[str, Any]] = []
     for w in range(W):
         for a in range(A):
             s = int(last_end[w, a])
@@ -324,8 +414,6 @@ def build_replay(
             if len(free) == 0:
                 continue
             s += int(free[0])
-            start = pose[s, w, a, :2]
-            goal = np.asarray(tr["goal"][F - 1, w, a], np.float64)
             travelled = np.nansum(np.linalg.norm(np.diff(pose[s:, w, a, :2], axis=0), axis=-1))
             rows.append(
                 {
@@ -334,27 +422,38 @@ def build_replay(
                     "start_frame": s,
                     "end_frame": F - 1,
                     "outcome": 0,
-                    "start": start,
-                    "goal": goal,
+                    "start": pose[s, w, a, :2],
+                    "goal": np.asarray(tr["goal"][F - 1, w, a], np.float64),
                     "end": pose[F - 1, w, a, :2],
                     "duration": (F - 1 - s) * float(env.config.ctrl_dt),
                     "travelled": float(travelled),
                     "shortest": math.nan,
                 }
             )
-    rows.sort(key=lambda r: (r["world"], r["agent"], r["start_frame"]))
+    return rows
+
+
+def _reference_of_rows(
+    env: NavEnv, rows: list[dict[str, Any]]
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Each row's reference path (index into the paths); running rows get their shortest here."""
+    from mjnav.eval.rollout import shortest_paths
+
     radius = float(env.config.robot.radius)
+    tol = float(env.config.goal_tolerance)
     starts = np.asarray([r["start"] for r in rows], np.float64).reshape(-1, 2)
     goals = np.asarray([r["goal"] for r in rows], np.float64).reshape(-1, 2)
     index, paths = astar_paths(env.world, starts, goals, radius)
-    if len(rows):
-        from mjnav.eval.rollout import shortest_paths
+    running = np.asarray([r["outcome"] == 0 for r in rows], bool)
+    if running.any():
+        sp = shortest_paths(env.world, starts[running], goals[running], radius)
+        for r, v in zip([r for r in rows if r["outcome"] == 0], sp, strict=True):
+            r["shortest"] = max(float(v) - tol, 0.0)
+    return index, paths
 
-        running = np.asarray([r["outcome"] == 0 for r in rows])
-        if running.any():
-            sp = shortest_paths(env.world, starts[running], goals[running], radius)
-            for r, v in zip([r for r in rows if r["outcome"] == 0], sp, strict=True):
-                r["shortest"] = max(float(v) - tol, 0.0)
+
+def _episode_columns(rows: list[dict[str, Any]], index: np.ndarray) -> dict[str, np.ndarray]:
+    """The rows as the columns of :attr:`Replay.episodes`."""
     episodes: dict[str, np.ndarray] = {}
     for col in EPISODE_COLUMNS:
         if col == "path":
@@ -365,34 +464,36 @@ def build_replay(
             episodes[col] = np.asarray([r[col] for r in rows], np.float64)
         else:
             episodes[col] = np.asarray([r[col] for r in rows], np.int32)
-    meta = {
+    return episodes
+
+
+def _replay_meta(
+    env: NavEnv,
+    result: EvalResult,
+    rays: tuple[int, int] | None,
+    policy_name: str,
+    seed: int | None,
+    steps: int,
+    num_worlds: int,
+) -> dict[str, Any]:
+    """The scalars of :attr:`Replay.meta`."""
+    return {
         "format": REPLAY_FORMAT,
         "world": env.world.name,
         "policy": policy_name,
-        "num_agents": A,
-        "num_worlds": W,
-        "steps": F - 1,
+        "num_agents": env.num_agents,
+        "num_worlds": num_worlds,
+        "steps": steps,
         "ctrl_dt": float(env.config.ctrl_dt),
         "max_steps": int(env.config.max_steps),
-        "robot_radius": radius,
-        "goal_tolerance": tol,
+        "robot_radius": float(env.config.robot.radius),
+        "goal_tolerance": float(env.config.goal_tolerance),
         "range_max": float(env.lidar.range_max),
         "rays_world": None if rays is None else int(rays[0]),
         "rays_robot": None if rays is None else int(rays[1]),
         "seed": seed,
         "counts": result.counts(),
     }
-    return Replay(
-        meta=meta,
-        world=_world_dict(env.world),
-        colors=np.asarray([robot_color(i, A)[:3] for i in range(A)], np.float64),
-        pose=pose,
-        obs=obs,
-        beams=np.asarray(env.lidar.beam_angles(), np.float64),
-        rays=None if rays is None else np.asarray(tr["rays"], np.float64),
-        episodes=episodes,
-        paths=paths,
-    )
 
 
 # --------------------------------------------------------------------------------------------------
@@ -574,17 +675,22 @@ __all__ = [
     "PLACEHOLDER",
     "REPLAY_FORMAT",
     "REPLAY_SUFFIXES",
+    "PAGE_BUDGET_BYTES",
     "Replay",
     "astar_paths",
     "build_replay",
     "check_rays",
     "decode_replay",
     "encode_replay",
+    "page_bytes",
+    "page_size_note",
     "read_replay",
     "record_replay",
+    "replay_chunk",
     "replay_html",
     "replay_summary",
     "replay_trace",
+    "steps_that_fit",
     "template",
     "write_replay",
 ]

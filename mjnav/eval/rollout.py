@@ -35,6 +35,7 @@ from mjnav.eval.stats import (
     mean_ci,
     path_ratio,
     rate_cell,
+    rounded,
     spl,
     wilson_interval,
 )
@@ -309,13 +310,15 @@ class EvalResult:
             },
         }
         if episodes:
+            # Metres to the millimetre and seconds to the millisecond: positions are float32 in
+            # the simulator, and their widened digits past that are noise.
             d["per_episode"] = {
                 "outcome": self.outcome.tolist(),
-                "duration_s": self.duration.tolist(),
-                "travelled_m": self.travelled.tolist(),
-                "start": self.start.tolist(),
-                "goal": self.goal.tolist(),
-                "shortest_m": [f(float(x)) for x in self.shortest],
+                "duration_s": rounded(self.duration.tolist(), 3),
+                "travelled_m": rounded(self.travelled.tolist(), 3),
+                "start": rounded(self.start.tolist(), 3),
+                "goal": rounded(self.goal.tolist(), 3),
+                "shortest_m": rounded(self.shortest.tolist(), 3),
             }
         return d
 
@@ -427,6 +430,7 @@ def evaluate_episodes(
     resolution: float = 0.1,
     progress: Emit | None = None,
     trace: Trace | None = None,
+    total_steps: int | None = None,
 ) -> EvalResult:
     """Run in chunks of ``chunk_steps`` until ``min_episodes`` agent-episodes have finished.
 
@@ -436,6 +440,8 @@ def evaluate_episodes(
     the episodes so far and an ETA measured after the first (compiling) chunk. ``trace`` (batched
     state -> pytree of arrays, jittable) is recorded after the reset and after every step into
     ``EvalResult.trace`` (what :mod:`mjnav.eval.replay` replays); it changes nothing else.
+    ``total_steps`` instead runs chunks until that many steps are done (a multiple of
+    ``chunk_steps`` gives exactly that many), the progress lines counting steps.
     """
     if num_worlds < 1 or chunk_steps < 1:
         raise MjnavError(f"num_worlds and steps must be positive, got {num_worlds}, {chunk_steps}")
@@ -443,13 +449,16 @@ def evaluate_episodes(
         raise MjnavError(f"episodes must be positive, got {min_episodes}")
     limit = max_steps_total or 100 * env.config.max_steps
     label = f"{env.world.name}, {plural(env.num_agents, 'agent')} x {plural(num_worlds, 'world')}"
-    bar = Progress(
-        min_episodes or 1,
-        "agent-episodes",
-        label,
-        progress if min_episodes else None,
-        at_least=True,
-    )
+    if total_steps is not None:
+        bar = Progress(total_steps, "steps", label, progress)
+    else:
+        bar = Progress(
+            min_episodes or 1,
+            "agent-episodes",
+            label,
+            progress if min_episodes else None,
+            at_least=True,
+        )
     init, run = _make_runner(env, policy, num_worlds, chunk_steps, trace)
     k_reset, rng = jax.random.split(rng)
     carry = init(k_reset)
@@ -476,8 +485,12 @@ def evaluate_episodes(
             **chunk,
         )
         result = part if result is None else result.merge(part)
-        done = min_episodes is None or result.episodes >= min_episodes or result.steps >= limit
-        bar.update(result.episodes, final=done)
+        if total_steps is not None:
+            done = result.steps >= total_steps
+            bar.update(result.steps, final=done)
+        else:
+            done = min_episodes is None or result.episodes >= min_episodes or result.steps >= limit
+            bar.update(result.episodes, final=done)
         if done:
             if traced:
                 stacked = jax.tree.map(lambda *xs: np.concatenate(xs), *traced)

@@ -9,6 +9,7 @@ JSON summaries write (finite, rounded, ``None`` for NaN).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -79,6 +80,34 @@ def json_number(x: float, digits: int = 6, lo: float | None = None, hi: float | 
     return round(x, digits) + 0.0  # + 0.0 turns -0.0 into 0.0
 
 
+def rounded(obj: Any, digits: int | None = None, significant: int | None = None) -> Any:
+    """``obj`` (nested dicts, lists, tuples, numbers) with every float rounded for a file people read.
+
+    ``digits`` rounds to that many decimals (coordinates to mm: 3; rates: 4), ``significant`` to
+    that many significant digits (timings that span microseconds to minutes); one of them. Float
+    noise such as ``19.999999999999996`` or ``9.399999618530273`` (a float32 widened) reads as the
+    number it is; NaN and infinities become ``None`` (JSON has neither); ints and bools stay.
+    """
+    if (digits is None) == (significant is None):
+        raise ValueError("give one of digits and significant")
+    if isinstance(obj, dict):
+        return {k: rounded(v, digits, significant) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [rounded(v, digits, significant) for v in obj]
+    if isinstance(obj, bool | int | str) or obj is None:
+        return obj
+    if isinstance(obj, float | np.floating):
+        x = float(obj)
+        if not math.isfinite(x):
+            return None
+        if digits is not None:
+            return round(x, digits) + 0.0
+        return float(f"{x:.{significant}g}") + 0.0
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
 def rate_cell(rate: float, ci: tuple[float, float]) -> str:
     """A rate with its interval, as every mjnav table prints it: ``97.50 % [93.1, 99.2]``."""
     if not math.isfinite(rate):
@@ -103,6 +132,7 @@ __all__ = [
     "mean_ci",
     "path_ratio",
     "rate_cell",
+    "rounded",
     "spl",
     "wilson_interval",
 ]

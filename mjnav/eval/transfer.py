@@ -22,7 +22,7 @@ import jax
 
 from mjnav.errors import MjnavError, plural
 from mjnav.eval.progress import Emit, Progress
-from mjnav.eval.stats import rate_cell
+from mjnav.eval.stats import rate_cell, rounded
 
 SETTINGS: dict[str, dict[str, Any]] = {
     "planar/mjx": dict(dynamics="planar", physics__engine="mjx"),
@@ -97,6 +97,22 @@ def transfer_study(
     return rows
 
 
+def rows_json(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows of :func:`transfer_study` for the JSON file: rates and bounds to 4 decimals (a
+    hundredth of a percentage point), wall time to 0.1 s; NaN as ``None``."""
+    out = []
+    for r in rows:
+        out.append(
+            {
+                **r,
+                "rates": rounded(r["rates"], 4),
+                "cis": rounded(r["cis"], 4),
+                "wall_s": rounded(r["wall_s"], 1),
+            }
+        )
+    return out
+
+
 def markdown(rows: list[dict[str, Any]], policy_arg: str) -> str:
     """The study as a Markdown table; "Change (pp)" is the setting's success minus ``planar/mjx``'s
     in the same world (percentage points, negative: worse), empty on the reference row."""
@@ -131,4 +147,4 @@ def markdown(rows: list[dict[str, Any]], policy_arg: str) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["SETTINGS", "markdown", "transfer_study"]
+__all__ = ["rows_json", "SETTINGS", "markdown", "transfer_study"]

@@ -633,19 +633,22 @@ def any_angle_path(
 ) -> np.ndarray | None:
     """A shortest any-angle path between two world points: A* on the grid, then string pulling.
 
-    The 8-connected grid path (down ``field``, the goal's :func:`distance_field`, when given, else
-    :func:`astar`) gives the route around obstacles; its points are the start, the centres of its
-    inner cells and the goal, and :func:`string_pull` replaces every run of them that a straight line
-    joins by that line; :func:`tighten_corners` then moves its bends onto the blocked cells' corners.
-    On open floor the result is the straight segment; around an obstacle it bends at the obstacle's
-    corners on the grid. ``start_cell`` overrides the start's own cell (a start whose
-    cell is blocked plans from a free one nearby).
+    When the start sees the goal, that segment is the path. Otherwise the 8-connected grid path
+    (down ``field``, the goal's :func:`distance_field`, when given, else :func:`astar`) gives the
+    route around obstacles; its points are the start, the centres of its inner cells and the goal,
+    and :func:`string_pull` replaces every run of them that a straight line joins by that line;
+    :func:`tighten_corners` then moves its bends onto the blocked cells' corners. On open floor the
+    result is the straight segment; around an obstacle it bends at the obstacle's corners on the
+    grid. ``start_cell`` overrides the start's own cell (a start whose cell is blocked plans from a
+    free one nearby).
 
     Returns:
       World points ``[n, 2]`` from ``start_xy`` to ``goal_xy``, or None when the goal is unreachable.
     """
     s = np.asarray(start_xy, np.float64)
     g = np.asarray(goal_xy, np.float64)
+    if line_of_sight(grid, origin, resolution, s, g):
+        return np.stack([s, g])  # nothing in between: the straight line is the shortest path
     sc = world_to_cell(s, origin, resolution) if start_cell is None else start_cell
     if field is not None:
         cells = field_path(field, sc)
