@@ -293,9 +293,14 @@ def add_rollout_arguments(s: argparse.ArgumentParser, *, worlds: int) -> None:
 
 def register(sub: Any) -> None:
     """Add this group's commands to the ``mjnav`` sub-parsers."""
-    from mjnav.eval.evaluate import PAPER_TABLES, QUICK_ROWS, QUICK_STEPS, QUICK_WORLDS
-    from mjnav.eval.transfer import SETTINGS
+    _register_eval(sub)
+    _register_paper(sub)
+    _register_transfer(sub)
+    _register_demo(sub)
 
+
+def _register_eval(sub: Any) -> None:
+    """``mjnav eval`` and its options."""
     s = sub.add_parser(
         "eval", help="evaluate a policy (rates, CIs, SPL)", description=cmd_eval.__doc__
     )
@@ -317,6 +322,11 @@ def register(sub: Any) -> None:
     )
     add_force_option(s)
     s.set_defaults(func=cmd_eval)
+
+
+def _register_paper(sub: Any) -> None:
+    """``mjnav paper`` and its options."""
+    from mjnav.eval.evaluate import PAPER_TABLES, QUICK_ROWS, QUICK_STEPS, QUICK_WORLDS
 
     s = sub.add_parser(
         "paper", help="the paper's Tables 3-5 beside ours", description=cmd_paper.__doc__
@@ -357,6 +367,11 @@ def register(sub: Any) -> None:
     add_force_option(s)
     s.set_defaults(func=cmd_paper)
 
+
+def _register_transfer(sub: Any) -> None:
+    """``mjnav transfer`` and its options."""
+    from mjnav.eval.transfer import SETTINGS
+
     s = sub.add_parser(
         "transfer",
         help="planar policy under wheeled dynamics (MJX, C, DR)",
@@ -374,6 +389,9 @@ def register(sub: Any) -> None:
     add_force_option(s)
     s.set_defaults(func=cmd_transfer)
 
+
+def _register_demo(sub: Any) -> None:
+    """``mjnav demo`` and its options."""
     s = sub.add_parser(
         "demo",
         help="shipped policy in a paper world: table, map, video",

@@ -369,6 +369,27 @@ def run_bench(
     """
     from mjnav.sim.env import make_env
 
+    _check_bench_args(num_worlds, steps, repeats, peer)
+    overrides = dict(config_overrides or {})
+    overrides.update({"lidar.num_beams": int(num_beams), "lidar.backend": lidar_backend})
+    env = make_env(world, num_agents, config_overrides=overrides)
+    memory = check_memory(env, num_worlds)
+    sizes = dict(num_worlds=int(num_worlds), num_agents=env.num_agents, steps=int(steps))
+    result = _bench_setup(env, world, sizes, num_beams, lidar_backend, repeats, seed, memory)
+    reset, step = _mjnav_fns(env)
+    timed = dict(repeats=int(repeats), seed=int(seed), progress=progress, **sizes)
+    result.update(_measure(reset, step, **timed))
+    if physics_only:
+        reset, step = _mjnav_fns(_physics_only_env(env))
+        result["physics_only"] = _measure(reset, step, label="mjnav without lidar", **timed)
+    if peer == "jaxnav":
+        result["peer"] = _measure_jaxnav(env, timed, peer_lidar_range, peer_autoreset)
+        result["peer"]["ratio"] = result["agent_steps_per_s"] / result["peer"]["agent_steps_per_s"]
+    return result
+
+
+def _check_bench_args(num_worlds: int, steps: int, repeats: int, peer: str | None) -> None:
+    """Refuse non-positive sizes and an unknown or missing peer, before any measurement."""
     for name, value in (("num_worlds", num_worlds), ("steps", steps), ("repeats", repeats)):
         if int(value) < 1:
             raise ConfigError(name, f"must be positive, got {value}")
@@ -377,14 +398,19 @@ def run_bench(
     if peer is not None:
         _import_jaxnav()  # fail before the long mjnav measurement
 
-    overrides = dict(config_overrides or {})
-    overrides.update({"lidar.num_beams": int(num_beams), "lidar.backend": lidar_backend})
-    env = make_env(world, num_agents, config_overrides=overrides)
-    memory = check_memory(env, num_worlds)
-    A = env.num_agents
-    sizes = dict(num_worlds=int(num_worlds), num_agents=A, steps=int(steps))
 
-    result: dict[str, Any] = {
+def _bench_setup(
+    env: Any,
+    world: str,
+    sizes: dict[str, int],
+    num_beams: int,
+    lidar_backend: str,
+    repeats: int,
+    seed: int,
+    memory: int,
+) -> dict[str, Any]:
+    """The setup part of a :func:`run_bench` result: what was measured, on what, with what."""
+    return {
         "world": str(world),
         "world_name": env.world.name,
         **sizes,
@@ -398,35 +424,29 @@ def run_bench(
         **_environment(),
         "config": env.config.to_dict(),
     }
-    reset, step = _mjnav_fns(env)
-    timed = dict(repeats=int(repeats), seed=int(seed), progress=progress, **sizes)
-    result.update(_measure(reset, step, **timed))
 
-    if physics_only:
-        reset, step = _mjnav_fns(_physics_only_env(env))
-        timing = _measure(reset, step, label="mjnav without lidar", **timed)
-        result["physics_only"] = timing
 
-    if peer == "jaxnav":
-        _, jaxmarl_version = _import_jaxnav()
-        with warnings.catch_warnings():
-            # JaxNav's own harmless warnings: its default goal distance exceeds its map, and a
-            # bool scatter of int values in its lidar.
-            warnings.filterwarnings("ignore", message="max_dist_to_goal")
-            warnings.filterwarnings("ignore", message="scatter inputs have incompatible types")
-            peer_env, peer_cfg = _jaxnav_env(env, peer_lidar_range)
-            reset, step = _jaxnav_fns(peer_env, autoreset=peer_autoreset)
-            timing = _measure(reset, step, label="jaxnav", **timed)
-        result["peer"] = {
-            "name": "jaxnav",
-            "package": "jaxmarl",
-            "version": jaxmarl_version,
-            "config": peer_cfg,
-            "autoreset": bool(peer_autoreset),
-            **timing,
-            "ratio": result["agent_steps_per_s"] / timing["agent_steps_per_s"],
-        }
-    return result
+def _measure_jaxnav(
+    env: Any, timed: dict[str, Any], lidar_range: float | None, autoreset: bool
+) -> dict[str, Any]:
+    """JaxMARL's JaxNav measured as mjnav was (same sizes, repeats and seed), with its setup."""
+    _, jaxmarl_version = _import_jaxnav()
+    with warnings.catch_warnings():
+        # JaxNav's own harmless warnings: its default goal distance exceeds its map, and a
+        # bool scatter of int values in its lidar.
+        warnings.filterwarnings("ignore", message="max_dist_to_goal")
+        warnings.filterwarnings("ignore", message="scatter inputs have incompatible types")
+        peer_env, peer_cfg = _jaxnav_env(env, lidar_range)
+        reset, step = _jaxnav_fns(peer_env, autoreset=autoreset)
+        timing = _measure(reset, step, label="jaxnav", **timed)
+    return {
+        "name": "jaxnav",
+        "package": "jaxmarl",
+        "version": jaxmarl_version,
+        "config": peer_cfg,
+        "autoreset": bool(autoreset),
+        **timing,
+    }
 
 
 def _timing_lines(label: str, r: dict[str, Any]) -> list[str]:

@@ -419,6 +419,22 @@ def _collect(env: NavEnv, rec: dict[str, Any], resolution: float) -> dict[str, A
     }
 
 
+def _progress_bar(
+    label: str, progress: Emit | None, min_episodes: int | None, total_steps: int | None
+) -> Progress:
+    """The progress of a rollout: steps of ``total_steps``, else agent-episodes collected towards
+    ``min_episodes`` (silent without either: one chunk)."""
+    if total_steps is not None:
+        return Progress(total_steps, "steps", label, progress)
+    return Progress(
+        min_episodes or 1,
+        "agent-episodes",
+        label,
+        progress if min_episodes else None,
+        at_least=True,
+    )
+
+
 def evaluate_episodes(
     env: NavEnv,
     policy: Policy,
@@ -449,16 +465,7 @@ def evaluate_episodes(
         raise MjnavError(f"episodes must be positive, got {min_episodes}")
     limit = max_steps_total or 100 * env.config.max_steps
     label = f"{env.world.name}, {plural(env.num_agents, 'agent')} x {plural(num_worlds, 'world')}"
-    if total_steps is not None:
-        bar = Progress(total_steps, "steps", label, progress)
-    else:
-        bar = Progress(
-            min_episodes or 1,
-            "agent-episodes",
-            label,
-            progress if min_episodes else None,
-            at_least=True,
-        )
+    bar = _progress_bar(label, progress, min_episodes, total_steps)
     init, run = _make_runner(env, policy, num_worlds, chunk_steps, trace)
     k_reset, rng = jax.random.split(rng)
     carry = init(k_reset)
