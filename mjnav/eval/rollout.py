@@ -112,6 +112,8 @@ def reference_paths(
         field = _FIELDS[fkey]
         for i in np.nonzero((keys == g).all(-1))[0]:
             pkey = (gkey, *starts[i].tolist(), *goals[i].tolist())
+            if len(_PATHS) > 200_000:  # bounded: worlds whose starts are not nodes never repeat
+                _PATHS.clear()
             if pkey not in _PATHS:
                 cell = nearest_free_cell(grid, world_to_cell(starts[i], origin, res))
                 _PATHS[pkey] = (
