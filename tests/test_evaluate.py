@@ -109,6 +109,17 @@ def test_reference_is_the_straight_line_on_open_floor():
     assert shortest_paths(w2, s, g, 0.176)[0] - 0.3 == pytest.approx(0.924, abs=0.01)
 
 
+def test_reference_takes_the_shorter_side_of_an_obstacle():
+    # A scripted episode in room drove 6.745 m from (7.2, 3.4) to within 0.3 m of (0.8, 0.7), past
+    # the post at (1.9, 1.5); the 8-direction field routed the reference round the far side of
+    # the box at (6.1, 1.6) (7.169 m, ratio 0.98). The straight line is 6.946 m; the post makes
+    # the shortest path barely longer.
+    from mjnav.worlds.resolve import get_world
+
+    d = shortest_paths(get_world("room"), np.array([[7.2, 3.4]]), np.array([[0.8, 0.7]]), 0.176)
+    assert 6.946 - 1e-6 <= d[0] <= 6.99 and d[0] - 0.3 <= 6.745
+
+
 def test_reference_around_one_wall_is_at_most_the_geodesic():
     w = world_from_dict(
         {

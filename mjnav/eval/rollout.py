@@ -52,6 +52,10 @@ Trace = Callable[[Any], Any]
 
 _FIELDS: dict[tuple[Any, ...], np.ndarray] = {}
 _GRIDS: dict[tuple[Any, ...], tuple[np.ndarray, tuple[float, float], float]] = {}
+# The route round obstacles comes from a 32-direction field (at most 1.3 % longer than straight
+# lines; 8 directions are up to 8 % off, enough to pick the longer side of an obstacle, which string
+# pulling cannot undo).
+FIELD_REACH = 3
 # Agents start and restart at world nodes, so the same (start, goal) pairs come back all the time.
 _PATHS: dict[tuple[Any, ...], np.ndarray | None] = {}
 
@@ -88,7 +92,7 @@ def reference_paths(
 ) -> list[np.ndarray | None]:
     """The any-angle shortest path (world points) of every ``(start, goal)`` pair; None unreachable.
 
-    On :func:`reference_grid`: the 8-connected route down the goal's distance field (one Dijkstra
+    On :func:`reference_grid`: the route down the goal's 32-direction distance field (one Dijkstra
     per distinct goal, cached across calls: goals are world nodes), string-pulled by line of sight
     (:func:`mjnav.worlds.grid.any_angle_path`); each exact pair's path is cached too (starts are
     nodes as well). A start or goal whose cell is blocked (a point right
@@ -107,7 +111,9 @@ def reference_paths(
         if fkey not in _FIELDS:
             cell = nearest_free_cell(grid, world_to_cell(g, origin, res))
             _FIELDS[fkey] = (
-                np.full(grid.shape, np.inf) if cell is None else distance_field(grid, cell)
+                np.full(grid.shape, np.inf)
+                if cell is None
+                else distance_field(grid, cell, reach=FIELD_REACH)
             )
         field = _FIELDS[fkey]
         for i in np.nonzero((keys == g).all(-1))[0]:
@@ -120,7 +126,14 @@ def reference_paths(
                     None
                     if cell is None
                     else any_angle_path(
-                        grid, origin, res, starts[i], goals[i], field=field, start_cell=cell
+                        grid,
+                        origin,
+                        res,
+                        starts[i],
+                        goals[i],
+                        field=field,
+                        start_cell=cell,
+                        reach=FIELD_REACH,
                     )
                 )
             out[i] = _PATHS[pkey]

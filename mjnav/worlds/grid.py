@@ -301,12 +301,53 @@ def astar(
     return None
 
 
-def distance_field(grid: np.ndarray, goal_cell: Sequence[int]) -> np.ndarray:
-    """Shortest 8-connected path cost (in cells) from every cell to ``goal_cell`` (Dijkstra).
+def grid_moves(reach: int = 1) -> list[tuple[int, int, float, tuple[Cell, ...]]]:
+    """The moves between cell centres up to ``reach`` cells in each axis: ``(dr, dc, length,
+    cells)``, ``cells`` the other cells the segment touches (all must be free to take the move).
 
-    Same moves and costs as :func:`astar` (which they are symmetric under), so
-    ``distance_field(grid, g)[s] * resolution`` equals the A* path length from ``s`` to ``g``. Worth
-    it when many starts share a goal (the fixed nodes of a world): one field answers all of them.
+    ``reach=1`` is the 8-connected neighbourhood (a diagonal needs both cells beside it free: no
+    corner cutting); ``reach=2`` adds the knight moves (16 directions, at most 2.7 % longer than
+    the straight line), ``reach=3`` 32 directions (at most 1.3 %). Only moves whose ``(dr, dc)``
+    have no common divisor: the others are repeats of a shorter one.
+    """
+    moves = []
+    for dr in range(-reach, reach + 1):
+        for dc in range(-reach, reach + 1):
+            if (dr or dc) and math.gcd(dr, dc) == 1:
+                moves.append((dr, dc, math.hypot(dr, dc), _touched(dr, dc)))
+    return moves
+
+
+def _touched(dr: int, dc: int) -> tuple[Cell, ...]:
+    """Cells (relative) whose closed squares the segment between the centres of cell (0, 0) and
+    cell (dr, dc) touches, the two ends excluded: a piece's cell, and all four around a corner the
+    segment passes exactly through."""
+    ts = sorted(
+        {0.0, 1.0}
+        | {(k - 0.5) / dc for k in range(min(0, dc) + 1, max(0, dc) + 1) if dc}
+        | {(k - 0.5) / dr for k in range(min(0, dr) + 1, max(0, dr) + 1) if dr}
+    )
+    cells: set[Cell] = set()
+    for t0, t1 in zip(ts[:-1], ts[1:], strict=True):
+        t = (t0 + t1) / 2
+        cells.add((math.floor(0.5 + t * dr), math.floor(0.5 + t * dc)))
+    for t in ts[1:-1]:
+        y, x = 0.5 + t * dr, 0.5 + t * dc
+        if abs(y - round(y)) < 1e-9 and abs(x - round(x)) < 1e-9:
+            ry, rx = round(y), round(x)
+            cells |= {(ry - 1, rx - 1), (ry - 1, rx), (ry, rx - 1), (ry, rx)}
+    return tuple(sorted(cells - {(0, 0), (dr, dc)}))
+
+
+def distance_field(grid: np.ndarray, goal_cell: Sequence[int], reach: int = 1) -> np.ndarray:
+    """Shortest path cost (in cells) from every cell to ``goal_cell`` (Dijkstra).
+
+    With ``reach=1`` the moves and costs of :func:`astar` (which they are symmetric under), so
+    ``distance_field(grid, g)[s] * resolution`` equals the A* path length from ``s`` to ``g``. A
+    larger ``reach`` uses :func:`grid_moves` of it: longer moves in more directions, so the cost is
+    closer to the Euclidean length and the route goes round an obstacle on the side that really is
+    shorter. Worth it when many starts share a goal (the fixed nodes of a world): one field
+    answers all of them.
 
     Returns:
       ``float64`` array shaped like ``grid``; ``inf`` for occupied or unreachable cells (all ``inf``
@@ -317,28 +358,30 @@ def distance_field(grid: np.ndarray, goal_cell: Sequence[int]) -> np.ndarray:
     out = np.full((ny, nx), np.inf)
     if not in_bounds(grid, goal_cell) or grid[int(goal_cell[0]), int(goal_cell[1])]:
         return out
-    W = nx + 2
-    free = np.pad(~grid, 1, constant_values=False).ravel().tolist()
+    k = int(reach)
+    W = nx + 2 * k
+    # Padded by the reach, blocked, so no move leaves the grid or wraps round a row.
+    free = np.pad(~grid, k, constant_values=False).ravel().tolist()
     dist = [math.inf] * len(free)
-    goal = (int(goal_cell[0]) + 1) * W + int(goal_cell[1]) + 1
+    goal = (int(goal_cell[0]) + k) * W + int(goal_cell[1]) + k
     dist[goal] = 0.0
-    steps = [(-W, 1.0, 0, 0), (W, 1.0, 0, 0), (-1, 1.0, 0, 0), (1, 1.0, 0, 0)]
-    steps += [(-W - 1, SQRT2, -W, -1), (-W + 1, SQRT2, -W, 1)]
-    steps += [(W - 1, SQRT2, W, -1), (W + 1, SQRT2, W, 1)]
+    steps = [
+        (dr * W + dc, cost, tuple(r * W + c for r, c in cells))
+        for dr, dc, cost, cells in grid_moves(k)
+    ]
     heap: list[tuple[float, int]] = [(0.0, goal)]
     push, pop = heapq.heappush, heapq.heappop
     while heap:
         du, u = pop(heap)
         if du > dist[u]:
             continue
-        for d, cost, a, b in steps:
+        for d, cost, cells in steps:
             v = u + d
-            # Orthogonal steps have a == b == 0 (the cell itself, free), so one test fits both kinds.
-            if free[v] and free[u + a] and free[u + b] and du + cost < dist[v]:
+            if free[v] and du + cost < dist[v] and all(free[u + o] for o in cells):
                 dist[v] = du + cost
                 push(heap, (du + cost, v))
-    full = np.asarray(dist).reshape(ny + 2, W)
-    out[:] = full[1:-1, 1:-1]
+    full = np.asarray(dist).reshape(ny + 2 * k, W)
+    out[:] = full[k:-k, k:-k]
     return out
 
 
@@ -516,33 +559,32 @@ def line_of_sight(
     return not bool(blocked.any())
 
 
-def field_path(field: np.ndarray, start_cell: Sequence[int]) -> list[Cell] | None:
-    """The cells of a shortest 8-connected path from ``start_cell`` down a :func:`distance_field`.
+def field_path(field: np.ndarray, start_cell: Sequence[int], reach: int = 1) -> list[Cell] | None:
+    """The cells of a shortest path from ``start_cell`` down a :func:`distance_field` of ``reach``.
 
-    Each step goes to the neighbour that minimises step cost plus remaining distance (a diagonal
-    only where both orthogonal cells beside it are finite, as the field was built), so the path has
-    the field's length. None when the start's distance is infinite.
+    Each step takes the move of :func:`grid_moves` that minimises its length plus the remaining
+    distance, among those whose touched cells are finite (free, as the field was built), so the
+    path has the field's length. None when the start's distance is infinite.
     """
     ny, nx = field.shape
     r, c = int(start_cell[0]), int(start_cell[1])
     if not (0 <= r < ny and 0 <= c < nx) or not math.isfinite(field[r, c]):
         return None
+    moves = grid_moves(reach)
+
+    def ok(rr: int, cc: int) -> bool:
+        return 0 <= rr < ny and 0 <= cc < nx and math.isfinite(field[rr, cc])
+
     path = [(r, c)]
     while field[r, c] > 0:
         best, best_v = None, field[r, c]
-        for dr in (-1, 0, 1):
-            for dc in (-1, 0, 1):
-                rr, cc = r + dr, c + dc
-                if (dr or dc) and 0 <= rr < ny and 0 <= cc < nx:
-                    if (
-                        dr
-                        and dc
-                        and not (math.isfinite(field[r, cc]) and math.isfinite(field[rr, c]))
-                    ):
-                        continue
-                    v = field[rr, cc] + (SQRT2 if dr and dc else 1.0)
-                    if v < best_v + 1e-9 and (best is None or v < best_v):
-                        best, best_v = (rr, cc), v
+        for dr, dc, cost, cells in moves:
+            rr, cc = r + dr, c + dc
+            if not ok(rr, cc) or not all(ok(r + a, c + b) for a, b in cells):
+                continue
+            v = field[rr, cc] + cost
+            if v < best_v + 1e-9 and (best is None or v < best_v):
+                best, best_v = (rr, cc), v
         if best is None:  # float ties only; the field always has a descending neighbour
             return None
         r, c = best
@@ -630,6 +672,7 @@ def any_angle_path(
     goal_xy: Sequence[float],
     field: np.ndarray | None = None,
     start_cell: Sequence[int] | None = None,
+    reach: int = 1,
 ) -> np.ndarray | None:
     """A shortest any-angle path between two world points: A* on the grid, then string pulling.
 
@@ -640,7 +683,7 @@ def any_angle_path(
     :func:`tighten_corners` then moves its bends onto the blocked cells' corners. On open floor the
     result is the straight segment; around an obstacle it bends at the obstacle's corners on the
     grid. ``start_cell`` overrides the start's own cell (a start whose cell is blocked plans from a
-    free one nearby).
+    free one nearby); ``reach`` is the one ``field`` was built with.
 
     Returns:
       World points ``[n, 2]`` from ``start_xy`` to ``goal_xy``, or None when the goal is unreachable.
@@ -651,7 +694,7 @@ def any_angle_path(
         return np.stack([s, g])  # nothing in between: the straight line is the shortest path
     sc = world_to_cell(s, origin, resolution) if start_cell is None else start_cell
     if field is not None:
-        cells = field_path(field, sc)
+        cells = field_path(field, sc, reach)
     else:
         cells = astar(grid, sc, world_to_cell(g, origin, resolution))
     if cells is None:
