@@ -5,12 +5,14 @@ environment on MJX under a policy ``(obs [A, D], rng) -> action`` and records ev
 ends: its outcome, its duration (steps x ``ctrl_dt``), the distance its robot drove (summed per-step
 displacement, carried through the scan), its start position and its goal, plus the per-step reward-term
 metrics of the environment. On the host, each episode's shortest path is the any-angle shortest path
-on the world's occupancy grid (A* down one :func:`mjnav.worlds.grid.distance_field` per distinct goal
-node, cached, then string-pulled by line of sight; the grid blocks only cells the robot centre cannot
-enter, so the reference is a lower bound of any driven path), less the goal tolerance (the robot stops
-that far short of the goal, and its driven distance is measured to where it stopped). That gives the
-path-length ratio (driven / shortest, successful episodes, never below 1 but for float rounding) and
-SPL (success weighted by shortest / max(driven, shortest), all episodes; Anderson et al. 2018).
+on the world's occupancy grid (the route down one 32-direction :func:`mjnav.worlds.grid.distance_field`
+per distinct goal node, cached, then string-pulled by line of sight and its bends moved onto the
+obstacles' corners; the grid blocks only cells the robot centre cannot enter, so every driven path
+runs through its free cells), less the goal tolerance (the robot stops that far short of the goal,
+and its driven distance is measured to where it stopped). That gives the path-length ratio (driven /
+shortest, successful episodes; at least 1 up to the grid's error: the route may take the other side
+of an obstacle where the two sides are within about 1 % of each other) and SPL (success weighted by
+shortest / max(driven, shortest), all episodes; Anderson et al. 2018).
 
 Episodes still running when the rollout ends are not counted; continuing a rollout in chunks
 (:func:`evaluate_episodes`) keeps that censoring to the last chunk only. :func:`markdown_table` is the
