@@ -69,7 +69,74 @@ def test_shortest_paths_straight_and_around():
     )
     d = shortest_paths(w, np.array([[1, 3.4], [1, 0.6]]), np.array([[5, 3.4], [5, 0.6]]), 0.176)
     assert d[0] == pytest.approx(4.0, abs=0.25)  # straight above the wall
-    assert d[1] > 6.0  # around the wall's top end
+    assert d[1] > 5.5  # around the wall's top end
+
+
+def _wall_geodesic(start: np.ndarray, goal: np.ndarray, radius: float) -> float:
+    """Length of the shortest path of a disc of ``radius`` around the top end (x 2.9..3.1, y 2.5)
+    of the wall of the ``wall`` world, from ``start`` on its left to ``goal`` on its right, both
+    below its top: tangent, arc around the corner (2.9, 2.5), along the top, arc, tangent."""
+
+    def side(p: np.ndarray, corner: np.ndarray) -> float:
+        # Mirror p to the corner's lower left; the tangent point is acos(r / d) round from the
+        # direction corner -> p, and the arc runs from there over to straight up.
+        q = np.array([corner[0] - abs(p[0] - corner[0]), p[1]])
+        d = float(np.linalg.norm(q - corner))
+        towards_p = math.atan2(q[1] - corner[1], q[0] - corner[0]) + 2 * math.pi
+        arc = towards_p - math.acos(radius / d) - math.pi / 2
+        return math.sqrt(d * d - radius * radius) + radius * arc
+
+    return side(start, np.array([2.9, 2.5])) + 0.2 + side(goal, np.array([3.1, 2.5]))
+
+
+def test_reference_is_the_straight_line_on_open_floor():
+    # Issue 24: on an 8-connected grid A* overestimates every diagonal (by up to 8 %), and the cell
+    # snapping of start and goal added more; the reference must be the straight line on open floor.
+    w = world_from_dict(
+        {"name": "open", "arena": {"width": 6, "height": 4}, "nodes": [[1, 1], [5, 3]]}
+    )
+    rng = np.random.default_rng(0)
+    starts = rng.uniform([0.3, 0.3], [5.7, 3.7], (40, 2))
+    goals = rng.uniform([0.3, 0.3], [5.7, 3.7], (40, 2))
+    d = shortest_paths(w, starts, goals, 0.176)
+    straight = np.linalg.norm(goals - starts, axis=-1)
+    np.testing.assert_allclose(d, straight, atol=0.01)
+    # The issue's episode: 1.224 m across open floor, reference 1.041 m after the 0.3 m tolerance.
+    s, g = np.array([[2.548, 0.493]]), np.array([[2.493, 1.716]])
+    w2 = world_from_dict(
+        {"name": "o2", "arena": {"width": 4, "height": 3}, "nodes": [[1, 1], [3, 2]]}
+    )
+    assert shortest_paths(w2, s, g, 0.176)[0] - 0.3 == pytest.approx(0.924, abs=0.01)
+
+
+def test_reference_takes_the_shorter_side_of_an_obstacle():
+    # A scripted episode in room drove 6.745 m from (7.2, 3.4) to within 0.3 m of (0.8, 0.7), past
+    # the post at (1.9, 1.5); the 8-direction field routed the reference round the far side of
+    # the box at (6.1, 1.6) (7.169 m, ratio 0.98). The straight line is 6.946 m; the post makes
+    # the shortest path barely longer.
+    from mjnav.worlds.resolve import get_world
+
+    d = shortest_paths(get_world("room"), np.array([[7.2, 3.4]]), np.array([[0.8, 0.7]]), 0.176)
+    assert 6.946 - 1e-6 <= d[0] <= 6.99 and d[0] - 0.3 <= 6.745
+
+
+def test_reference_around_one_wall_is_at_most_the_geodesic():
+    w = world_from_dict(
+        {
+            "name": "wall",
+            "arena": {"width": 6, "height": 4},
+            "obstacles": [{"type": "box", "center": [3, 1.25], "size": [0.2, 2.5]}],
+            "nodes": [[1, 3.4], [5, 3.4]],
+        }
+    )
+    starts = np.array([[1.0, 0.6], [2.0, 1.5], [0.5, 2.0]])
+    goals = np.array([[5.0, 0.6], [4.5, 0.4], [3.6, 1.0]])
+    d = shortest_paths(w, starts, goals, 0.176)
+    straight = np.linalg.norm(goals - starts, axis=-1)
+    true = np.array([_wall_geodesic(s, g, 0.176) for s, g in zip(starts, goals, strict=True)])
+    assert (d > straight + 0.5).all()  # around the wall, not through it
+    assert (d <= true + 1e-9).all()  # a lower bound of the robot's shortest path
+    assert (d >= true - 0.15).all()  # and a close one (the grid's half-cell slack)
 
 
 def test_evaluate_scripted_small_world(tiny_env):
@@ -91,6 +158,9 @@ def test_evaluate_scripted_small_world(tiny_env):
         assert 0.0 <= lo <= rates[k] <= hi <= 1.0
     assert np.isfinite(r.shortest).all()
     assert (r.travelled >= 0).all() and (r.duration > 0).all()
+    # Where each episode began: at or after the reset, and it ended within the rollout.
+    ends = r.start_step + np.round(r.duration / r.ctrl_dt).astype(int)
+    assert (r.start_step >= 0).all() and (ends >= 1).all() and (ends <= r.steps).all()
     m = r.metrics()
     assert math.isfinite(m["spl"][0]) and 0.0 <= m["spl"][0] <= 1.0
     if rates["goal"] > 0:
@@ -99,6 +169,8 @@ def test_evaluate_scripted_small_world(tiny_env):
         # A successful episode drives at least the straight-line distance to the goal region.
         straight = np.linalg.norm(r.goal[goal] - r.start[goal], axis=-1) - 0.3
         assert (r.travelled[goal] >= straight - 0.05).all()
+        # The reference is never longer than a driven path (issue 24: ratio 0.906 on open floor).
+        assert (r.travelled[goal] >= r.shortest[goal] - 1e-6).all()
     d = json.loads(json.dumps(r.to_dict(episodes=True)))
     assert d["episodes"] == r.episodes and "spl" in d["metrics"]
     assert "| tiny |" in r.markdown()
@@ -195,6 +267,98 @@ def test_paper_quick_rows_and_a_subset_of_rows(monkeypatch):
     assert "Only 1 of the table's 2 rows" in text and "1 world per row" in text
     with pytest.raises(MjnavError, match="rows 0 to 1, got"):
         paper_tables("multi", "scripted", rows=[2], **kw)
+
+
+def _episodes(outcome, start_step, steps):
+    from mjnav.eval.rollout import EvalResult
+
+    n = len(outcome)
+    one = np.ones(n)
+    return EvalResult(
+        "multi", 2, 1, steps, 0.25, 500, np.asarray(outcome, np.int32), one, one,
+        np.zeros((n, 2)), np.ones((n, 2)), one, start_step=np.asarray(start_step, np.int64),
+    )  # fmt: skip
+
+
+def test_paper_protocol_is_stated_and_a_short_run_marks_timeout_na(monkeypatch):
+    # Issue 24: `paper --steps 100` printed "Timeout 0.00 %" beside the paper although a 100-step
+    # row cannot time out; the table must say how it was measured and mark what it cannot measure.
+    import mjnav.eval.evaluate as ev
+
+    ran: list[int] = []
+
+    def fake(env, policy, rng, num_worlds, num_steps):
+        ran.append(num_steps)
+        # Two goals that began early, a timeout that began at step 10 and ended at 510, and a goal
+        # that began late (after steps - timeout): not followed to its end by the long protocol.
+        return _episodes([1, 1, 4, 1], [0, 5, 10, num_steps - 20], num_steps)
+
+    monkeypatch.setattr(ev, "evaluate", fake)
+    w = world_from_dict(tiny_world_dict("multi"))
+    kw = dict(num_worlds=3, num_beams=8, worlds={"multi": w}, max_agents=2, rows=[0])
+    short = paper_tables("multi", "scripted", num_steps=100, **kw)
+    row = next(ln for ln in short.splitlines() if ln.startswith("| multi"))
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    assert cells[2:5] == ["500", "100", "4"] and cells[7] == "n/a (steps 100 < timeout 500)"
+    assert "only the agent-episodes that ended within 100 steps" in short
+    assert "3 worlds per row" in short and "deterministic" in short
+    # The default protocol (4 timeouts of steps) counts what began in the first 1500 steps.
+    full = paper_tables("multi", "scripted", **kw)
+    assert ran[-1] == 2000
+    row = next(ln for ln in full.splitlines() if ln.startswith("| multi"))
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    assert cells[3:5] == ["2000", "3"] and cells[7].startswith("33.33 %")
+    assert "began in the first 1500 steps, each followed to its end" in full
+
+
+def test_started_before_selects_on_start_step():
+    r = _episodes([1, 4, 2], [0, 40, 90], 100)
+    kept = r.started_before(50)
+    assert kept.episodes == 2 and kept.outcome.tolist() == [1, 4]
+    merged = r.merge(_episodes([1], [3], 20))
+    assert merged.start_step.tolist() == [0, 40, 90, 103]
+
+
+def test_rounded_and_per_episode_json_without_float_noise():
+    from mjnav.eval.rollout import EvalResult
+    from mjnav.eval.stats import rounded
+
+    assert rounded({"a": [19.999999999999996, float("nan")], "b": 3, "c": True}, 4) == {
+        "a": [20.0, None],
+        "b": 3,
+        "c": True,
+    }
+    assert rounded(-1e-12, 3) == 0.0 and str(rounded(-1e-12, 3)) == "0.0"
+    assert rounded(0.000123456789, significant=3) == 0.000123
+    # Issue 24: `eval --per-episode` wrote starts as 9.399999618530273 (float32 positions).
+    xy = np.array([[9.4, 0.2]], np.float32).astype(np.float64)
+    one = np.array([1.0000000000000002])
+    r = EvalResult(
+        "w", 1, 1, 10, 0.05, 500, np.ones(1, np.int32), one * 2.35, one * 1.2345678, xy, xy + 1,
+        one * 0.9,
+    )  # fmt: skip
+    text = json.dumps(r.to_dict(episodes=True)["per_episode"])
+    assert '"start": [[9.4, 0.2]]' in text and '"goal": [[10.4, 1.2]]' in text
+    assert '"travelled_m": [1.235]' in text and '"duration_s": [2.35]' in text
+    assert "99999" not in text and "00000" not in text
+
+
+def test_transfer_json_rates_to_four_decimals():
+    from mjnav.eval.transfer import rows_json
+
+    row = {
+        "world": "swap",
+        "agents": 16,
+        "setting": "planar/mjx",
+        "episodes": 3,
+        "rates": {"goal": 2 / 3, "timeout": 0.0, "collision": float("nan")},
+        "cis": {"goal": [0.2076680198, 0.9385072387]},
+        "wall_s": 12.3456789,
+    }
+    out = rows_json([row])[0]
+    assert out["rates"] == {"goal": 0.6667, "timeout": 0.0, "collision": None}
+    assert out["cis"] == {"goal": [0.2077, 0.9385]} and out["wall_s"] == 12.3
+    assert row["rates"]["goal"] == 2 / 3  # the table's rows are left as they were
 
 
 def test_paper_tables_unknown_kind():

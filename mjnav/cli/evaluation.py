@@ -163,7 +163,7 @@ def cmd_paper(args: argparse.Namespace) -> None:
 def cmd_transfer(args: argparse.Namespace) -> None:
     """Evaluate a planar-trained policy under wheeled dynamics (MJX and MuJoCo C), with and without
     domain randomization; print the table of success, collision and timeout per world."""
-    from mjnav.eval.transfer import markdown, transfer_study
+    from mjnav.eval.transfer import markdown, rows_json, transfer_study
 
     out = check_output("transfer", args.output, force=args.force)
     if out is not None:
@@ -183,7 +183,7 @@ def cmd_transfer(args: argparse.Namespace) -> None:
     print(text)
     if out is not None:
         write_text(out, text + "\n")
-        write_text(out.with_suffix(".json"), json.dumps(rows, indent=1))
+        write_text(out.with_suffix(".json"), json.dumps(rows_json(rows), indent=1))
         print(f"wrote {out} and {out.with_suffix('.json')}")
 
 
@@ -251,7 +251,13 @@ def cmd_demo(args: argparse.Namespace) -> None:
     print(f"world map: {png}")
     try:
         render_rollout(
-            env, trained, jax.random.PRNGKey(args.seed), args.video_steps, video, show_lidar_of=0
+            env,
+            trained,
+            jax.random.PRNGKey(args.seed),
+            args.video_steps,
+            video,
+            show_lidar_of=0,
+            progress=progress_line,
         )
         print(f"video: {video}")
     except MjnavError as e:  # no GL backend: the table and the map are still useful
@@ -281,9 +287,14 @@ def add_rollout_arguments(s: argparse.ArgumentParser, *, worlds: int) -> None:
 
 def register(sub: Any) -> None:
     """Add this group's commands to the ``mjnav`` sub-parsers."""
-    from mjnav.eval.evaluate import PAPER_TABLES, QUICK_ROWS, QUICK_STEPS, QUICK_WORLDS
-    from mjnav.eval.transfer import SETTINGS
+    _register_eval(sub)
+    _register_paper(sub)
+    _register_transfer(sub)
+    _register_demo(sub)
 
+
+def _register_eval(sub: Any) -> None:
+    """``mjnav eval`` and its options."""
     s = sub.add_parser(
         "eval",
         help="evaluate a policy (rates, CIs, SPL)",
@@ -309,6 +320,11 @@ def register(sub: Any) -> None:
     add_force_option(s)
     s.set_defaults(func=cmd_eval)
 
+
+def _register_paper(sub: Any) -> None:
+    """``mjnav paper`` and its options."""
+    from mjnav.eval.evaluate import PAPER_TABLES, QUICK_ROWS, QUICK_STEPS, QUICK_WORLDS
+
     s = sub.add_parser(
         "paper",
         help="the paper's Tables 3-5 beside ours",
@@ -330,7 +346,10 @@ def register(sub: Any) -> None:
         "--steps",
         type=positive_int,
         default=None,
-        help=f"steps per row (default: 4 x the row's timeout, {QUICK_STEPS} with --quick)",
+        help=f"steps per row (default: 4 x the row's timeout, {QUICK_STEPS} with --quick); the "
+        "episodes that began before the last timeout's worth of steps are counted, each followed "
+        "to its end; with steps not above the timeout only the episodes that ended are counted "
+        "and Timeout reads n/a",
     )
     s.add_argument(
         "--beams", type=positive_int, default=None, help="lidar beams (default: policy's)"
@@ -342,6 +361,11 @@ def register(sub: Any) -> None:
     )
     add_force_option(s)
     s.set_defaults(func=cmd_paper)
+
+
+def _register_transfer(sub: Any) -> None:
+    """``mjnav transfer`` and its options."""
+    from mjnav.eval.transfer import SETTINGS
 
     s = sub.add_parser(
         "transfer",
@@ -361,6 +385,9 @@ def register(sub: Any) -> None:
     add_force_option(s)
     s.set_defaults(func=cmd_transfer)
 
+
+def _register_demo(sub: Any) -> None:
+    """``mjnav demo`` and its options."""
     s = sub.add_parser(
         "demo",
         help="shipped policy in a paper world: table, map, video",

@@ -4,10 +4,15 @@
 environment on MJX under a policy ``(obs [A, D], rng) -> action`` and records every agent-episode that
 ends: its outcome, its duration (steps x ``ctrl_dt``), the distance its robot drove (summed per-step
 displacement, carried through the scan), its start position and its goal, plus the per-step reward-term
-metrics of the environment. On the host, each episode's shortest path is the A* length on the world's
-occupancy grid inflated by the robot radius (one :func:`mjnav.worlds.grid.distance_field` per distinct
-goal node, cached), which gives the path-length ratio (driven / shortest, successful episodes) and SPL
-(success weighted by shortest / max(driven, shortest), all episodes; Anderson et al. 2018).
+metrics of the environment. On the host, each episode's shortest path is the any-angle shortest path
+on the world's occupancy grid (the route down one 32-direction :func:`mjnav.worlds.grid.distance_field`
+per distinct goal node, cached, then string-pulled by line of sight and its bends moved onto the
+obstacles' corners; the grid blocks only cells the robot centre cannot enter, so every driven path
+runs through its free cells), less the goal tolerance (the robot stops that far short of the goal,
+and its driven distance is measured to where it stopped). That gives the path-length ratio (driven /
+shortest, successful episodes; at least 1 up to the grid's error: the route may take the other side
+of an obstacle where the two sides are within about 1 % of each other) and SPL (success weighted by
+shortest / max(driven, shortest), all episodes; Anderson et al. 2018).
 
 Episodes still running when the rollout ends are not counted; continuing a rollout in chunks
 (:func:`evaluate_episodes`) keeps that censoring to the last chunk only. :func:`markdown_table` is the
@@ -17,7 +22,6 @@ outcome table of every command (train's end-of-run table, eval, demo).
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -33,6 +37,7 @@ from mjnav.eval.stats import (
     mean_ci,
     path_ratio,
     rate_cell,
+    rounded,
     spl,
     wilson_interval,
 )
@@ -49,11 +54,92 @@ Trace = Callable[[Any], Any]
 
 _FIELDS: dict[tuple[Any, ...], np.ndarray] = {}
 _GRIDS: dict[tuple[Any, ...], tuple[np.ndarray, tuple[float, float], float]] = {}
+# The route round obstacles comes from a 32-direction field (at most 1.3 % longer than straight
+# lines; 8 directions are up to 8 % off, enough to pick the longer side of an obstacle, which string
+# pulling cannot undo).
+FIELD_REACH = 3
+# Agents start and restart at world nodes, so the same (start, goal) pairs come back all the time.
+_PATHS: dict[tuple[Any, ...], np.ndarray | None] = {}
 
 
 def _world_key(world: World) -> tuple[Any, ...]:
     # World is a frozen dataclass of tuples: hashable by value, so equal worlds share a cache entry.
     return (world.name, world.width, world.height, world.boxes, world.circles)
+
+
+def reference_grid(
+    world: World, radius: float, resolution: float = 0.1
+) -> tuple[np.ndarray, tuple[float, float], float]:
+    """The occupancy grid reference paths are measured on (cached per world, radius, resolution).
+
+    Inflated by :func:`mjnav.worlds.grid.reference_inflation`: only cells that a robot centre of
+    ``radius`` cannot enter are blocked, so the shortest path through the free ones is a lower bound
+    of every path the robot drives.
+    """
+    from mjnav.worlds.grid import occupancy_grid, reference_inflation
+
+    gkey = (_world_key(world), float(radius), float(resolution))
+    if gkey not in _GRIDS:
+        inflate = reference_inflation(radius, resolution)
+        _GRIDS[gkey] = occupancy_grid(world, resolution=resolution, inflate=inflate)
+    return _GRIDS[gkey]
+
+
+def reference_paths(
+    world: World,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    radius: float,
+    resolution: float = 0.1,
+) -> list[np.ndarray | None]:
+    """The any-angle shortest path (world points) of every ``(start, goal)`` pair; None unreachable.
+
+    On :func:`reference_grid`: the route down the goal's 32-direction distance field (one Dijkstra
+    per distinct goal, cached across calls: goals are world nodes), string-pulled by line of sight
+    (:func:`mjnav.worlds.grid.any_angle_path`); each exact pair's path is cached too (starts are
+    nodes as well). A start or goal whose cell is blocked (a point right
+    at a wall) plans from the nearest free cell within two cells.
+    """
+    from mjnav.worlds.grid import any_angle_path, distance_field, nearest_free_cell, world_to_cell
+
+    grid, origin, res = reference_grid(world, radius, resolution)
+    gkey = (_world_key(world), float(radius), float(resolution))
+    starts = np.asarray(starts, np.float64).reshape(-1, 2)
+    goals = np.asarray(goals, np.float64).reshape(-1, 2)
+    out: list[np.ndarray | None] = [None] * len(starts)
+    keys = np.round(goals, 3)
+    for g in np.unique(keys, axis=0):
+        fkey = (gkey, float(g[0]), float(g[1]))
+        if fkey not in _FIELDS:
+            cell = nearest_free_cell(grid, world_to_cell(g, origin, res))
+            _FIELDS[fkey] = (
+                np.full(grid.shape, np.inf)
+                if cell is None
+                else distance_field(grid, cell, reach=FIELD_REACH)
+            )
+        field = _FIELDS[fkey]
+        for i in np.nonzero((keys == g).all(-1))[0]:
+            pkey = (gkey, *starts[i].tolist(), *goals[i].tolist())
+            if len(_PATHS) > 200_000:  # bounded: worlds whose starts are not nodes never repeat
+                _PATHS.clear()
+            if pkey not in _PATHS:
+                cell = nearest_free_cell(grid, world_to_cell(starts[i], origin, res))
+                _PATHS[pkey] = (
+                    None
+                    if cell is None
+                    else any_angle_path(
+                        grid,
+                        origin,
+                        res,
+                        starts[i],
+                        goals[i],
+                        field=field,
+                        start_cell=cell,
+                        reach=FIELD_REACH,
+                    )
+                )
+            out[i] = _PATHS[pkey]
+    return out
 
 
 def shortest_paths(
@@ -63,48 +149,16 @@ def shortest_paths(
     radius: float,
     resolution: float = 0.1,
 ) -> np.ndarray:
-    """A* path lengths (m) from ``starts [n, 2]`` to ``goals [n, 2]`` on the inflated occupancy grid.
+    """Shortest path lengths (m) from ``starts [n, 2]`` to ``goals [n, 2]``; ``inf`` unreachable.
 
-    The grid is inflated by the robot ``radius`` so the path is one of the robot's centre. Goals are
-    nodes of the world, so one Dijkstra field per distinct goal (cached across calls) answers every
-    start. A start or goal whose cell is blocked after inflation (a node close to a wall) is moved to
-    the nearest free cell within two cells; otherwise the length is ``inf``.
+    The lengths of :func:`reference_paths`: any-angle, from the exact start point to the exact goal
+    point, on the grid that blocks only what the robot cannot enter, so never longer than a path the
+    robot drives from the start to the goal, and equal to the straight line on open floor.
     """
-    from mjnav.worlds.grid import distance_field, occupancy_grid, world_to_cell
+    from mjnav.worlds.grid import path_length
 
-    gkey = (_world_key(world), float(radius), float(resolution))
-    if gkey not in _GRIDS:
-        _GRIDS[gkey] = occupancy_grid(world, resolution=resolution, inflate=radius)
-    grid, origin, res = _GRIDS[gkey]
-    starts = np.asarray(starts, np.float64).reshape(-1, 2)
-    goals = np.asarray(goals, np.float64).reshape(-1, 2)
-    out = np.full(len(starts), np.inf)
-    ny, nx = grid.shape
-
-    def free_cell(cell: np.ndarray) -> tuple[int, int] | None:
-        r0, c0 = int(cell[0]), int(cell[1])
-        best, best_d = None, math.inf
-        for dr in range(-2, 3):
-            for dc in range(-2, 3):
-                r, c = r0 + dr, c0 + dc
-                if 0 <= r < ny and 0 <= c < nx and not grid[r, c] and dr * dr + dc * dc < best_d:
-                    best, best_d = (r, c), dr * dr + dc * dc
-        return best
-
-    keys = np.round(goals, 3)
-    for g in np.unique(keys, axis=0):
-        fkey = (gkey, float(g[0]), float(g[1]))
-        if fkey not in _FIELDS:
-            cell = free_cell(world_to_cell(g, origin, res))
-            _FIELDS[fkey] = (
-                np.full(grid.shape, np.inf) if cell is None else distance_field(grid, cell)
-            )
-        field = _FIELDS[fkey]
-        for i in np.nonzero((keys == g).all(-1))[0]:
-            cell = free_cell(world_to_cell(starts[i], origin, res))
-            if cell is not None:
-                out[i] = field[cell] * res
-    return out
+    paths = reference_paths(world, starts, goals, radius, resolution)
+    return np.array([np.inf if p is None else path_length(p) for p in paths], np.float64)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -126,12 +180,15 @@ class EvalResult:
       duration: ``[n]`` seconds from the episode's start to its end.
       travelled: ``[n]`` metres driven by the robot during the episode.
       start, goal: ``[n, 2]`` the episode's start position and goal.
-      shortest: ``[n]`` A* length (m) from start to goal, minus the goal tolerance (``inf`` unknown).
+      shortest: ``[n]`` any-angle shortest path (m) from start to goal, minus the goal tolerance
+        (``inf`` unknown; see :func:`shortest_paths`).
       step_metrics: the environment's per-step ``metrics`` (reward terms, events), averaged over
         every step of every world.
       carry: the rollout state to continue from (not serialised).
       trace: what the ``trace`` function of :func:`evaluate_episodes` returned after the reset and
         after every step, stacked along a leading time axis of ``steps + 1`` (None without one).
+      start_step: ``[n]`` the rollout step (0-based, all chunks together) at which each episode
+        began (None when unknown); :meth:`started_before` selects on it.
     """
 
     world: str
@@ -149,6 +206,7 @@ class EvalResult:
     step_metrics: dict[str, float] = dataclasses.field(default_factory=dict)
     carry: Any = dataclasses.field(default=None, repr=False)
     trace: Any = dataclasses.field(default=None, repr=False)
+    start_step: np.ndarray | None = None
 
     @property
     def episodes(self) -> int:
@@ -196,6 +254,27 @@ class EvalResult:
             )
         return self
 
+    def started_before(self, step: int) -> EvalResult:
+        """The episodes that began before rollout step ``step`` (all of them without start steps).
+
+        Run ``step + max_steps`` steps and keep these: each was followed to its end (an episode
+        lasts at most ``max_steps``), so long episodes and timeouts count like short ones; which
+        episodes are kept depends only on when they started, never on how they ended.
+        """
+        if self.start_step is None:
+            return self
+        keep = self.start_step < step
+        return dataclasses.replace(
+            self,
+            outcome=self.outcome[keep],
+            duration=self.duration[keep],
+            travelled=self.travelled[keep],
+            start=self.start[keep],
+            goal=self.goal[keep],
+            shortest=self.shortest[keep],
+            start_step=self.start_step[keep],
+        )
+
     def merge(self, other: EvalResult) -> EvalResult:
         """This result followed by ``other`` (a continuation: same env, later steps)."""
         cat = np.concatenate
@@ -215,6 +294,11 @@ class EvalResult:
             shortest=cat([self.shortest, other.shortest]),
             step_metrics=metrics,
             carry=other.carry,
+            start_step=(
+                None
+                if self.start_step is None or other.start_step is None
+                else cat([self.start_step, other.start_step + self.steps])
+            ),
         )
 
     def to_dict(self, episodes: bool = False) -> dict[str, Any]:
@@ -243,13 +327,15 @@ class EvalResult:
             },
         }
         if episodes:
+            # Metres to the millimetre and seconds to the millisecond: positions are float32 in
+            # the simulator, and their widened digits past that are noise.
             d["per_episode"] = {
                 "outcome": self.outcome.tolist(),
-                "duration_s": self.duration.tolist(),
-                "travelled_m": self.travelled.tolist(),
-                "start": self.start.tolist(),
-                "goal": self.goal.tolist(),
-                "shortest_m": [f(float(x)) for x in self.shortest],
+                "duration_s": rounded(self.duration.tolist(), 3),
+                "travelled_m": rounded(self.travelled.tolist(), 3),
+                "start": rounded(self.start.tolist(), 3),
+                "goal": rounded(self.goal.tolist(), 3),
+                "shortest_m": rounded(self.shortest.tolist(), 3),
             }
         return d
 
@@ -329,11 +415,14 @@ def _make_runner(
 
 
 def _collect(env: NavEnv, rec: dict[str, Any], resolution: float) -> dict[str, Any]:
-    """Host side: the finished episodes of a chunk's records, with their shortest paths."""
+    """Host side: the finished episodes of a chunk's records, with their shortest paths and the
+    chunk step (0-based) each began at (negative: in an earlier chunk)."""
     mask = rec["outcome"] > 0
+    # Records are [step, world, agent]; an episode recorded after step t of length L began at t+1-L.
+    ended = np.nonzero(mask)[0] + 1
     start = rec["start"][mask].astype(np.float64)
     goal = rec["goal"][mask].astype(np.float64)
-    astar = shortest_paths(env.world, start, goal, env.config.robot.radius, resolution)
+    reference = shortest_paths(env.world, start, goal, env.config.robot.radius, resolution)
     return {
         "outcome": rec["outcome"][mask].astype(np.int32),
         "duration": rec["steps"][mask].astype(np.float64) * env.config.ctrl_dt,
@@ -341,9 +430,26 @@ def _collect(env: NavEnv, rec: dict[str, Any], resolution: float) -> dict[str, A
         "start": start,
         "goal": goal,
         # The episode ends within goal_tolerance of the goal, so that much of the path is never driven.
-        "shortest": np.maximum(astar - env.config.goal_tolerance, 0.0),
+        "shortest": np.maximum(reference - env.config.goal_tolerance, 0.0),
         "step_metrics": {k: float(np.mean(v)) for k, v in rec["metrics"].items()},
+        "start_step": ended - rec["steps"][mask].astype(np.int64),
     }
+
+
+def _progress_bar(
+    label: str, progress: Emit | None, min_episodes: int | None, total_steps: int | None
+) -> Progress:
+    """The progress of a rollout: steps of ``total_steps``, else agent-episodes collected towards
+    ``min_episodes`` (silent without either: one chunk)."""
+    if total_steps is not None:
+        return Progress(total_steps, "steps", label, progress)
+    return Progress(
+        min_episodes or 1,
+        "agent-episodes",
+        label,
+        progress if min_episodes else None,
+        at_least=True,
+    )
 
 
 def evaluate_episodes(
@@ -357,6 +463,7 @@ def evaluate_episodes(
     resolution: float = 0.1,
     progress: Emit | None = None,
     trace: Trace | None = None,
+    total_steps: int | None = None,
 ) -> EvalResult:
     """Run in chunks of ``chunk_steps`` until ``min_episodes`` agent-episodes have finished.
 
@@ -366,6 +473,8 @@ def evaluate_episodes(
     the episodes so far and an ETA measured after the first (compiling) chunk. ``trace`` (batched
     state -> pytree of arrays, jittable) is recorded after the reset and after every step into
     ``EvalResult.trace`` (what :mod:`mjnav.eval.replay` replays); it changes nothing else.
+    ``total_steps`` instead runs chunks until that many steps are done (a multiple of
+    ``chunk_steps`` gives exactly that many), the progress lines counting steps.
     """
     if num_worlds < 1 or chunk_steps < 1:
         raise MjnavError(f"num_worlds and steps must be positive, got {num_worlds}, {chunk_steps}")
@@ -373,13 +482,7 @@ def evaluate_episodes(
         raise MjnavError(f"episodes must be positive, got {min_episodes}")
     limit = max_steps_total or 100 * env.config.max_steps
     label = f"{env.world.name}, {plural(env.num_agents, 'agent')} x {plural(num_worlds, 'world')}"
-    bar = Progress(
-        min_episodes or 1,
-        "agent-episodes",
-        label,
-        progress if min_episodes else None,
-        at_least=True,
-    )
+    bar = _progress_bar(label, progress, min_episodes, total_steps)
     init, run = _make_runner(env, policy, num_worlds, chunk_steps, trace)
     k_reset, rng = jax.random.split(rng)
     carry = init(k_reset)
@@ -406,8 +509,12 @@ def evaluate_episodes(
             **chunk,
         )
         result = part if result is None else result.merge(part)
-        done = min_episodes is None or result.episodes >= min_episodes or result.steps >= limit
-        bar.update(result.episodes, final=done)
+        if total_steps is not None:
+            done = result.steps >= total_steps
+            bar.update(result.steps, final=done)
+        else:
+            done = min_episodes is None or result.episodes >= min_episodes or result.steps >= limit
+            bar.update(result.episodes, final=done)
         if done:
             if traced:
                 stacked = jax.tree.map(lambda *xs: np.concatenate(xs), *traced)
@@ -434,5 +541,7 @@ __all__ = [
     "evaluate",
     "evaluate_episodes",
     "markdown_table",
+    "reference_grid",
+    "reference_paths",
     "shortest_paths",
 ]
