@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from mjnav.cli import distributed
 from mjnav.cli.args import positive_float, positive_int
 from mjnav.cli.outputs import add_force_option
 
@@ -89,6 +90,12 @@ def _curve_update(out: Path) -> int:
 
 def cmd_train(args: argparse.Namespace) -> None:
     """Train a shared policy with PPO, A2C or DDQN (resumable PPO/A2C, Orbax checkpoints, TensorBoard)."""
+    with distributed.session(args) as session:
+        _train(args, session)
+
+
+def _train(args: argparse.Namespace, session: Any) -> None:
+    """``cmd_train`` inside its (possibly one-process) distributed session."""
     import jax
 
     from mjnav.eval.policies import random_policy
@@ -101,6 +108,7 @@ def cmd_train(args: argparse.Namespace) -> None:
 
     out = Path(args.out or f"runs/{args.preset or 'smoke'}")
     check_output_dir(out)  # an unwritable --out is refused before anything is built or printed
+    session.lock_out(out)  # one run per folder
     clock = increment.PhaseClock(lambda s: print(s, flush=True))
     clock.mark("imports")
     cache = args.compile_cache or os.environ.get("MJNAV_COMPILE_CACHE") or None
@@ -144,6 +152,7 @@ def cmd_train(args: argparse.Namespace) -> None:
             init_from=args.init_from,
         )
     log = lambda s: print(s, flush=True)  # noqa: E731
+    cfg = session.for_process(cfg, args.resume)  # processes other than 0 write a scratch copy
     if cfg.algo == "ddqn":
         train_ddqn(cfg, resume=args.resume, log=log)
     else:
@@ -156,8 +165,10 @@ def cmd_train(args: argparse.Namespace) -> None:
             state_dir=args.state,
             compile_cache=cache,
             clock=clock,
+            progress_bar=session.primary,
         )
-    if args.no_eval:
+    session.trained()
+    if args.no_eval or not session.primary:
         return
     _, spec, params = load_run(out)
     # Every trained world, at its trained agent count (4 parallel instances each, a quick look;
@@ -307,6 +318,7 @@ def register(sub: Any) -> None:
     s.add_argument(
         "--no-eval", action="store_true", help="skip the evaluation table after training"
     )
+    distributed.add_options(s)
     s.set_defaults(func=cmd_train)
 
     s = sub.add_parser(

@@ -250,39 +250,71 @@ def update_parts(update: Any) -> tuple[Any, Any]:
 
 
 def shard_over_devices(state: TrainState, env_state: Any, env: AgentBatchEnv, devices=None):
-    """Spread the agent batch over every local device (data parallel); replicate the train state.
+    """Spread the agent batch over every device (data parallel); replicate the train state.
 
-    The environment state is sharded along its leading axis (agents, or world instances inside each
-    world slot) and the jitted update is partitioned by XLA accordingly, so one program runs on 1 or
-    k devices and a checkpoint (replicated state) resumes on any count. Returns
-    ``(state, env_state, k)``.
+    The devices are those of this process, or, under ``jax.distributed`` with several processes,
+    ``jax.devices()`` of all of them: each process then holds only its share of the agents (every
+    process computes the same reset and state; each keeps its own slices). The environment state
+    is sharded along its leading axis (agents, or world instances inside each world slot) and the
+    jitted update is partitioned by XLA accordingly, so one program runs on 1 or k devices and a
+    checkpoint (replicated state) resumes on any count. Returns ``(state, env_state, k)``.
 
     Raises:
-      ConfigError: the agents, or some world's instance count, do not divide by the device count.
+      ConfigError: the agents, or some world's instance count, do not divide by the process or
+        device count.
     """
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-    devices = list(devices or jax.local_devices())
+    processes = jax.process_count()
+    devices = list(devices or (jax.devices() if processes > 1 else jax.local_devices()))
     k = len(devices)
+    _check_split(env, processes, "processes")
+    _check_split(env, k, "devices")
     if k == 1:
         return state, env_state, 1
-    if env.num_envs % k:
-        raise ConfigError("worlds", f"{env.num_envs} agents do not divide over {k} devices")
-    for slot in env.slots:
-        if slot.num_worlds % k:
-            raise ConfigError(
-                "worlds",
-                f"{slot.label}: {slot.num_worlds} instances do not divide over {k} devices",
-            )
     mesh = Mesh(np.asarray(devices), ("batch",))
     split, whole = NamedSharding(mesh, PartitionSpec("batch")), NamedSharding(mesh, PartitionSpec())
     # Empty leaves (MJX's unused tensor, equality and constraint fields, [W, 0, ...]) stay whole:
     # the update returns them replicated, and a sharded input would make its second call compile
     # the whole update again for those input shardings.
+    put = jax.device_put if processes == 1 else _put_global
     env_state = jax.tree.map(
-        lambda x: jax.device_put(x, split if x.size and x.shape[0] % k == 0 else whole), env_state
+        lambda x: put(x, split if x.size and x.shape[0] % k == 0 else whole), env_state
     )
-    return jax.device_put(state, whole), env_state, k
+    state = jax.tree.map(lambda x: put(x, whole), state)
+    if processes > 1:
+        from jax.experimental import multihost_utils
+
+        # Every process must start from the same weights (the same checkpoint, seed and config).
+        multihost_utils.assert_equal(_fingerprint(state), "processes start from different states")
+    return state, env_state, k
+
+
+def _check_split(env: AgentBatchEnv, k: int, what: str) -> None:
+    """Refuse a batch that ``k`` processes or devices cannot share evenly."""
+    if k == 1:
+        return
+    if env.num_envs % k:
+        raise ConfigError("worlds", f"{env.num_envs} agents do not divide over {k} {what}")
+    for slot in env.slots:
+        if slot.num_worlds % k:
+            raise ConfigError(
+                "worlds", f"{slot.label}: {slot.num_worlds} instances do not divide over {k} {what}"
+            )
+
+
+def _put_global(x: Any, sharding: Any) -> jax.Array:
+    """``x`` (the same value in every process) as a global array: each process supplies only the
+    slices its own devices hold."""
+    host = np.asarray(x)
+    return jax.make_array_from_callback(host.shape, sharding, lambda index: host[index])
+
+
+def _fingerprint(state: TrainState) -> np.ndarray:
+    """A small summary of ``state`` (step, and each leaf's sum) to compare across processes."""
+    leaves = [np.asarray(x.addressable_data(0), np.float64) for x in jax.tree.leaves(state)]
+    # float32: what the cross-process comparison carries without 64-bit types enabled.
+    return np.asarray([float(np.sum(x)) for x in leaves], np.float32)
 
 
 __all__ = ["TrainState", "make_learner", "make_trainer", "shard_over_devices", "update_parts"]

@@ -314,12 +314,24 @@ def truncate_curve(path: str | Path, last_update: int) -> None:
 
 def checkpoint_manager(directory: str | Path, max_to_keep: int = 3) -> Any:
     """The Orbax manager of a run's ``checkpoints/`` (or ``best/``) folder."""
+    import jax
     import orbax.checkpoint as ocp
 
-    return ocp.CheckpointManager(
+    # Under jax.distributed every process keeps its own manager (process 0 the run's, the others
+    # a scratch copy's): no barriers with processes that never call it.
+    me = jax.process_index()
+    local = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
+    manager = ocp.CheckpointManager(
         Path(directory).resolve(),
-        options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True),
+        options=ocp.CheckpointManagerOptions(
+            max_to_keep=max_to_keep, create=True, multiprocessing_options=local
+        ),
     )
+    if jax.process_count() == 1:
+        return manager
+    from mjnav.learn.distributed import LocalCheckpointManager
+
+    return LocalCheckpointManager(manager)
 
 
 def clean_checkpoint_tmp(directory: str | Path) -> list[str]:

@@ -381,7 +381,9 @@ class NavEnv(Env):
             wheeled=WheeledParams(**cfg.wheeled),
         )
         self.mj_model = self.spec.compile()
-        self.mjx_model = mjx.put_model(self.mj_model)
+        # This process's first device: MJX's default, jax.devices()[0], belongs to process 0 under
+        # jax.distributed, and a model there cannot be used by the other processes' programs.
+        self.mjx_model = mjx.put_model(self.mj_model, device=jax.local_devices()[0])
         self.index = SceneIndex.from_model(self.mj_model, self.num_agents, self.lidar.num_beams)
         self.n_substeps = int(round(cfg.ctrl_dt / self.sim_dt))
 

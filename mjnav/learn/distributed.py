@@ -1,0 +1,403 @@
+"""Multi-process data-parallel training on JAX's own distributed runtime (``jax.distributed``).
+
+Every process runs the same program: it builds the whole (global) agent batch description, the
+mesh spans ``jax.devices()`` of all processes, and :func:`mjnav.learn.ppo.shard_over_devices` hands
+each process its share of the agents, so one jitted update runs over the global batch (XLA inserts
+the collectives: NCCL between GPUs, gloo between CPU processes). The batch, the learning-rate
+schedule and the stopping rule are those of a one-process run with the same agents; the metrics
+come out of the update already global, so every process takes the same stopping decision.
+
+Only process 0 writes the run folder. The others (followers) train with a private scratch copy of
+it as their ``out`` (made by :func:`follower_dir`, removed at the end): what they would write lands
+there and nowhere else, and a resume reads the same checkpoint and curve as process 0. The folder
+must therefore be readable by every process (a shared file system, as on a cluster).
+
+Failures: a process that dies makes the others stop within the heartbeat timeout with one line
+naming it (:func:`lost_process_exit`, and a heartbeat callback for a process that hangs); an
+unreachable coordinator is reported after ``init_timeout_s``. :class:`RunLock` refuses a second
+run on one folder. Nothing here opens a socket of its own: all traffic is JAX's.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import re
+import shutil
+import socket
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from mjnav.errors import ConfigError, MjnavError
+
+# The exit status of a process that stops because another one was lost (EX_TEMPFAIL: resumable).
+EXIT_LOST = 75
+LOCK_NAME = "train.lock"
+# What a follower copies from the run folder to resume exactly as process 0 does (not tb/).
+_FOLLOWER_FILES = ("config.json", "network.json", "progress.jsonl", "best.json", "devices.jsonl")
+_FOLLOWER_DIRS = ("checkpoints", "best")
+
+
+@dataclasses.dataclass(frozen=True)
+class Cluster:
+    """Where the coordinator is and who this process is; ``coordinator`` None: JAX detects it
+    (SLURM and the other clusters ``jax.distributed`` knows)."""
+
+    coordinator: str | None
+    num_processes: int | None
+    process_id: int | None
+
+
+def _env_int(environ: Mapping[str, str], *names: str) -> int | None:
+    """The first of ``names`` set in ``environ``, as an int (a clear error if it is not one)."""
+    for name in names:
+        value = environ.get(name)
+        if value not in (None, ""):
+            try:
+                return int(value)
+            except ValueError:
+                raise ConfigError("distributed", f"${name}={value!r} is not an integer") from None
+    return None
+
+
+def resolve_cluster(
+    coordinator: str | None = None,
+    num_processes: int | None = None,
+    process_id: int | None = None,
+    environ: Mapping[str, str] | None = None,
+) -> Cluster:
+    """The cluster of the options, else of ``$JAX_COORDINATOR_ADDRESS``, ``$JAX_NUM_PROCESSES``,
+    ``$JAX_PROCESS_ID``, else of SLURM's ``$SLURM_NTASKS`` / ``$SLURM_PROCID`` (the coordinator's
+    address then comes from JAX's SLURM detection: the first node of the step, a port of the job).
+
+    Raises:
+      ConfigError: neither options nor a known environment say how many processes there are, or
+        the process id is not one of them, or the address is not HOST:PORT.
+    """
+    env = os.environ if environ is None else environ
+    coordinator = coordinator or env.get("JAX_COORDINATOR_ADDRESS") or None
+    if num_processes is None:
+        num_processes = _env_int(env, "JAX_NUM_PROCESSES", "SLURM_NTASKS")
+    if process_id is None:
+        process_id = _env_int(env, "JAX_PROCESS_ID", "SLURM_PROCID")
+    slurm = "SLURM_JOB_ID" in env
+    if num_processes is None or process_id is None:
+        raise ConfigError(
+            "distributed",
+            "--distributed needs --num-processes and --process-id (or $JAX_NUM_PROCESSES and "
+            "$JAX_PROCESS_ID, or a SLURM job step's $SLURM_NTASKS and $SLURM_PROCID)",
+        )
+    if num_processes < 1 or not 0 <= process_id < num_processes:
+        raise ConfigError(
+            "distributed", f"process id {process_id} is not one of {num_processes} processes"
+        )
+    if coordinator is None and not slurm:
+        raise ConfigError(
+            "distributed",
+            "--distributed needs --coordinator HOST:PORT (or $JAX_COORDINATOR_ADDRESS)",
+        )
+    if coordinator is not None and not re.fullmatch(r"\[?[\w.:-]+\]?:\d+", coordinator):
+        raise ConfigError("coordinator", f"{coordinator!r} is not HOST:PORT")
+    return Cluster(coordinator, num_processes, process_id)
+
+
+_exiting = threading.Lock()
+
+
+def _exit_with(line: str, code: int) -> None:
+    """Print ``line`` once and end the process now: JAX's exit-time shutdown would wait for the
+    lost process (and then abort with a stack trace), so it is skipped."""
+    if not _exiting.acquire(blocking=False):
+        return  # another thread is already saying why
+    try:
+        sys.stdout.flush()
+    finally:
+        print(line, file=sys.stderr, flush=True)
+        os._exit(code)
+
+
+def _first_line(text: str, limit: int = 160) -> str:
+    line = text.strip().splitlines()[0] if text.strip() else "no detail"
+    return line if len(line) <= limit else line[: limit - 3] + "..."
+
+
+def initialize(
+    cluster: Cluster, *, init_timeout_s: int = 120, heartbeat_timeout_s: int = 60
+) -> None:
+    """Join the cluster: CPU collectives over gloo, ``jax.distributed.initialize`` with bounded
+    waits (the coordinator within ``init_timeout_s``; a silent process declared lost after
+    ``heartbeat_timeout_s``).
+
+    Raises:
+      MjnavError: the coordinator cannot be reached in time (one line naming it).
+    """
+    import jax
+
+    # Several CPU processes need a collectives backend; GPUs use NCCL whatever this says.
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    where = cluster.coordinator or "the SLURM job's coordinator"
+    try:
+        jax.distributed.initialize(
+            cluster.coordinator,
+            num_processes=cluster.num_processes,
+            process_id=cluster.process_id,
+            initialization_timeout=init_timeout_s,
+            heartbeat_timeout_seconds=heartbeat_timeout_s,
+        )
+    except Exception as e:  # XlaRuntimeError (DEADLINE_EXCEEDED, UNAVAILABLE), ValueError
+        raise MjnavError(
+            f"process {cluster.process_id} of {cluster.num_processes}: cannot reach the "
+            f"coordinator at {where} within {init_timeout_s} s ({_first_line(str(e), 120)})"
+        ) from None
+
+
+def process_index() -> int:
+    """This process's index (0 without ``jax.distributed``)."""
+    import jax
+
+    return jax.process_index()
+
+
+def _client() -> Any:
+    from jax._src import distributed
+
+    return distributed.global_state.client
+
+
+def agree(stage: str, error: str | None, timeout_s: int = 300) -> None:
+    """A barrier that also shares errors: every process posts ``error`` (None: fine) under
+    ``stage``, then reads every other's. Without ``jax.distributed`` it only raises ``error``.
+
+    Raises:
+      MjnavError: some process posted an error (the first, naming its process).
+    """
+    import jax
+
+    if jax.process_count() == 1:
+        if error:
+            raise MjnavError(error)
+        return
+    client, me = _client(), jax.process_index()
+    client.key_value_set(f"mjnav/{stage}/{me}", json.dumps(error))
+    for p in range(jax.process_count()):
+        got = json.loads(client.blocking_key_value_get(f"mjnav/{stage}/{p}", timeout_s * 1000))
+        if got:
+            raise MjnavError(got if p == me else f"process {p}: {got}")
+
+
+def report_error(message: str) -> None:
+    """Post this process's fatal error where the others look when they find it gone."""
+    import jax
+
+    if jax.process_count() > 1:
+        with contextlib.suppress(Exception):
+            _client().key_value_set(f"mjnav/failed/{jax.process_index()}", message)
+
+
+def _lost_processes(timeout_note: str) -> str:
+    """Which processes are gone (asks the coordination service; it answers once the heartbeat
+    timeout has passed) and what they posted before going."""
+    import jax
+
+    n, client = jax.process_count(), _client()
+    try:
+        live = set(client.get_live_nodes(list(range(n))))
+    except Exception:  # the coordinator itself is gone
+        return "the coordinator (process 0) lost"
+    lost = [p for p in range(n) if p not in live]
+    if not lost:
+        return f"a collective failed but every process is alive ({timeout_note})"
+    said = []
+    for p in lost:
+        with contextlib.suppress(Exception):
+            if msg := client.key_value_try_get(f"mjnav/failed/{p}"):
+                said.append(f"process {p}: {msg}")
+    names = ", ".join(str(p) for p in lost)
+    return f"process {names} lost" + (f" ({'; '.join(said)})" if said else "")
+
+
+def is_collective_failure(e: BaseException) -> bool:
+    """Whether ``e`` is a collective or coordination failure (a peer gone), not a program error."""
+    text = f"{type(e).__name__} {e}"
+    return bool(
+        re.search(
+            r"Gloo|NCCL|Connection (closed|reset)|UNAVAILABLE|DEADLINE_EXCEEDED|heartbeat", text
+        )
+    )
+
+
+def lost_process_exit(e: BaseException) -> None:
+    """End this process with one line naming the lost process (waits at most the heartbeat
+    timeout for the coordination service to declare it dead)."""
+    detail = _first_line(str(e), 120)
+    _exit_with(f"mjnav train: error: {_lost_processes(detail)}; resume the run", EXIT_LOST)
+
+
+def exit_after_error(message: str, code: int = 2) -> None:
+    """A distributed process's user error: post it for the others, print it, end now (JAX's
+    shutdown would wait for processes still blocked in a collective)."""
+    report_error(message)
+    _exit_with(message, code)
+
+
+def follower_dir(out: str | Path, resume: bool) -> Path:
+    """A private scratch run folder for a process other than 0: a copy of what it needs from
+    ``out`` to resume like process 0 (settings, curve, best record, checkpoints), or empty."""
+    import jax
+
+    scratch = Path(tempfile.mkdtemp(prefix=f"mjnav-process{jax.process_index()}-"))
+    out = Path(out)
+    if resume:
+        for name in _FOLLOWER_FILES:
+            if (out / name).is_file():
+                shutil.copy2(out / name, scratch / name)
+        for name in _FOLLOWER_DIRS:
+            if (out / name).is_dir():
+                shutil.copytree(out / name, scratch / name)
+    return scratch
+
+
+def host_local(tree: Any) -> Any:
+    """``tree`` with every array as this process's NumPy copy (the train state is replicated, so
+    each process holds all of it): what one process can save alone.
+
+    Raises:
+      MjnavError: an array is split over processes (it cannot be saved by one of them).
+    """
+    import jax
+    import numpy as np
+    from brax.training.types import UInt64
+
+    def local(x: Any) -> Any:
+        if not isinstance(x, jax.Array):
+            return x
+        if not (x.is_fully_addressable or x.is_fully_replicated):
+            raise MjnavError(f"an array of shape {x.shape} is split over processes; cannot save it")
+        # NumPy: Orbax refuses single-device jax.Arrays while several processes exist.
+        return np.asarray(x.addressable_data(0))
+
+    def counter(x: Any) -> Any:
+        # Brax's 64-bit counter casts its fields back to jax.Arrays whenever it is rebuilt (Orbax
+        # rebuilds it): saved as the plain dict of its fields, which restores into it.
+        return {"hi": local(x.hi), "lo": local(x.lo)}
+
+    is_counter = lambda x: isinstance(x, UInt64)  # noqa: E731
+    return jax.tree.map(
+        lambda x: counter(x) if is_counter(x) else local(x), tree, is_leaf=is_counter
+    )
+
+
+class LocalCheckpointManager:
+    """An Orbax manager used by one process alone under ``jax.distributed``: what it saves is
+    first made host-local (Orbax would otherwise expect every process to write its shards)."""
+
+    def __init__(self, manager: Any) -> None:
+        self._manager = manager
+
+    def save(self, step: int, *, args: Any = None, **kwargs: Any) -> Any:
+        """Orbax's ``save``, with a ``StandardSave``'s state made host-local."""
+        import orbax.checkpoint as ocp
+
+        if isinstance(args, ocp.args.StandardSave):
+            args = ocp.args.StandardSave(host_local(args.item))
+        return self._manager.save(step, args=args, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._manager, name)
+
+
+@dataclasses.dataclass
+class RunLock:
+    """``out/train.lock``: one training run per run folder. Holds the owner's pid, host and start
+    time; a lock whose process is gone (same host, pid not running) is stale and taken over."""
+
+    out: Path
+    held: bool = False
+
+    @property
+    def path(self) -> Path:
+        return Path(self.out) / LOCK_NAME
+
+    def acquire(self, log: Any = print) -> RunLock:
+        """Take the lock, or refuse with one line naming its owner.
+
+        Raises:
+          ConfigError: another live run holds it.
+        """
+        Path(self.out).mkdir(parents=True, exist_ok=True)
+        mine = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.time()}
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                owner = self._owner()
+                if not self._stale(owner):
+                    raise ConfigError("out", self._refusal(owner)) from None
+                log(f"{self.path}: stale lock of pid {owner.get('pid')} (not running); taken over")
+                self.path.unlink(missing_ok=True)
+                continue
+            with os.fdopen(fd, "w") as f:
+                json.dump(mine, f)
+            self.held = True
+            return self
+        raise ConfigError("out", f"{self.path}: could not be taken (another run raced for it)")
+
+    def release(self) -> None:
+        """Remove the lock if this process holds it."""
+        if self.held and self._owner().get("pid") == os.getpid():
+            self.path.unlink(missing_ok=True)
+        self.held = False
+
+    def _owner(self) -> dict[str, Any]:
+        try:
+            owner = json.loads(self.path.read_text())
+            return owner if isinstance(owner, dict) else {}
+        except (OSError, json.JSONDecodeError):
+            return {}  # half-written or unreadable: judged by its age below
+
+    def _stale(self, owner: dict[str, Any]) -> bool:
+        if not owner:  # unreadable: stale once it is clearly not being written
+            return time.time() - self.path.stat().st_mtime > 60
+        if owner.get("host") != socket.gethostname():
+            return False  # another host's process cannot be checked from here
+        try:
+            os.kill(int(owner["pid"]), 0)
+        except ProcessLookupError:
+            return True
+        except (PermissionError, KeyError, ValueError, TypeError):
+            return False
+        return False
+
+    def _refusal(self, owner: dict[str, Any]) -> str:
+        since = owner.get("since")
+        when = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(since)) if since else "?"
+        return (
+            f"{self.out}: in use by another training run (pid {owner.get('pid', '?')} on "
+            f"{owner.get('host', '?')}, since {when} UTC); wait for it to end, or delete "
+            f"{self.path} if that run is gone"
+        )
+
+
+__all__ = [
+    "EXIT_LOST",
+    "Cluster",
+    "LocalCheckpointManager",
+    "RunLock",
+    "agree",
+    "exit_after_error",
+    "follower_dir",
+    "host_local",
+    "initialize",
+    "is_collective_failure",
+    "lost_process_exit",
+    "process_index",
+    "report_error",
+    "resolve_cluster",
+]
