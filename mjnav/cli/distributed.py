@@ -79,6 +79,8 @@ class Session:
         """``cfg`` for this process: process 0 keeps the run folder, the others a scratch copy."""
         from mjnav.learn import distributed
 
+        if self.distributed:
+            distributed.check_divides(cfg)
         if self.primary:
             distributed.agree("copied", None)
             return cfg

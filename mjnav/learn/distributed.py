@@ -128,6 +128,29 @@ def _first_line(text: str, limit: int = 160) -> str:
     return line if len(line) <= limit else line[: limit - 3] + "..."
 
 
+def _wait_for_port(cluster: Cluster, timeout_s: int) -> None:
+    """Return once the coordinator's port accepts a connection (closed at once: JAX's service
+    does all the talking), or raise after ``timeout_s``.
+
+    Raises:
+      MjnavError: nothing answers within ``timeout_s`` (one line naming the address).
+    """
+    host, port = str(cluster.coordinator).rsplit(":", 1)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            with socket.create_connection((host.strip("[]"), int(port)), timeout=2):
+                return
+        except OSError as e:
+            if time.monotonic() >= deadline:
+                raise MjnavError(
+                    f"process {cluster.process_id} of {cluster.num_processes}: cannot reach the "
+                    f"coordinator at {cluster.coordinator} within {timeout_s} s ({e}); is process 0 "
+                    "running, and the address and port right?"
+                ) from None
+            time.sleep(0.5)
+
+
 def initialize(
     cluster: Cluster, *, init_timeout_s: int = 120, heartbeat_timeout_s: int = 60
 ) -> None:
@@ -143,6 +166,10 @@ def initialize(
     # Several CPU processes need a collectives backend; GPUs use NCCL whatever this says.
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     where = cluster.coordinator or "the SLURM job's coordinator"
+    if cluster.process_id and cluster.coordinator:
+        # JAX's client aborts the process (a C++ stack trace, no Python error) when it cannot
+        # register in time: wait for the coordinator's port to answer first, within the same bound.
+        _wait_for_port(cluster, init_timeout_s)
     try:
         jax.distributed.initialize(
             cluster.coordinator,
@@ -245,6 +272,28 @@ def exit_after_error(message: str, code: int = 2) -> None:
     shutdown would wait for processes still blocked in a collective)."""
     report_error(message)
     _exit_with(message, code)
+
+
+def check_divides(cfg: Any) -> None:
+    """Refuse, before anything is built, a run the processes cannot share: each world's instances
+    must divide by the process count (then so do the agents), and only PPO/A2C spread.
+
+    Raises:
+      ConfigError: names the world and both counts, or the algorithm.
+    """
+    import jax
+
+    from mjnav.learn.config import parse_world_spec
+
+    n = jax.process_count()
+    if cfg.algo == "ddqn":
+        raise ConfigError("algo", "ddqn trains in one process; --distributed is for ppo and a2c")
+    for entry in cfg.worlds:
+        _, _, instances = parse_world_spec(entry, cfg.worlds_per_entry)
+        if instances % n:
+            raise ConfigError(
+                "worlds", f"{entry}: {instances} instances do not divide over {n} processes"
+            )
 
 
 def follower_dir(out: str | Path, resume: bool) -> Path:
@@ -391,6 +440,7 @@ __all__ = [
     "LocalCheckpointManager",
     "RunLock",
     "agree",
+    "check_divides",
     "exit_after_error",
     "follower_dir",
     "host_local",

@@ -1,0 +1,224 @@
+"""Training over several processes (``mjnav train --distributed``), tested with two CPU processes of
+one device each on 127.0.0.1, exactly as across hosts: JAX's distributed runtime, gloo collectives."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+# A tiny batch: 4 instances of a 2-robot tube (8 agents), 32 beams, 2 minibatches of 4 sequences.
+WORLDS, SETS = "tube:2:4", ("num_beams=32", "minibatch_size=64")
+PER_UPDATE = 8 * 16  # agents x unroll_length
+HEARTBEAT_S = 30  # generous: this 2-core machine is shared, and a compile may starve a heartbeat
+REPO = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def train_args(out: Path, updates: int, *extra: str) -> list[str]:
+    sets = [a for s in SETS for a in ("--set", s)]
+    return [
+        sys.executable, "-m", "mjnav", "train", "--worlds", WORLDS, *sets,
+        "--timesteps", str(updates * PER_UPDATE), "--out", str(out), "--no-eval",
+        "--checkpoint-every", "2", *extra,
+    ]  # fmt: skip
+
+
+def launch(out: Path, updates: int, *extra: str, n: int = 2) -> list[subprocess.Popen]:
+    """``n`` processes of one distributed run (process i's stderr in ``out``'s parent)."""
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu")
+    procs = []
+    for i in range(n):
+        dist = ["--distributed", "--coordinator", f"127.0.0.1:{port}", "--num-processes", str(n)]
+        dist += ["--process-id", str(i), "--heartbeat-timeout", str(HEARTBEAT_S)]
+        procs.append(
+            subprocess.Popen(
+                train_args(out, updates, *dist, *extra),
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+        )
+    return procs
+
+
+def finish(procs: list[subprocess.Popen], timeout: float = 1200) -> list[tuple[int, str, str]]:
+    return [(p.wait(timeout), *p.communicate()) for p in procs]
+
+
+def cfg(out: Path, updates: int):
+    from mjnav.learn.config import make_config
+
+    return make_config(
+        "smoke",
+        worlds=(WORLDS,),
+        num_beams=32,
+        minibatch_size=64,
+        out=str(out),
+        num_timesteps=updates * PER_UPDATE,
+    )
+
+
+def curve_updates(out: Path) -> list[int]:
+    lines = (out / "progress.jsonl").read_text().splitlines()
+    return [json.loads(x)["update"] for x in lines]
+
+
+def last_checkpoint(out: Path) -> int:
+    return max(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
+
+
+@pytest.mark.slow
+def test_two_processes_train_what_one_does_resume_across_counts_and_survive_a_kill(tmp_path):
+    """Two processes compute the one-process update over the same global batch and write the run
+    once; the run resumes in one process, a one-process run resumes in two, and a killed process
+    makes the other stop with one line naming it, leaving a checkpoint that resumes."""
+    import jax
+    import numpy as np
+
+    from mjnav.learn.loop import train
+    from mjnav.learn.ppo import make_trainer
+    from mjnav.learn.runs import load_run
+
+    quiet = dict(progress_bar=False, log=lambda s: None, checkpoint_every=2)
+    two, one = tmp_path / "two", tmp_path / "one"
+    results = finish(launch(two, 4))
+    assert [r[0] for r in results] == [0, 0], [r[2][-2000:] for r in results]
+    # Written once, by process 0: one curve line per update, nothing left behind.
+    assert curve_updates(two) == [1, 2, 3, 4]
+    split = json.loads((two / "devices.jsonl").read_text().splitlines()[0])
+    assert split["devices"] == 2 and split["agents_per_device"] == 4
+    assert not (two / "train.lock").exists()
+    assert "agent-steps" in results[0][1] and results[1][1] == ""  # one log: process 0's
+
+    train(cfg(one, 4), **quiet)
+    a, b = load_run(two)[2], load_run(one)[2]
+    # As tests/test_multidevice.py: reductions run in another order over two processes.
+    for x, y in zip(jax.tree_util.tree_leaves(a[0]), jax.tree_util.tree_leaves(b[0]), strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-2, atol=5e-4)
+    init = make_trainer(cfg(one, 4))[3](jax.random.PRNGKey(0)).params
+
+    def flat(tree) -> np.ndarray:
+        return np.concatenate([np.ravel(np.asarray(x)) for x in jax.tree_util.tree_leaves(tree)])
+
+    w2, w1, w0 = flat(a[1:]), flat(b[1:]), flat((init.policy, init.value))
+    assert np.linalg.norm(w2 - w1) < 0.1 * np.linalg.norm(w1 - w0)
+
+    # The two-process checkpoint resumes in one process.
+    state, _, rec = train(cfg(two, 6), resume=True, **quiet)
+    assert int(state.env_steps) == 6 * PER_UPDATE and [r["update"] for r in rec] == [5, 6]
+
+    # The one-process run resumes in two; process 1 is killed once a later checkpoint is written.
+    procs = launch(one, 400, "--resume")
+    deadline = time.time() + 900
+    while not ((one / "checkpoints").is_dir() and last_checkpoint(one) >= 8):
+        assert time.time() < deadline and procs[0].poll() is None, procs[0].communicate()
+        time.sleep(0.2)
+    procs[1].send_signal(signal.SIGKILL)
+    killed = time.time()
+    rc, _, err = finish(procs[:1], timeout=HEARTBEAT_S + 90)[0]
+    assert time.time() - killed < HEARTBEAT_S + 60
+    assert rc == 75, err[-2000:]
+    assert err.strip().splitlines()[-1].startswith("mjnav train: error: process 1 lost"), err[-800:]
+    saved = last_checkpoint(one)
+    assert saved >= 8 and not (one / "train.lock").exists()
+    # The last good checkpoint resumes (in one process).
+    state, _, rec = train(cfg(one, saved + 2), resume=True, **quiet)
+    assert [r["update"] for r in rec] == [saved + 1, saved + 2]
+    assert curve_updates(one) == list(range(1, saved + 3))
+
+
+def test_bad_distributed_input_is_refused_in_one_line(tmp_path):
+    """A process count that does not divide a world's instances: both processes refuse before
+    building anything; an unreachable coordinator: a bounded wait, then one line."""
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu")
+    base = [sys.executable, "-m", "mjnav", "train", "--out", str(tmp_path / "r"), "--no-eval"]
+    dist = ["--distributed", "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2"]
+    procs = [
+        subprocess.Popen(
+            [*base, "--worlds", "tube:2:3", *dist, "--process-id", str(i)],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(2)
+    ]
+    for rc, _, err in finish(procs, timeout=300):
+        assert rc == 2, err[-2000:]
+        last = err.strip().splitlines()[-1]
+        assert last.endswith("tube:2:3: 3 instances do not divide over 2 processes"), last
+    assert not (tmp_path / "r" / "config.json").exists()
+
+    t0 = time.time()
+    p = subprocess.run(
+        [*base, *dist, "--process-id", "1", "--init-timeout", "3"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 2 and time.time() - t0 < 120
+    last = p.stderr.strip().splitlines()[-1]
+    assert f"cannot reach the coordinator at 127.0.0.1:{port} within 3 s" in last, last
+
+
+def test_two_runs_on_one_folder_are_refused_and_a_stale_lock_is_taken_over(tmp_path, capsys):
+    from mjnav.cli import main
+    from mjnav.errors import ConfigError
+    from mjnav.learn.distributed import RunLock
+
+    out = tmp_path / "run"
+    held = RunLock(out).acquire()
+    assert json.loads(held.path.read_text())["pid"] == os.getpid()
+    # A second run (here: the CLI, in this process that holds the lock) is refused at once.
+    assert main(["train", "--out", str(out), "--no-eval"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"in use by another training run (pid {os.getpid()} on" in err[0]
+    with pytest.raises(ConfigError, match="in use by another training run"):
+        RunLock(out).acquire()
+    held.release()
+    assert not held.path.exists()
+    # The lock of a process that is gone (same host) is stale: the next run takes it over.
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    held.path.write_text(json.dumps({"pid": gone.pid, "host": socket.gethostname(), "since": 0}))
+    taken = RunLock(out).acquire(log=lambda s: None)
+    assert json.loads(taken.path.read_text())["pid"] == os.getpid()
+    taken.release()
+    # Another host's lock cannot be checked from here: refused, naming the host.
+    held.path.write_text(json.dumps({"pid": 1, "host": "elsewhere", "since": 0}))
+    with pytest.raises(ConfigError, match="pid 1 on elsewhere"):
+        RunLock(out).acquire()
+
+
+def test_cluster_comes_from_options_jax_or_slurm_variables():
+    from mjnav.errors import ConfigError
+    from mjnav.learn.distributed import Cluster, resolve_cluster
+
+    assert resolve_cluster("h:1", 2, 1, environ={}) == Cluster("h:1", 2, 1)
+    jax_env = {"JAX_COORDINATOR_ADDRESS": "h:2", "JAX_NUM_PROCESSES": "4", "JAX_PROCESS_ID": "3"}
+    assert resolve_cluster(environ=jax_env) == Cluster("h:2", 4, 3)
+    slurm = {"SLURM_JOB_ID": "7", "SLURM_NTASKS": "8", "SLURM_PROCID": "5"}
+    assert resolve_cluster(environ=slurm) == Cluster(None, 8, 5)  # address: JAX's detection
+    with pytest.raises(ConfigError, match="needs --num-processes"):
+        resolve_cluster("h:1", environ={})
+    with pytest.raises(ConfigError, match="process id 2 is not one of 2 processes"):
+        resolve_cluster("h:1", 2, 2, environ={})
+    with pytest.raises(ConfigError, match="needs --coordinator"):
+        resolve_cluster(None, 2, 0, environ={})
