@@ -37,27 +37,42 @@ def train_args(out: Path, updates: int, *extra: str) -> list[str]:
 
 
 def launch(out: Path, updates: int, *extra: str, n: int = 2) -> list[subprocess.Popen]:
-    """``n`` processes of one distributed run (process i's stderr in ``out``'s parent)."""
+    """``n`` processes of one distributed run; their output goes to files beside ``out`` (a pipe
+    that nobody reads while another process is awaited would fill and block its writer)."""
     port = free_port()
     env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu")
     procs = []
     for i in range(n):
         dist = ["--distributed", "--coordinator", f"127.0.0.1:{port}", "--num-processes", str(n)]
         dist += ["--process-id", str(i), "--heartbeat-timeout", str(HEARTBEAT_S)]
-        procs.append(
-            subprocess.Popen(
-                train_args(out, updates, *dist, *extra),
-                env=env,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-            )
+        logs = [(out.parent / f"{out.name}.{port}.{i}.{k}").open("w+") for k in ("out", "err")]
+        p = subprocess.Popen(
+            train_args(out, updates, *dist, *extra), env=env, stdout=logs[0], stderr=logs[1]
         )
+        p.logs = logs
+        procs.append(p)
     return procs
 
 
 def finish(procs: list[subprocess.Popen], timeout: float = 1200) -> list[tuple[int, str, str]]:
-    return [(p.wait(timeout), *p.communicate()) for p in procs]
+    """(status, stdout, stderr) of each process once it ends (all killed if one takes too long)."""
+    deadline = time.time() + timeout
+    for p in procs:
+        try:
+            p.wait(max(1.0, deadline - time.time()))
+        except subprocess.TimeoutExpired:
+            for q in procs:
+                q.kill()
+            raise
+    results = []
+    for p in procs:
+        texts = []
+        for f in p.logs:
+            f.seek(0)
+            texts.append(f.read())
+            f.close()
+        results.append((p.returncode, *texts))
+    return results
 
 
 def cfg(out: Path, updates: int):
@@ -149,16 +164,12 @@ def test_bad_distributed_input_is_refused_in_one_line(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu")
     base = [sys.executable, "-m", "mjnav", "train", "--out", str(tmp_path / "r"), "--no-eval"]
     dist = ["--distributed", "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2"]
-    procs = [
-        subprocess.Popen(
-            [*base, "--worlds", "tube:2:3", *dist, "--process-id", str(i)],
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for i in range(2)
-    ]
+    procs = []
+    for i in range(2):
+        logs = [(tmp_path / f"bad.{i}.{k}").open("w+") for k in ("out", "err")]
+        cmd = [*base, "--worlds", "tube:2:3", *dist, "--process-id", str(i)]
+        procs.append(subprocess.Popen(cmd, env=env, stdout=logs[0], stderr=logs[1]))
+        procs[-1].logs = logs
     for rc, _, err in finish(procs, timeout=300):
         assert rc == 2, err[-2000:]
         last = err.strip().splitlines()[-1]

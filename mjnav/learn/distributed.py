@@ -369,6 +369,7 @@ class RunLock:
 
     out: Path
     held: bool = False
+    made_out: bool = False  # the folder did not exist before: removed again if left empty
 
     @property
     def path(self) -> Path:
@@ -380,6 +381,7 @@ class RunLock:
         Raises:
           ConfigError: another live run holds it.
         """
+        self.made_out = not Path(self.out).exists()
         Path(self.out).mkdir(parents=True, exist_ok=True)
         mine = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.time()}
         for _ in range(2):
@@ -402,6 +404,8 @@ class RunLock:
         """Remove the lock if this process holds it."""
         if self.held and self._owner().get("pid") == os.getpid():
             self.path.unlink(missing_ok=True)
+            if self.made_out and not any(Path(self.out).iterdir()):
+                Path(self.out).rmdir()  # a run refused at once leaves no empty folder behind
         self.held = False
 
     def _owner(self) -> dict[str, Any]:

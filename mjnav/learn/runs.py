@@ -320,7 +320,11 @@ def checkpoint_manager(directory: str | Path, max_to_keep: int = 3) -> Any:
     # Under jax.distributed every process keeps its own manager (process 0 the run's, the others
     # a scratch copy's): no barriers with processes that never call it.
     me = jax.process_index()
-    local = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
+    # Barrier names of their own: the processes' managers save the same steps at the same time,
+    # and one barrier name with two different process sets never completes.
+    local = ocp.options.MultiprocessingOptions(
+        primary_host=me, active_processes={me}, barrier_sync_key_prefix=f"mjnav-process{me}"
+    )
     manager = ocp.CheckpointManager(
         Path(directory).resolve(),
         options=ocp.CheckpointManagerOptions(
