@@ -118,7 +118,8 @@ def test_two_processes_train_what_one_does_resume_across_counts_and_survive_a_ki
     split = json.loads((two / "devices.jsonl").read_text().splitlines()[0])
     assert split["devices"] == 2 and split["agents_per_device"] == 4
     assert not (two / "train.lock").exists()
-    assert "agent-steps" in results[0][1] and results[1][1] == ""  # one log: process 0's
+    # One log, process 0's (gloo's own line about its peers is all process 1 prints).
+    assert "stopped after 512 agent-steps" in results[0][1] and "agent-steps" not in results[1][1]
 
     train(cfg(one, 4), **quiet)
     a, b = load_run(two)[2], load_run(one)[2]
@@ -195,6 +196,7 @@ def test_two_runs_on_one_folder_are_refused_and_a_stale_lock_is_taken_over(tmp_p
     from mjnav.learn.distributed import RunLock
 
     out = tmp_path / "run"
+    out.mkdir()
     held = RunLock(out).acquire()
     assert json.loads(held.path.read_text())["pid"] == os.getpid()
     # A second run (here: the CLI, in this process that holds the lock) is refused at once.

@@ -40,6 +40,8 @@ from mjnav.errors import ConfigError, MjnavError
 # The exit status of a process that stops because another one was lost (EX_TEMPFAIL: resumable).
 EXIT_LOST = 75
 LOCK_NAME = "train.lock"
+# Seconds over which a process whose liveness count does not move is judged lost.
+_PULSE_WINDOW_S = 4.0
 # What a follower copies from the run folder to resume exactly as process 0 does (not tb/).
 _FOLLOWER_FILES = ("config.json", "network.json", "progress.jsonl", "best.json", "devices.jsonl")
 _FOLLOWER_DIRS = ("checkpoints", "best")
@@ -183,6 +185,8 @@ def initialize(
             f"process {cluster.process_id} of {cluster.num_processes}: cannot reach the "
             f"coordinator at {where} within {init_timeout_s} s ({_first_line(str(e), 120)})"
         ) from None
+    client = _client()
+    threading.Thread(target=_pulse, args=(client, cluster.process_id), daemon=True).start()
 
 
 def process_index() -> int:
@@ -228,19 +232,37 @@ def report_error(message: str) -> None:
             _client().key_value_set(f"mjnav/failed/{jax.process_index()}", message)
 
 
+def _pulse(client: Any, me: int) -> None:
+    """Count this process's liveness in JAX's key-value store once a second (a daemon thread):
+    the survivors of a failed collective see which counts stopped, long before JAX's heartbeat
+    timeout ends every process with a stack trace."""
+    while True:
+        try:
+            client.key_value_increment(f"mjnav/alive/{me}", 1)
+        except Exception:  # the coordinator is gone: nothing left to tell
+            return
+        time.sleep(1.0)
+
+
+def _pulses(client: Any) -> dict[str, int]:
+    return {k.rsplit("/", 1)[-1]: int(v) for k, v in client.key_value_dir_get("mjnav/alive/")}
+
+
 def _lost_processes(timeout_note: str) -> str:
-    """Which processes are gone (asks the coordination service; it answers once the heartbeat
-    timeout has passed) and what they posted before going."""
+    """Which processes are gone (their liveness counts stop within a few seconds) and what they
+    posted before going."""
     import jax
 
     n, client = jax.process_count(), _client()
     try:
-        live = set(client.get_live_nodes(list(range(n))))
+        before = _pulses(client)
+        time.sleep(_PULSE_WINDOW_S)
+        after = _pulses(client)
     except Exception:  # the coordinator itself is gone
         return "the coordinator (process 0) lost"
-    lost = [p for p in range(n) if p not in live]
+    lost = [p for p in range(n) if after.get(str(p), 0) <= before.get(str(p), 0)]
     if not lost:
-        return f"a collective failed but every process is alive ({timeout_note})"
+        return f"a collective failed while every process is alive ({timeout_note})"
     said = []
     for p in lost:
         with contextlib.suppress(Exception):
