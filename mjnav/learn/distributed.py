@@ -121,7 +121,8 @@ def _exit_with(line: str, code: int) -> None:
     try:
         sys.stdout.flush()
     finally:
-        print(line, file=sys.stderr, flush=True)
+        # On a line of its own: a progress bar may have left the cursor mid-line.
+        print(f"\n{line}", file=sys.stderr, flush=True)
         os._exit(code)
 
 
