@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from mjnav.cli import distributed
 from mjnav.cli.args import TRAIN_BAR_HELP, positive_float, positive_int
 from mjnav.cli.outputs import add_force_option, check_output, check_output_dir
 
@@ -186,12 +187,19 @@ def cmd_train(args: argparse.Namespace) -> None:
 
     Ctrl-C (SIGINT) or SIGTERM stops PPO/A2C after the update in progress with a checkpoint and
     says how to resume (exit code 130 or 143)."""
+    with distributed.session(args) as session:
+        _train(args, session)
+
+
+def _train(args: argparse.Namespace, session: Any) -> None:
+    """``cmd_train`` inside its (possibly one-process) distributed session."""
     from mjnav.learn import increment
     from mjnav.learn.loop import TrainingInterrupted, check_init_from, train, train_ddqn
     from mjnav.learn.runs import check_output_dir
 
     out = Path(args.out or f"runs/{args.preset or 'smoke'}")
     check_output_dir(out)  # an unwritable --out is refused before anything is built or printed
+    session.lock_out(out)  # one run per folder
     if args.init_from:  # a missing or wrong folder is named now, not after building the worlds
         check_init_from(args.init_from)
     if args.state:  # a file given as the state folder (a packed run?) is refused as early
@@ -206,6 +214,7 @@ def cmd_train(args: argparse.Namespace) -> None:
     cfg = _run_config(args, out)
     if cfg is None:
         return
+    cfg = session.for_process(cfg, args.resume)  # processes other than 0 write a scratch copy
     log = lambda s: print(s, flush=True)  # noqa: E731
     if cfg.algo == "ddqn":
         train_ddqn(cfg, resume=args.resume, log=log)
@@ -220,11 +229,13 @@ def cmd_train(args: argparse.Namespace) -> None:
                 state_dir=args.state,
                 compile_cache=cache,
                 clock=clock,
+                progress_bar=session.primary,
             )
         except TrainingInterrupted as e:  # saved what it had: say so, exit as the signal does
             print(f"mjnav train: {e}", file=sys.stderr, flush=True)
             raise SystemExit(e.exit_code) from None
-    if args.no_eval:
+    session.trained()
+    if args.no_eval or not session.primary:
         return
     print(_evaluation_table(cfg, out))
     written = sorted(p.name + ("/" if p.is_dir() else "") for p in out.iterdir())
@@ -310,6 +321,7 @@ def _add_train(sub: Any) -> None:
     )
     _train_what(s)
     _train_run(s)
+    distributed.add_options(s)
     s.set_defaults(func=cmd_train)
 
 
