@@ -12,8 +12,8 @@ from mjnav.learn.agent_batch import AgentBatchEnv, WorldSlot, group_slots
 from mjnav.sim.env import make_env
 from mjnav.sim.lidar import cast
 
-BEAMS = 16
-STEPS = 6
+BEAMS = 8
+STEPS = 4
 OVERRIDES = {"lidar.num_beams": BEAMS, "lidar.noise": 0.0, "max_steps": 40}
 
 

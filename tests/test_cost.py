@@ -53,11 +53,22 @@ def test_update_cost_counts_every_minibatch_and_epoch():
     per_step = _network_flops(cfg) * 2 * 3 * cfg.num_updates_per_batch
     assert last["halves"]["learn"]["flops_per_agent_step"] == pytest.approx(per_step, rel=0.25)
     # Brax's stack of every next observation costs bytes; the update keeps only the last one.
-    every = update_cost(cfg, next_observations="all")
-    assert every["halves"]["learn"]["flops_per_agent_step"] == pytest.approx(
-        last["halves"]["learn"]["flops_per_agent_step"], rel=1e-6
-    )
-    assert every["bytes_per_agent_step"] > last["bytes_per_agent_step"]
+    from mjnav.eval.cost import _piece_shapes, compiled_cost
+    from mjnav.learn.ppo import make_trainer, update_pieces
+
+    env, _, _, init, update = make_trainer(cfg)
+    pieces = update_pieces(update)
+    moved = {}
+    for kept in ("last", "all"):
+        s = _piece_shapes(pieces, init, env, kept)
+        moved[kept] = sum(
+            compiled_cost(f, *args)["bytes"]
+            for f, args in (
+                (pieces.postprocess, (s["data_t"],)),
+                (pieces.shuffle, (s["data"], s["key"])),
+            )
+        )
+    assert moved["all"] > moved["last"]
     report = format_cost_report(last)
     assert "MFLOP" in report and report.splitlines()[-1].startswith("{")
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 from mjnav.cli.outputs import add_force_option, check_output
@@ -13,8 +14,10 @@ def cmd_export_policy(args: argparse.Namespace) -> None:
     from mjnav.export import NumpyPolicy, export_numpy
     from mjnav.learn.runs import check_policy_dir
 
-    check_policy_dir(args.run_dir)
+    if not Path(args.run_dir).is_dir():  # a missing folder or a file (pol.npz): said first
+        check_policy_dir(args.run_dir)
     out = check_output("export-policy", args.output, force=args.force)  # before the run is read
+    check_policy_dir(args.run_dir)
     out = export_numpy(args.run_dir, out)
     policy = NumpyPolicy.load(out)  # read back, so a bad export fails here and not on the robot
     lay = policy.layout

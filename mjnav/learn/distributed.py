@@ -294,7 +294,26 @@ def exit_after_error(message: str, code: int = 2) -> None:
     """A distributed process's user error: post it for the others, print it, end now (JAX's
     shutdown would wait for processes still blocked in a collective)."""
     report_error(message)
+    _wait_for_peer_errors()
     _exit_with(message, code)
+
+
+def _wait_for_peer_errors(timeout_s: float = 15.0) -> None:
+    """On process 0, wait (bounded) until every process has posted its error.
+
+    Process 0 hosts the coordination service. Leaving first made JAX abort the others with a stack
+    trace before they printed their own line. This matters most for the errors that every process
+    finds, a bad world split for one."""
+    import jax
+
+    if jax.process_count() < 2 or jax.process_index() != 0:
+        return
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with contextlib.suppress(Exception):
+            if len(_client().key_value_dir_get("mjnav/failed/")) >= jax.process_count():
+                return
+        time.sleep(0.2)
 
 
 def check_divides(cfg: Any) -> None:
