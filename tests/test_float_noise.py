@@ -61,6 +61,10 @@ def test_ship_policy_card_has_no_float_noise(capsys, tmp_path):
     assert main(["ship-policy", str(run), "-o", str(tmp_path / "shipped")]) == 0
     text = (tmp_path / "shipped" / "card.json").read_text()
     assert not _noisy(text), text
+    from mjnav.learn.runs import ship_policy  # the Python API writes the same tidy card
+
+    api = ship_policy(run, tmp_path / "api")
+    assert (api / "card.json").read_text() == text
     card = json.loads(text)["last_update"]
     assert card["episode/goal_rate"] == 0.6 and card["time/wall_s"] == 20.0
     assert card["world/tube/goal_rate"] == 0.816092 and card["agent_steps"] == 3072

@@ -249,20 +249,9 @@ def cmd_ship_policy(args: argparse.Namespace) -> None:
     check_output_dir(args.out, option="-o")  # a file or an unwritable folder, before any work
     card = {"note": args.note} if args.note else None
     dest = ship_policy(args.run, args.out, card, force=args.force, best=args.best)
-    _tidy_card(dest / "card.json")
     size = sum(f.stat().st_size for f in dest.iterdir())
     which = "best checkpoint of " if args.best else ""
     print(f"shipped {which}{args.run} -> {dest} ({size / 1e6:.1f} MB)")
-
-
-def _tidy_card(card: Path) -> None:
-    """Rewrite ``card.json`` for people: the curve's float32 values rounded to what they hold
-    (``0.6000000238418579`` -> ``0.6``), through :func:`mjnav.files.tidy_json`."""
-    import json
-
-    from mjnav.files import atomic_write, tidy_json
-
-    atomic_write(card, tidy_json(json.loads(card.read_text())) + "\n")
 
 
 def cmd_pack_run(args: argparse.Namespace) -> None:

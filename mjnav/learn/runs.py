@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 
 from mjnav.errors import ConfigError, MjnavError
-from mjnav.files import atomic_write
+from mjnav.files import atomic_write, tidy_json
 from mjnav.learn import ddqn
 from mjnav.learn.config import TrainConfig
 from mjnav.learn.networks import network_factory_from_spec, observation_size_for
@@ -618,7 +618,7 @@ def ship_policy(
             k: v for k, v in recs[-1].items() if k in keep or k.startswith(("world/", "success/"))
         }
     info.update(card or {})
-    atomic_write(dest / "card.json", json.dumps(info, indent=1))
+    atomic_write(dest / "card.json", tidy_json(info) + "\n")  # float32 noise rounded away
     return dest
 
 
