@@ -8,7 +8,7 @@
 set -uo pipefail
 OUT=${1:-runs/levers}; STEPS=${2:-80000}
 MJNAV=${MJNAV:-.venv/bin/mjnav}
-SEEDS=${SEEDS:-"0 1"}; BEAMS=${BEAMS:-1081}
+SEEDS=${SEEDS:-"0 1"}; BEAMS=${BEAMS:-1081}; ONLY=${ONLY:-}  # ONLY="paper pool4": those levers
 LEVERS=(
   "paper|"
   "pool4|--set lidar_pool=4"
@@ -18,6 +18,7 @@ mkdir -p "$OUT"
 for seed in $SEEDS; do
   for lever in "${LEVERS[@]}"; do
     IFS='|' read -r NAME OPTS <<< "$lever"
+    [ -n "$ONLY" ] && [[ " $ONLY " != *" $NAME "* ]] && continue
     RUN=$OUT/$NAME-s$seed
     [ -f "$RUN/params.msgpack" ] && continue
     RESUME=(); [ -f "$RUN/config.json" ] && RESUME=(--resume)
