@@ -541,14 +541,7 @@ def run_train_bench(
     median = statistics.median(times)
     result = {
         "kind": "train",
-        "algo": cfg.algo,
-        "worlds": list(cfg.worlds),
-        "agents": int(env.num_envs),
-        "num_beams": int(cfg.num_beams),
-        "unroll_length": int(cfg.unroll_length),
-        "minibatch_size": int(cfg.minibatch_size),
-        "num_updates_per_batch": int(cfg.num_updates_per_batch),
-        "compute_dtype": cfg.compute_dtype,
+        **update_settings(cfg, env),
         "devices_used": int(n_dev),
         "agent_steps_per_update": int(per_update),
         "reset_s": reset_s,
@@ -562,6 +555,20 @@ def run_train_bench(
     if split:
         result["split_s"] = _time_halves(cfg, env, update, state, env_state, min(updates, 3), clock)
     return {**result, **_environment()}
+
+
+def update_settings(cfg: Any, env: Any) -> dict[str, Any]:
+    """The settings that shape an update, as ``bench-train`` (and ``--cost``) report them."""
+    return {
+        "algo": cfg.algo,
+        "worlds": list(cfg.worlds),
+        "agents": int(env.num_envs),
+        "num_beams": int(cfg.num_beams),
+        "unroll_length": int(cfg.unroll_length),
+        "minibatch_size": int(cfg.minibatch_size),
+        "num_updates_per_batch": int(cfg.num_updates_per_batch),
+        "compute_dtype": cfg.compute_dtype,
+    }
 
 
 def _time_halves(
@@ -649,4 +656,5 @@ __all__ = [
     "run_bench",
     "run_train_bench",
     "state_bytes",
+    "update_settings",
 ]

@@ -34,6 +34,7 @@ import jax
 import jax.numpy as jnp
 
 from mjnav.errors import MjnavError
+from mjnav.eval.bench import update_settings
 
 
 @contextlib.contextmanager
@@ -219,14 +220,7 @@ def _summary(
     total_b = sum(h["bytes_per_agent_step"] for h in halves.values())
     return {
         "kind": "cost",
-        "algo": cfg.algo,
-        "worlds": list(cfg.worlds),
-        "agents": int(env.num_envs),
-        "num_beams": int(cfg.num_beams),
-        "unroll_length": int(cfg.unroll_length),
-        "minibatch_size": int(cfg.minibatch_size),
-        "num_updates_per_batch": int(cfg.num_updates_per_batch),
-        "compute_dtype": cfg.compute_dtype,
+        **update_settings(cfg, env),
         "lidar_pool": int(cfg.lidar_pool),
         "next_observations": next_observations,
         "agent_steps_per_update": int(agent_steps),
