@@ -47,26 +47,42 @@ def test_world_compiles_for_agent_count(world_name, agents):
 
 
 @pytest.mark.parametrize("world_name", registry.ALL_ENVS)
-def test_registered_world_resets_and_steps_under_jit(world_name):
-    # Through the playground-style registry (mjnav.load), as a user of the README would: the
-    # world's default agent count builds, ...
+def test_registered_world_loads_at_its_default_agent_count(world_name):
+    # Through the playground-style registry (mjnav.load), as a user of the README would. Every agent
+    # count of every world builds its MJX model in test_world_compiles_for_agent_count;
+    # test_world_files checks that the start nodes fit them.
     default = mjnav.load(world_name, lidar__num_beams=16)
     assert default.num_agents == registry.agent_counts(world_name)[0]
     assert default.observation_size == 4 * (16 + 5)
-    # ... and the world resets and steps under jit, with two robots (robot-robot contacts included).
-    # The compile time of reset and step grows with the agent count: 15-30 s per paper world at its
-    # default count on a 2-core CPU, 9-10 s with two. Every agent count of every world builds its
-    # MJX model in test_world_compiles_for_agent_count; test_world_files checks that the start
-    # nodes fit them.
-    env = mjnav.load(world_name, lidar__num_beams=16, num_agents=2)
-    A = env.num_agents
-    assert A == 2
-    # One program (reset, then a step): one compilation per world instead of two.
-    s = jax.jit(lambda k: env.step(env.reset(k), jnp.zeros((A, 2))))(jax.random.PRNGKey(0))
-    assert s.obs.shape == (A, 4 * (16 + 5))
-    assert s.reward.shape == (A,) and s.done.shape == (A,)
+
+
+def test_every_registered_world_resets_and_steps_under_jit():
+    """Every world, with two robots (robot-robot contacts included), resets and steps under jit.
+
+    The planar worlds' models do not depend on the world (NavEnv.can_step), so one compiled
+    program steps all ten, each instance with its own world's walls and nodes (the training batch
+    does the same): one compilation of 15-20 s on a 2-core CPU instead of ten of 9-15 s.
+    """
+    from mjnav.learn.agent_batch import AgentBatchEnv, WorldSlot
+
+    envs = [mjnav.load(w, lidar__num_beams=16, num_agents=2) for w in registry.ALL_ENVS]
+    batch = AgentBatchEnv([WorldSlot(e, 1) for e in envs], max_padding=float("inf"))
+    assert len(batch.groups) == 1 and batch.num_envs == 2 * len(envs)
+    N = batch.num_envs
+
+    def reset_and_step(key):
+        s = batch.step(batch.reset(jax.random.split(key, N)), jnp.zeros((N, 2)))
+        inner = s.info["inner"][0]
+        return s, jax.vmap(batch.groups[0].env.poses)(inner.pipeline_state), inner.info["parked"]
+
+    s, poses, parked = jax.jit(reset_and_step)(jax.random.PRNGKey(0))
+    assert s.obs.shape == (N, 4 * (16 + 5))
+    assert s.reward.shape == (N,) and s.done.shape == (N,)
     assert np.isfinite(s.obs).all() and np.isfinite(s.reward).all()
-    assert not bool(s.info["parked"].any())
+    assert not bool(parked.any())
+    for w, env in enumerate(envs):  # each robot stands in its own world (instance w's)
+        xy = np.asarray(poses[w, :, :2])
+        assert ((xy > 0) & (xy < [env.world.width, env.world.height])).all(), (env.world.name, xy)
 
 
 def test_export_loads_and_steps_in_c(tmp_path, small_world):
