@@ -15,23 +15,29 @@ from mjnav.sim.lidar import cast
 BEAMS = 8
 STEPS = 4
 OVERRIDES = {"lidar.num_beams": BEAMS, "lidar.noise": 0.0, "max_steps": 40}
+SMALL, LEAD = 2, 3  # agents of the padded world and of the group's lead (few: a fast compile)
 
 
 @pytest.fixture(scope="module")
 def slots() -> tuple[WorldSlot, WorldSlot]:
-    # The same world at 4 and 8 agents: the 8-agent one leads the group and is not padded at all.
+    # The same world at 2 and 3 agents: the 3-agent one leads the group and is not padded at all.
     return (
-        WorldSlot(make_env("bottleneck", 4, config_overrides=OVERRIDES), 2),
-        WorldSlot(make_env("bottleneck", 8, config_overrides=OVERRIDES), 2),
+        WorldSlot(make_env("bottleneck", SMALL, config_overrides=OVERRIDES), 2),
+        WorldSlot(make_env("bottleneck", LEAD, config_overrides=OVERRIDES), 2),
     )
 
 
-def _rollout(env: AgentBatchEnv, steps: int):
+def _rollout(env: AgentBatchEnv, steps: int, of: tuple[int, slice, slice] | None = None):
+    """``steps`` random steps of ``env``. ``of = (total, instances, agents)``: this batch holds those
+    world instances and agents of a ``total``-agent batch, and gets exactly their reset keys (one
+    per instance, in order) and actions."""
+    total, keys, agents = (env.num_envs, slice(None), slice(None)) if of is None else of
+
     def run(key):
-        state = env.reset(jax.random.split(key, env.num_envs))
+        state = env.reset(jax.random.split(key, total)[keys])
 
         def body(s, k):
-            a = jax.random.uniform(k, (env.num_envs, 2), minval=-1.0, maxval=1.0)
+            a = jax.random.uniform(k, (total, 2), minval=-1.0, maxval=1.0)[agents]
             s = env.step(s, a)
             return s, (s.obs, s.reward, s.info["outcome"], s.info["inner"])
 
@@ -42,34 +48,38 @@ def _rollout(env: AgentBatchEnv, steps: int):
 
 def test_grouped_batch_steps_each_world_as_itself(slots):
     merged = AgentBatchEnv(slots, max_padding=2.0)
-    alone = AgentBatchEnv(slots, max_padding=None)
-    assert len(merged.groups) == 1 and len(alone.groups) == 2
-    assert merged.num_envs == alone.num_envs == 4 * 2 + 8 * 2
+    assert len(merged.groups) == 1 and len(AgentBatchEnv(slots, max_padding=None).groups) == 2
+    assert merged.num_envs == SMALL * 2 + LEAD * 2
     obs_m, rew_m, out_m, inner_m = _rollout(merged, STEPS)
-    obs_a, rew_a, out_a, _ = _rollout(alone, STEPS)
-    # The 8-agent world is the group's lead and is not padded: the same numbers as alone.
-    lead = slice(8, 24)
-    np.testing.assert_array_equal(obs_m[:, lead], obs_a[:, lead])
-    np.testing.assert_array_equal(rew_m[:, lead], rew_a[:, lead])
-    np.testing.assert_array_equal(out_m[:, lead], out_a[:, lead])
-    # The padded 4-agent world: its robots see its own walls and robots, never the padding.
+    # The 3-agent world is the group's lead and is not padded: the same numbers as stepped alone
+    # (the first reset keys go to world instances: the lead's are keys 2-3 of the merged batch).
+    lead = slice(2 * SMALL, 2 * SMALL + 2 * LEAD)
+    alone = AgentBatchEnv(slots[1:], max_padding=None)
+    obs_a, rew_a, out_a, _ = _rollout(alone, STEPS, of=(merged.num_envs, slice(2, 4), lead))
+    np.testing.assert_array_equal(obs_m[:, lead], obs_a)
+    np.testing.assert_array_equal(rew_m[:, lead], rew_a)
+    np.testing.assert_array_equal(out_m[:, lead], out_a)
+    # The padded 2-agent world: its robots see its own walls and robots, never the padding.
     small, group = slots[0].env, merged.groups[0]
     data = inner_m[0].pipeline_state
-    poses = jax.vmap(jax.vmap(group.env.poses))(data)  # [T, instances, 8, 3]
-    world = small.world
-    for t in range(STEPS):
-        for w in range(2):
-            p = poses[t, w, :4]
-            real = np.asarray(p[:, :2])
-            inside = (real >= -0.5) & (real <= np.array([world.width, world.height]) + 0.5)
-            parked = np.asarray(inner_m[0].info["parked"][t, w, :4])
-            assert (inside.all(-1) | parked).all(), real
-            lid, radius = small.lidar, small.config.robot.radius
-            raw = cast(p, small._beams, small._boxes, small._circles, radius, lid.range_max)
-            want = jnp.clip(jnp.where(raw < 0, lid.range_max, raw), lid.range_min, lid.range_max)
-            got = obs_m[t, w * 4 : w * 4 + 4, 3 * BEAMS : 4 * BEAMS]  # the newest frame's scan
-            np.testing.assert_allclose(got, want, atol=1e-5)
-            assert bool(inner_m[0].info["parked"][t, w, 4:].all())  # padded agents never placed
+    # Its instances are the group's first two, its robots the first of each: [T, 2, SMALL, 3].
+    poses = jax.vmap(jax.vmap(group.env.poses))(data)[:, :2, :SMALL]
+    world, parked = small.world, np.asarray(inner_m[0].info["parked"])[:, :2]
+    real = np.asarray(poses[..., :2])
+    inside = (real >= -0.5) & (real <= np.array([world.width, world.height]) + 0.5)
+    assert (inside.all(-1) | parked[:, :, :SMALL]).all(), real
+    lid, radius = small.lidar, small.config.robot.radius
+
+    def own_scan(p):  # the scan of the small world's own walls and robots
+        raw = cast(p, small._beams, small._boxes, small._circles, radius, lid.range_max)
+        return jnp.clip(jnp.where(raw < 0, lid.range_max, raw), lid.range_min, lid.range_max)
+
+    want = jax.jit(jax.vmap(jax.vmap(own_scan)))(poses)  # [T, 2, SMALL, beams]
+    got = obs_m[
+        :, : 2 * SMALL, 3 * BEAMS : 4 * BEAMS
+    ]  # the newest frame's scan, instance by instance
+    np.testing.assert_allclose(got, want.reshape(STEPS, 2 * SMALL, BEAMS), atol=1e-5)
+    assert parked[:, :, SMALL:].all()  # padded agents never placed
     assert set(np.unique(np.asarray(out_m))) <= {0, 1, 2, 3, 4}
 
 
