@@ -14,9 +14,10 @@ from pathlib import Path
 
 import pytest
 
-# A tiny batch: 4 instances of a 2-robot tube (8 agents), 32 beams, 2 minibatches of 4 sequences.
-WORLDS, SETS = "tube:2:4", ("num_beams=32", "minibatch_size=64")
-PER_UPDATE = 8 * 16  # agents x unroll_length
+# The smoke preset (32 instances of a 2-robot tube, 64 beams): its one-process update is the one
+# most tests train with, compiled first in the suite (conftest.FIRST), so the one-process runs here
+# load it from the suite's compile cache instead of compiling their own.
+PER_UPDATE = 64 * 16  # agents x unroll_length
 HEARTBEAT_S = 30  # generous: this 2-core machine is shared, and a compile may starve a heartbeat
 REPO = Path(__file__).resolve().parents[1]
 
@@ -28,9 +29,8 @@ def free_port() -> int:
 
 
 def train_args(out: Path, updates: int, *extra: str) -> list[str]:
-    sets = [a for s in SETS for a in ("--set", s)]
     return [
-        sys.executable, "-m", "mjnav", "train", "--worlds", WORLDS, *sets,
+        sys.executable, "-m", "mjnav", "train", "--preset", "smoke",
         "--timesteps", str(updates * PER_UPDATE), "--out", str(out), "--no-eval",
         "--checkpoint-every", "2", *extra,
     ]  # fmt: skip
@@ -78,14 +78,7 @@ def finish(procs: list[subprocess.Popen], timeout: float = 1200) -> list[tuple[i
 def cfg(out: Path, updates: int):
     from mjnav.learn.config import make_config
 
-    return make_config(
-        "smoke",
-        worlds=(WORLDS,),
-        num_beams=32,
-        minibatch_size=64,
-        out=str(out),
-        num_timesteps=updates * PER_UPDATE,
-    )
+    return make_config("smoke", out=str(out), num_timesteps=updates * PER_UPDATE)
 
 
 def curve_updates(out: Path) -> list[int]:
@@ -116,10 +109,13 @@ def test_two_processes_train_what_one_does_resume_across_counts_and_survive_a_ki
     # Written once, by process 0: one curve line per update, nothing left behind.
     assert curve_updates(two) == [1, 2, 3, 4]
     split = json.loads((two / "devices.jsonl").read_text().splitlines()[0])
-    assert split["devices"] == 2 and split["agents_per_device"] == 4
+    assert split["devices"] == 2 and split["agents_per_device"] == 32
     assert not (two / "train.lock").exists()
     # One log, process 0's (gloo's own line about its peers is all process 1 prints).
-    assert "stopped after 512 agent-steps" in results[0][1] and "agent-steps" not in results[1][1]
+    assert (
+        f"stopped after {4 * PER_UPDATE:,} agent-steps" in results[0][1]
+        and "agent-steps" not in results[1][1]
+    )
 
     train(cfg(one, 4), **quiet)
     a, b = load_run(two)[2], load_run(one)[2]
@@ -133,10 +129,6 @@ def test_two_processes_train_what_one_does_resume_across_counts_and_survive_a_ki
 
     w2, w1, w0 = flat(a[1:]), flat(b[1:]), flat((init.policy, init.value))
     assert np.linalg.norm(w2 - w1) < 0.1 * np.linalg.norm(w1 - w0)
-
-    # The two-process checkpoint resumes in one process.
-    state, _, rec = train(cfg(two, 6), resume=True, **quiet)
-    assert int(state.env_steps) == 6 * PER_UPDATE and [r["update"] for r in rec] == [5, 6]
 
     # The one-process run resumes in two; process 1 is killed once a later checkpoint is written.
     procs = launch(one, 400, "--resume")
@@ -152,7 +144,7 @@ def test_two_processes_train_what_one_does_resume_across_counts_and_survive_a_ki
     assert err.strip().splitlines()[-1].startswith("mjnav train: error: process 1 lost"), err[-800:]
     saved = last_checkpoint(one)
     assert saved >= 8 and not (one / "train.lock").exists()
-    # The last good checkpoint resumes (in one process).
+    # The last good checkpoint, written by the two processes, resumes in one.
     state, _, rec = train(cfg(one, saved + 2), resume=True, **quiet)
     assert [r["update"] for r in rec] == [saved + 1, saved + 2]
     assert curve_updates(one) == list(range(1, saved + 3))
