@@ -227,3 +227,29 @@ def test_cluster_comes_from_options_jax_or_slurm_variables():
         resolve_cluster("h:1", 2, 2, environ={})
     with pytest.raises(ConfigError, match="needs --coordinator"):
         resolve_cluster(None, 2, 0, environ={})
+
+
+def test_the_liveness_thread_stops_before_the_process_leaves():
+    """The pulse thread is stopped and joined before JAX's runtime shuts down and at exit: a daemon
+    thread still inside the client's C++ at interpreter exit aborts the process (SIGABRT, "FATAL:
+    exception not rethrown"), which a finished run's process 1 once did."""
+    import threading
+
+    from mjnav.learn import distributed
+
+    calls: list[str] = []
+
+    class Client:
+        def key_value_increment(self, key: str, by: int) -> None:
+            calls.append(key)
+
+    distributed._PULSE.stop.clear()
+    thread = threading.Thread(target=distributed._pulse, args=(Client(), 1), daemon=True)
+    distributed._PULSE.thread = thread
+    thread.start()
+    while not calls:
+        time.sleep(0.01)
+    t0 = time.time()
+    distributed.stop_pulse()
+    assert not thread.is_alive() and time.time() - t0 < 2.0  # woken at once, not after its sleep
+    assert calls == ["mjnav/alive/1"] * len(calls) and distributed._PULSE.thread is None

@@ -92,9 +92,9 @@ class Session:
         """Leave the cluster once training is done on every process (process 0 then evaluates
         alone)."""
         if self.distributed:
-            import jax
+            from mjnav.learn import distributed
 
-            jax.distributed.shutdown()
+            distributed.leave()
 
 
 @contextlib.contextmanager

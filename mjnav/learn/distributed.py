@@ -20,6 +20,7 @@ run on one folder. Nothing here opens a socket of its own: all traffic is JAX's.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import dataclasses
 import json
@@ -187,7 +188,31 @@ def initialize(
             f"coordinator at {where} within {init_timeout_s} s ({_first_line(str(e), 120)})"
         ) from None
     client = _client()
-    threading.Thread(target=_pulse, args=(client, cluster.process_id), daemon=True).start()
+    _PULSE.stop.clear()
+    _PULSE.thread = threading.Thread(target=_pulse, args=(client, cluster.process_id), daemon=True)
+    _PULSE.thread.start()
+    atexit.register(stop_pulse)
+
+
+def stop_pulse() -> None:
+    """Stop the liveness thread and wait for it (before ``jax.distributed.shutdown`` and at exit).
+
+    A daemon thread still inside a call of JAX's client when the interpreter exits is ended by
+    Python with ``pthread_exit``, whose unwinding through the client's C++ aborts the process
+    ("FATAL: exception not rethrown"), so a run that trained to its end would exit with SIGABRT.
+    """
+    _PULSE.stop.set()
+    if _PULSE.thread is not None and _PULSE.thread is not threading.current_thread():
+        _PULSE.thread.join(timeout=10.0)
+    _PULSE.thread = None
+
+
+def leave() -> None:
+    """Leave the cluster: the liveness thread first, then JAX's distributed runtime."""
+    import jax
+
+    stop_pulse()
+    jax.distributed.shutdown()
 
 
 def process_index() -> int:
@@ -233,16 +258,27 @@ def report_error(message: str) -> None:
             _client().key_value_set(f"mjnav/failed/{jax.process_index()}", message)
 
 
+@dataclasses.dataclass
+class _Pulse:
+    """The liveness thread of this process and the event that stops it."""
+
+    stop: threading.Event = dataclasses.field(default_factory=threading.Event)
+    thread: threading.Thread | None = None
+
+
+_PULSE = _Pulse()
+
+
 def _pulse(client: Any, me: int) -> None:
     """Count this process's liveness in JAX's key-value store once a second (a daemon thread):
     the survivors of a failed collective see which counts stopped, long before JAX's heartbeat
     timeout ends every process with a stack trace."""
-    while True:
+    while not _PULSE.stop.is_set():
         try:
             client.key_value_increment(f"mjnav/alive/{me}", 1)
         except Exception:  # the coordinator is gone: nothing left to tell
             return
-        time.sleep(1.0)
+        _PULSE.stop.wait(1.0)
 
 
 def _pulses(client: Any) -> dict[str, int]:
