@@ -75,22 +75,21 @@ def test_grouped_batch_steps_each_world_as_itself(slots):
         return jnp.clip(jnp.where(raw < 0, lid.range_max, raw), lid.range_min, lid.range_max)
 
     want = jax.jit(jax.vmap(jax.vmap(own_scan)))(poses)  # [T, 2, SMALL, beams]
-    got = obs_m[
-        :, : 2 * SMALL, 3 * BEAMS : 4 * BEAMS
-    ]  # the newest frame's scan, instance by instance
+    got = obs_m[:, : 2 * SMALL, 3 * BEAMS : 4 * BEAMS]  # the newest frame's scan, per instance
     np.testing.assert_allclose(got, want.reshape(STEPS, 2 * SMALL, BEAMS), atol=1e-5)
     assert parked[:, :, SMALL:].all()  # padded agents never placed
     assert set(np.unique(np.asarray(out_m))) <= {0, 1, 2, 3, 4}
 
 
-def test_known_preset_compiles_three_steps_instead_of_eleven():
+def test_known_preset_compiles_two_steps_instead_of_eleven():
     from mjnav.learn.agent_batch import build_batch_env
     from mjnav.learn.config import make_config
 
     env = build_batch_env(make_config("known", out="", num_beams=BEAMS))
-    assert len(env.slots) == 11 and len(env.groups) == 3
+    assert len(env.slots) == 11 and len(env.groups) == 2
     members = sorted(k for g in env.groups for k in g.members)
     assert members == list(range(11))  # every world in exactly one group
     padded = sum(g.num_slots for g in env.groups)
-    assert env.num_envs == 3968 and padded == 4864
+    assert env.num_envs == 3968 and padded == 5376
+    assert len(group_slots(env.slots, 2.5)) == 3 and len(group_slots(env.slots, 1.5)) == 5
     assert len(group_slots(env.slots, None)) == 11
