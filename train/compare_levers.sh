@@ -30,15 +30,5 @@ for seed in $SEEDS; do
       || echo "=== $NAME seed $seed failed (rc $?)"
   done
 done
-"${MJNAV%mjnav}python" - "$OUT" <<'EOF'
-import json, pathlib, sys
-print(f"{'run':14s} {'agent-steps':>11s} {'tube_2':>7s} {'room_5':>7s} {'mean':>6s}")
-for run in sorted(pathlib.Path(sys.argv[1]).glob("*-s*")):
-    lines = (run / "progress.jsonl").read_text().splitlines() if (run / "progress.jsonl").exists() else []
-    if not lines:
-        continue
-    r = json.loads(lines[-1])
-    rates = [r.get(f"world/{w}/goal_rate", float("nan")) for w in ("tube_2", "room_5")]
-    print(f"{run.name:14s} {r['agent_steps']:11,d} {rates[0]:7.3f} {rates[1]:7.3f} "
-          f"{r.get('success/mean_over_worlds', float('nan')):6.3f}")
-EOF
+# The table of docs/results.md ("Learning kept"): success at every 20 k agent-steps, mean over seeds.
+"${MJNAV%mjnav}python" "$(dirname "$0")/levers_table.py" "$OUT" --every 20000 --plot "$OUT/levers.png"
