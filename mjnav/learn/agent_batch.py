@@ -44,7 +44,7 @@ class WorldSlot:
 # How much padded lidar work a shared step may cost against its worlds' own (group_slots). The
 # known preset's 11 worlds then compile as 2 steps (2.24x the lidar work, 5,376 agent slots for its
 # 3,968 agents); at 2.5, 3 steps (1.89x, 4,864 slots); at 1.5, 5 steps (1.35x). Measured on the
-# 2-core CPU (docs/benchmarks.md): 2 steps compile the known update 1.5x as long as one world's, 3
+# 2-core CPU (docs/benchmarks.md): 2 steps compile the known update 1.44x as long as one world's, 3
 # steps 1.8x, for 3 % more bytes per agent-step than 3 steps; the environment is a few percent of
 # an update's FLOPs, so fewer programs are worth the extra rays.
 DEFAULT_MAX_PADDING = 3.5
