@@ -11,7 +11,6 @@ each seed's value beside it. The figure draws each lever's mean over seeds again
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -21,13 +20,12 @@ KEYS = ("success/mean_over_worlds", *(f"world/{w}/goal_rate" for w in WORLDS))
 
 
 def read_runs(root: Path) -> dict[str, dict[int, list[dict]]]:
-    """``{lever: {seed: curve}}`` of every run folder with a curve."""
+    """``{lever: {seed: curve}}`` of every run folder with a curve (a line cut by a crash skipped)."""
+    from mjnav.learn.runs import read_curve
+
     runs: dict[str, dict[int, list[dict]]] = defaultdict(dict)
     for run in sorted(root.glob("*-s*")):
-        curve_file = run / "progress.jsonl"
-        if not curve_file.is_file():
-            continue
-        curve = [json.loads(line) for line in curve_file.read_text().splitlines() if line.strip()]
+        curve = read_curve(run / "progress.jsonl")
         if curve:
             lever, seed = run.name.rsplit("-s", 1)
             runs[lever][int(seed)] = curve
@@ -67,15 +65,15 @@ def plot(runs: dict[str, dict[int, list[dict]]], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from mjnav.eval.plots import band, series
+
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for k, (lever, seeds) in enumerate(runs.items()):
-        color = f"C{k}"
-        n = min(len(c) for c in seeds.values())
-        for c in seeds.values():
-            ax.plot([r["agent_steps"] for r in c], [r[KEYS[0]] for r in c], color=color, lw=0.6)
-        steps = [next(iter(seeds.values()))[i]["agent_steps"] for i in range(n)]
-        mean = [sum(c[i][KEYS[0]] for c in seeds.values()) / len(seeds) for i in range(n)]
-        ax.plot(steps, mean, color=color, lw=2, label=f"{lever} ({len(seeds)} seeds)")
+        curves = [series(c, KEYS[0]) for c in seeds.values()]
+        for x, y in curves:
+            ax.plot(x, y, color=f"C{k}", lw=0.6)
+        x, mean, _, _ = band(curves)  # on a common grid up to the shortest seed
+        ax.plot(x, mean, color=f"C{k}", lw=2, label=f"{lever} ({len(seeds)} seeds)")
     ax.set_xlabel("agent-steps")
     ax.set_ylabel("windowed success, mean over tube and room")
     ax.legend()
@@ -91,12 +89,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--every", type=int, default=20_000, help="agent-steps between table rows")
     p.add_argument("--plot", type=Path, help="also draw the curves into this PNG")
     args = p.parse_args(argv)
+    if args.every <= 0:
+        print(f"levers_table: --every must be positive, got {args.every}", file=sys.stderr)
+        return 2
     runs = read_runs(args.runs)
     if not runs:
         print(f"levers_table: no runs with a progress.jsonl under {args.runs}", file=sys.stderr)
-        return 2
-    if args.every <= 0:
-        print(f"levers_table: --every must be positive, got {args.every}", file=sys.stderr)
         return 2
     print(table(runs, args.every))
     if args.plot:

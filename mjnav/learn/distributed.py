@@ -155,6 +155,17 @@ def _wait_for_port(cluster: Cluster, timeout_s: int) -> None:
             time.sleep(0.5)
 
 
+@dataclasses.dataclass
+class _Pulse:
+    """The liveness thread of this process and the event that stops it."""
+
+    stop: threading.Event = dataclasses.field(default_factory=threading.Event)
+    thread: threading.Thread | None = None
+
+
+_PULSE = _Pulse()
+
+
 def initialize(
     cluster: Cluster, *, init_timeout_s: int = 120, heartbeat_timeout_s: int = 60
 ) -> None:
@@ -256,17 +267,6 @@ def report_error(message: str) -> None:
     if jax.process_count() > 1:
         with contextlib.suppress(Exception):
             _client().key_value_set(f"mjnav/failed/{jax.process_index()}", message)
-
-
-@dataclasses.dataclass
-class _Pulse:
-    """The liveness thread of this process and the event that stops it."""
-
-    stop: threading.Event = dataclasses.field(default_factory=threading.Event)
-    thread: threading.Thread | None = None
-
-
-_PULSE = _Pulse()
 
 
 def _pulse(client: Any, me: int) -> None:
