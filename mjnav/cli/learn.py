@@ -29,6 +29,9 @@ def _train_config(args: argparse.Namespace, **extra: Any):
     from mjnav.learn.config import make_config, parse_config_override
 
     settings = dict(parse_config_override(t) for t in args.set) if args.set else {}
+    mix = getattr(args, "world_mix", None)
+    if mix is not None:
+        settings.setdefault("world_mix", mix)
     return make_config(
         args.preset or "smoke",
         algo=args.algo,
@@ -74,8 +77,12 @@ def _resume_config(args: argparse.Namespace, out: Path):
 
         raise ConfigError("out", f"{out} holds no run to resume")
     settings = dict(parse_config_override(t) for t in args.set) if args.set else {}
+    explicit = tuple(settings)
+    if args.world_mix is not None:
+        settings.setdefault("world_mix", args.world_mix)
     return resumed_config(
         load_config(out),
+        explicit=explicit,
         preset=args.preset,
         algo=args.algo,
         worlds=tuple(args.worlds) if args.worlds else None,
@@ -353,6 +360,14 @@ def _train_what(s: argparse.ArgumentParser) -> None:
         help="float32 (default, the paper) or bfloat16 arithmetic in the networks' torsos",
     )
     s.add_argument("--seed", type=int, default=None, help="the run's seed (default 0)")
+    s.add_argument(
+        "--world-mix",
+        default=None,
+        metavar="MIX",
+        help="fixed (default: every world keeps its instances) or adaptive (instances move to "
+        "the worlds that fail most; docs/training.md). On --resume a different mix is refused "
+        "unless --set world_mix=MIX says so",
+    )
 
 
 def _train_run(s: argparse.ArgumentParser) -> None:

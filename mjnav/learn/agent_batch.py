@@ -11,6 +11,7 @@ merges the data of all worlds (the paper trains all known worlds in parallel). A
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 
 import jax
@@ -64,6 +65,9 @@ class StepGroup:
     members: tuple[int, ...]
     num_worlds: int
     arrays: WorldArrays | None
+    # The adaptive mix: each member's arrays once ([members, ...], padded to the group's sizes),
+    # indexed per instance by the state's world assignment instead of fixed rows.
+    table: WorldArrays | None = None
 
     @property
     def num_slots(self) -> int:
@@ -136,7 +140,7 @@ def _make_group(slots: Sequence[WorldSlot], members: Sequence[int]) -> StepGroup
     lead = max(envs, key=lambda e: e.num_agents)
     worlds = sum(slots[k].num_worlds for k in members)
     if len(members) == 1:
-        return StepGroup(lead, tuple(members), worlds, None)
+        return StepGroup(lead, tuple(members), worlds, None, None)
     sizes = {
         "num_agents": lead.num_agents,
         "num_boxes": max(e.world.box_array().shape[0] for e in envs),
@@ -145,12 +149,13 @@ def _make_group(slots: Sequence[WorldSlot], members: Sequence[int]) -> StepGroup
         "num_goals": max(int(e.world_arrays().goals.shape[0]) for e in envs),
     }
     per_slot = [slots[k].env.world_arrays(**sizes) for k in members]
+    table = jax.tree.map(lambda *xs: jnp.stack(xs), *per_slot)
     rows = [
         jax.tree.map(lambda x, n=slots[k].num_worlds: jnp.repeat(x[None], n, axis=0), arrays)
         for k, arrays in zip(members, per_slot, strict=True)
     ]
     stacked = jax.tree.map(lambda *xs: jnp.concatenate(xs), *rows)
-    return StepGroup(lead, tuple(members), worlds, stacked)
+    return StepGroup(lead, tuple(members), worlds, stacked, table)
 
 
 class AgentBatchEnv(Env):
@@ -168,7 +173,10 @@ class AgentBatchEnv(Env):
     """
 
     def __init__(
-        self, slots: Sequence[WorldSlot], max_padding: float | None = DEFAULT_MAX_PADDING
+        self,
+        slots: Sequence[WorldSlot],
+        max_padding: float | None = DEFAULT_MAX_PADDING,
+        mix: str = "fixed",
     ) -> None:
         if not slots:
             raise ConfigError("worlds", "at least one world is needed")
@@ -179,12 +187,20 @@ class AgentBatchEnv(Env):
         if len(spaces) != 1:
             raise ConfigError("worlds", f"worlds disagree on the action space: {sorted(spaces)}")
         self.slots = tuple(slots)
-        self.num_envs = sum(s.num_agents for s in slots)
+        self.mix = mix
         self._obs_size = sizes.pop()
         self._action_space = spaces.pop()
         self._action_size = slots[0].env.action_size
-        self.groups = tuple(_make_group(slots, g) for g in group_slots(slots, max_padding))
-        self._index_groups()
+        if mix == "adaptive":
+            # Instances move between the worlds of a group only: every compatible world joins one
+            # group, so any instance can take any world (its padded agents stay parked).
+            self.groups = tuple(_make_group(slots, g) for g in group_slots(slots, math.inf))
+            self.num_envs = sum(g.num_slots for g in self.groups)
+            self._index_adaptive()
+        else:
+            self.groups = tuple(_make_group(slots, g) for g in group_slots(slots, max_padding))
+            self.num_envs = sum(s.num_agents for s in slots)
+            self._index_groups()
 
     def _index_groups(self) -> None:
         """Static index arrays between the groups' padded agent slots and the flat batch."""
@@ -209,6 +225,82 @@ class AgentBatchEnv(Env):
         self._keys = np.concatenate(keys)
         self._key_split = np.cumsum([g.num_worlds for g in self.groups])[:-1]
 
+    def _index_adaptive(self) -> None:
+        """The adaptive layout: every agent slot of every group is a batch element (group by
+        group, instance by instance), weighted 0 where it is a padded agent of its instance's
+        current world; the starting assignment is the fixed mix's (each world its instances)."""
+        self._member_agents = tuple(
+            jnp.asarray([self.slots[k].env.num_agents for k in g.members], jnp.int32)
+            for g in self.groups
+        )
+        self._member_slot = tuple(jnp.asarray(g.members, jnp.int32) for g in self.groups)
+        self._gather = None  # group slots are the batch, in order
+        self._key_split = np.cumsum([g.num_worlds for g in self.groups])[:-1]
+
+    def initial_assignment(self) -> tuple[np.ndarray, ...]:
+        """Per group, each instance's member index (into ``group.members``) of the fixed mix."""
+        return tuple(
+            np.repeat(np.arange(len(g.members)), [self.slots[k].num_worlds for k in g.members])
+            for g in self.groups
+        )
+
+    def assignment(self, state: State) -> tuple[np.ndarray, ...]:
+        """Per group, each instance's current member index (adaptive mix)."""
+        return tuple(np.asarray(jax.device_get(w)) for w in state.info["assign"])
+
+    def _group_arrays(self, g: StepGroup, assign: jax.Array) -> WorldArrays:
+        """The per-instance world arrays of group ``g`` under ``assign`` (adaptive mix)."""
+        if g.table is None:
+            return jax.tree.map(
+                lambda x: jnp.repeat(x[None], g.num_worlds, axis=0), g.env.world_arrays()
+            )
+        return jax.tree.map(lambda t: t[assign], g.table)
+
+    def _reset_group(self, gi: int, keys: jax.Array, assign: jax.Array) -> State:
+        g = self.groups[gi]
+        arrays = self._group_arrays(g, assign)
+        return jax.vmap(lambda a, kk, e=g.env: e.with_world(a).reset(kk))(arrays, keys)
+
+    def _flatten_adaptive(self, states: Sequence[State], assign: Sequence[jax.Array]) -> State:
+        """The flat batch of the adaptive layout, with each element's weight and world (slot
+        index; -1 for a padded agent)."""
+        flat = self._flatten_plain(states)
+        weights, worlds = [], []
+        for gi, g in enumerate(self.groups):
+            A = g.env.num_agents
+            live = jnp.arange(A)[None, :] < self._member_agents[gi][assign[gi]][:, None]
+            weights.append(live.reshape(-1).astype(jnp.float32))
+            slot = jnp.broadcast_to(self._member_slot[gi][assign[gi]][:, None], live.shape)
+            worlds.append(jnp.where(live, slot, -1).reshape(-1))
+        flat.info["weight"] = jnp.concatenate(weights)
+        flat.info["world"] = jnp.concatenate(worlds)
+        flat.info["assign"] = tuple(assign)
+        return flat
+
+    def reassign(self, state: State, assign: Sequence[jax.Array], key: jax.Array) -> State:
+        """Give instances another world of their group (adaptive mix): an instance whose member
+        index changes restarts all its robots in the new world; the others go on untouched.
+
+        Jit it: the assignment is data, so a new mix never compiles anything again.
+        """
+        if self.mix != "adaptive":
+            raise ConfigError("world_mix", "only the adaptive mix reassigns world instances")
+        assign = tuple(jnp.asarray(a, jnp.int32) for a in assign)
+        keys = jnp.split(
+            jax.random.split(key, sum(g.num_worlds for g in self.groups)), self._key_split
+        )
+        states = []
+        for gi, inner in enumerate(state.info["inner"]):
+            fresh = self._reset_group(gi, keys[gi], assign[gi])
+            moved = assign[gi] != state.info["assign"][gi]
+
+            def pick(new: jax.Array, old: jax.Array, moved: jax.Array = moved) -> jax.Array:
+                m = moved.reshape(moved.shape + (1,) * (new.ndim - 1))
+                return jnp.where(m, new, old)
+
+            states.append(jax.tree.map(pick, fresh, inner))
+        return self._flatten_adaptive(states, assign)
+
     @property
     def observation_size(self) -> int:
         return self._obs_size
@@ -222,6 +314,9 @@ class AgentBatchEnv(Env):
         return "mjx"
 
     def _flatten(self, states: Sequence[State]) -> State:
+        return self._flatten_plain(states)
+
+    def _flatten_plain(self, states: Sequence[State]) -> State:
         def cat(xs: Sequence[jax.Array]) -> jax.Array:
             flat = jnp.concatenate([x.reshape((-1,) + x.shape[2:]) for x in xs])
             return flat if self._gather is None else flat[self._gather]
@@ -252,6 +347,14 @@ class AgentBatchEnv(Env):
         keys = (
             rng.reshape(-1, rng.shape[-1]) if rng.ndim > 1 else jax.random.split(rng, self.num_envs)
         )
+        if self.mix == "adaptive":
+            n = sum(g.num_worlds for g in self.groups)
+            if keys.shape[0] < n:
+                keys = jax.random.split(keys[0], n)
+            per = jnp.split(keys[:n], self._key_split)
+            assign = tuple(jnp.asarray(a, jnp.int32) for a in self.initial_assignment())
+            states = [self._reset_group(gi, per[gi], assign[gi]) for gi in range(len(self.groups))]
+            return self._flatten_adaptive(states, assign)
         if keys.shape[0] < len(self._keys):  # fewer keys than instances: derive them all
             keys = jax.random.split(keys[0], len(self._keys))
         per_group = jnp.split(keys[self._keys], self._key_split)
@@ -266,6 +369,8 @@ class AgentBatchEnv(Env):
         return self._flatten(states)
 
     def step(self, state: State, action: jax.Array) -> State:
+        if self.mix == "adaptive":
+            return self._step_adaptive(state, action)
         padded = jnp.concatenate([action, jnp.zeros((1,) + action.shape[1:], action.dtype)])
         states = []
         for g, inner, src in zip(self.groups, state.info["inner"], self._sources, strict=True):
@@ -276,6 +381,20 @@ class AgentBatchEnv(Env):
                 step = lambda arr, s, act, e=g.env: e.with_world(arr).step(s, act)  # noqa: E731
                 states.append(jax.vmap(step)(g.arrays, inner, a))
         return self._flatten(states)
+
+    def _step_adaptive(self, state: State, action: jax.Array) -> State:
+        """Step every group slot; each instance with the arrays of its assigned world."""
+        assign = state.info["assign"]
+        states, start = [], 0
+        for gi, (g, inner) in enumerate(zip(self.groups, state.info["inner"], strict=True)):
+            a = action[start : start + g.num_slots].reshape(
+                (g.num_worlds, g.env.num_agents) + action.shape[1:]
+            )
+            start += g.num_slots
+            arrays = self._group_arrays(g, assign[gi])
+            step = lambda arr, s, act, e=g.env: e.with_world(arr).step(s, act)  # noqa: E731
+            states.append(jax.vmap(step)(arrays, inner, a))
+        return self._flatten_adaptive(states, assign)
 
 
 def build_batch_env(cfg: TrainConfig, action_space: str | None = None) -> AgentBatchEnv:
@@ -296,7 +415,7 @@ def build_batch_env(cfg: TrainConfig, action_space: str | None = None) -> AgentB
             },
         )
         slots.append(WorldSlot(env, worlds))
-    return AgentBatchEnv(slots)
+    return AgentBatchEnv(slots, mix=cfg.world_mix)
 
 
 __all__ = ["AgentBatchEnv", "StepGroup", "WorldSlot", "build_batch_env", "group_slots"]

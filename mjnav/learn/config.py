@@ -49,6 +49,9 @@ def parse_count(text: str) -> int:
     return int(number)
 
 
+WORLD_MIXES = ("fixed", "adaptive")
+
+
 @dataclasses.dataclass
 class TrainConfig:
     """A training run; both the CLI's options and the config saved next to the checkpoints.
@@ -77,6 +80,21 @@ class TrainConfig:
         (over the last ``success_window`` updates) reaches this; the paper stops ``known`` at 0.995.
         ``None`` trains for ``num_timesteps``.
       success_window: updates pooled for ``success_target`` (and the best checkpoint).
+      world_mix: how the batch's agent-steps are shared among the worlds: ``fixed`` (every world
+        keeps its instances) or ``adaptive`` (instances move to the worlds that fail most; see
+        :mod:`mjnav.learn.mix`).
+      mix_floor: ``adaptive``: the priority every world keeps however well it does (so no world is
+        dropped); a world's priority is ``1 - windowed success + mix_floor``.
+      mix_rate: ``adaptive``: the largest fraction of a group's instances that change world after
+        one update (their robots restart in the new world; fewer at once keep the batch's
+        episodes spread over their phases).
+      warmup_steps: steps the worlds run with the starting policy, learned from and counted by
+        nothing, before the first update of a run that starts from trained weights (a resume or
+        ``init_from``): the robots' episodes are then spread over their phases as in the run,
+        instead of all starting together. ``None``: ``max_steps // 2``; 0: none.
+      unroll_sgd: write the SGD epochs and minibatches out instead of looping over them in the
+        compiled update: the same arithmetic, several times faster on a CPU (XLA:CPU runs loop
+        bodies slowly), for a longer compile; on a GPU the loops cost little.
       env_overrides: environment config overrides for every trained world, dotted keys (e.g.
         ``{"dynamics": "wheeled", "randomize.enabled": true}``: training under domain randomization).
       init_from: a run or shipped-policy directory whose observation normaliser and policy (and
@@ -107,6 +125,11 @@ class TrainConfig:
     num_evals: int = 10
     success_target: float | None = None
     success_window: int = 10
+    world_mix: str = "fixed"
+    mix_floor: float = 0.05
+    mix_rate: float = 0.125
+    warmup_steps: int | None = None
+    unroll_sgd: bool = False
     env_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
     init_from: str | None = None
     seed: int = 0
@@ -169,6 +192,35 @@ class TrainConfig:
                 f"unknown dtype {self.compute_dtype!r} (one of {', '.join(COMPUTE_DTYPES)})",
             )
         check_lidar_pool(self.num_beams, self.lidar_pool)
+        if self.world_mix not in WORLD_MIXES:
+            raise ConfigError(
+                "world_mix",
+                f"unknown world mix {self.world_mix!r} (one of {', '.join(WORLD_MIXES)})",
+            )
+        if self.world_mix == "adaptive" and self.algo == "ddqn":
+            raise ConfigError(
+                "world_mix", "adaptive is a mix of PPO/A2C's batch; DDQN trains the fixed mix"
+            )
+        if self.world_mix == "adaptive" and len(self.worlds) < 2:
+            raise ConfigError(
+                "world_mix",
+                f"adaptive shares the batch among worlds, and {self.worlds[0]!r} is the only one; "
+                "give two or more --worlds, or --world-mix fixed",
+            )
+        if not 0 <= number("mix_floor") <= 10:
+            raise ConfigError("mix_floor", f"must be in [0, 10], got {self.mix_floor}")
+        if not 0 < number("mix_rate") <= 1:
+            raise ConfigError("mix_rate", f"must be in (0, 1], got {self.mix_rate}")
+        if not isinstance(self.unroll_sgd, bool):
+            raise ConfigError("unroll_sgd", f"must be true or false, got {self.unroll_sgd!r}")
+        if self.warmup_steps is not None and (
+            isinstance(self.warmup_steps, bool)
+            or not isinstance(self.warmup_steps, int)
+            or self.warmup_steps < 0
+        ):
+            raise ConfigError(
+                "warmup_steps", f"must be an integer >= 0 (or none), got {self.warmup_steps!r}"
+            )
         if self.success_target is not None and not 0.0 < number("success_target") <= 1.0:
             raise ConfigError("success_target", f"must be in (0, 1], got {self.success_target}")
         if (
@@ -255,40 +307,66 @@ def make_config(preset: str, **overrides: Any) -> TrainConfig:
 RESUME_FREE = ("out", "num_timesteps", "num_evals", "success_target", "success_window", "init_from")
 
 
-def resume_changes(saved: TrainConfig, now: TrainConfig) -> list[str]:
-    """The fields (outside :data:`RESUME_FREE`) in which ``now`` differs from the run's ``saved``."""
+def resume_changes(
+    saved: TrainConfig, now: TrainConfig, explicit: tuple[str, ...] = ()
+) -> list[str]:
+    """The fields (outside :data:`RESUME_FREE` and the ``explicit`` ones of
+    :data:`RESUME_SETTABLE`) in which ``now`` differs from the run's ``saved``. A run saved before
+    a field existed has its default there."""
     a, b = json.loads(saved.to_json()), json.loads(now.to_json())
-    return sorted(k for k in b if k not in RESUME_FREE and k in a and a[k] != b[k])
+    free = RESUME_FREE + tuple(k for k in explicit if k in RESUME_SETTABLE)
+    defaults = json.loads(TrainConfig().to_json())
+    return sorted(k for k in b if k not in free and a.get(k, defaults.get(k)) != b[k])
 
 
-def check_resume(saved: TrainConfig, now: TrainConfig, where: str) -> None:
+def check_resume(
+    saved: TrainConfig, now: TrainConfig, where: str, explicit: tuple[str, ...] = ()
+) -> None:
     """Refuse to continue the run ``saved`` (its ``config.json`` at ``where``) with ``now``.
+
+    ``explicit``: the fields ``--set`` named; of those, the world mix and the warm-up may change.
 
     Raises:
       ConfigError: a field other than the budget and the stopping rule differs (names each).
     """
-    changed = resume_changes(saved, now)
+    changed = resume_changes(saved, now, explicit)
     if changed:
         a, b = json.loads(saved.to_json()), json.loads(now.to_json())
-        detail = ", ".join(f"{k}: {a[k]!r} there, {b[k]!r} now" for k in changed)
+        defaults = json.loads(TrainConfig().to_json())
+        detail = ", ".join(
+            f"{k}: {a.get(k, defaults.get(k))!r} there, {b[k]!r} now" for k in changed
+        )
+        mix = [k for k in changed if k in RESUME_SETTABLE]
+        hint = (
+            f"; to change {', '.join(mix)} on resume, say so with --set "
+            + " ".join(f"{k}={b[k]}" for k in mix)
+            if mix
+            else ""
+        )
         # Keyed "out": the message starts with the run's file, not with a config field's name.
         raise ConfigError(
             "out",
             f"{where}: the run was trained with other settings ({detail}); --resume continues it "
-            "with its own (only --timesteps and the stopping rule may change), or start a new --out",
+            "with its own (only --timesteps and the stopping rule may change), or start a new "
+            f"--out{hint}",
         )
 
 
 def resumed_config(saved: TrainConfig, **given: Any) -> TrainConfig:
-    """The config that continues ``saved`` with the options a user gave (None: not given).
+    """The config that continues ``saved`` with the options a user gave (None: not given;
+    ``explicit``: the fields ``--set`` named, which may set a value to None).
 
     ``--resume`` alone continues the run's own preset, algorithm, worlds and budget; a given option
     equal to the saved value is accepted, a different budget or stopping rule replaces the saved one,
     any other difference is refused (:func:`check_resume`).
     """
-    now = dataclasses.replace(saved, **{k: v for k, v in given.items() if v is not None})
+    explicit = tuple(given.pop("explicit", ()) or ())
+    now = dataclasses.replace(
+        saved,
+        **{k: v for k, v in given.items() if v is not None or k in explicit},
+    )
     where = f"{given['out']}/config.json" if given.get("out") else "the run's config.json"
-    check_resume(saved, now, where)
+    check_resume(saved, now, where, explicit)
     return now
 
 
@@ -349,7 +427,16 @@ SETTABLE = (
     "lidar_pool",
     "success_target",
     "success_window",
+    "world_mix",
+    "mix_floor",
+    "mix_rate",
+    "warmup_steps",
+    "unroll_sgd",
 )
+
+# Fields a resumed run may change when ``--set`` names them explicitly: how the batch is shared
+# among the worlds and the warm-up change where experience comes from, not what is optimised.
+RESUME_SETTABLE = ("world_mix", "mix_floor", "mix_rate", "warmup_steps", "unroll_sgd")
 
 
 def parse_config_override(text: str) -> tuple[str, Any]:
@@ -362,9 +449,16 @@ def parse_config_override(text: str) -> tuple[str, Any]:
         raise ConfigError(
             "set", f"unknown or fixed field {key!r} (settable: {', '.join(SETTABLE)})"
         )
+    if key == "world_mix":
+        return key, value
+    if key == "unroll_sgd":
+        flags = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
+        if value.lower() not in flags:
+            raise ConfigError(f"set.{key}", f"expected true or false, got {value!r}")
+        return key, flags[value.lower()]
     default = getattr(TrainConfig(), key)
-    want = int if isinstance(default, int) else float
-    if key == "success_target" and value.lower() in ("none", "null"):
+    want = int if isinstance(default, int) or key == "warmup_steps" else float
+    if key in ("success_target", "warmup_steps") and value.lower() in ("none", "null"):
         return key, None
     try:
         number = float(value.replace("_", ""))
@@ -402,6 +496,8 @@ __all__ = [
     "ALGOS",
     "PRESETS",
     "RESUME_FREE",
+    "RESUME_SETTABLE",
+    "WORLD_MIXES",
     "SETTABLE",
     "TrainConfig",
     "as_config_value",

@@ -356,6 +356,8 @@ def train(
                 tqdm,
                 inc,
                 signals,
+                resumed_step=resumed_step,
+                warm=resumed_step is not None or bool(cfg.init_from),
             )
             if signals.received is not None and not records:  # stopped before any update
                 raise _interrupted(signals, out, records, resumed_step, resume_cmd)
@@ -674,14 +676,23 @@ def _run_updates(
     tqdm: Any,
     inc: _Increment,
     signals: StopSignals | None = None,
+    resumed_step: int | None = None,
+    warm: bool = False,
 ) -> tuple[TrainState, list[dict[str, float]], str, bool]:
     """The update loop of :func:`train`: (state, new curve records, stop reason, checkpointed)."""
     per_update = cfg.unroll_length * env.num_envs
-    done_updates = int(state.env_steps) // per_update
+    done_updates = int(state.env_steps) // per_update if resumed_step is None else resumed_step
     state, env_state = _reset_and_shard(out, env, state, done_updates, inc, log)
     total_updates = _budget_updates(cfg, per_update, log)
+    if resumed_step is not None:  # the batch may have changed (another mix): what is left of it
+        left = max(0, cfg.num_timesteps - int(state.env_steps))
+        total_updates = done_updates + -(-left // per_update)
     tracker = SuccessTracker([s.label for s in env.slots], cfg.success_window)
     wall_before, best_success = _carry_over(out, done_updates, tracker)
+    mixer = _Mixer(cfg, env, state, out if done_updates else None, log)
+    env_state = mixer.start(env_state)
+    if warm:
+        env_state = _warm_up(cfg, update, state, env_state, inc)
     timing = _Timing(per_update, done_updates, wall_before, inc)
     outputs = _Outputs(out, summary_writer, tqdm, total_updates, per_update, progress_bar)
     records: list[dict[str, float]] = []
@@ -698,6 +709,7 @@ def _run_updates(
             metrics.update(timing.after_update(u))
             tracker.add(metrics)
             metrics.update(tracker.metrics())
+            env_state = mixer.after_update(env_state, tracker, u)
             records.append({"update": u + 1, "agent_steps": int(state.env_steps), **metrics})
             outputs.add(records[-1])
             fault_point("between", u + 1)  # tests: a kill after the curve line, before any save
@@ -714,6 +726,74 @@ def _run_updates(
     finally:
         outputs.close()
     return state, records, stop_reason, saved_any
+
+
+def _warm_up(cfg: TrainConfig, update: Any, state: TrainState, env_state: Any, inc: _Increment):
+    """Step the worlds ``cfg.warmup_steps`` (default ``max_steps // 2``) with the starting policy
+    before the first update of a run from trained weights, learning and counting nothing.
+
+    A reset starts every robot at once; a trained policy then meets the others head-on together,
+    and the first updates see only the episodes that end early (collisions), which knocked a
+    resumed run's success to 0 for several updates. After the warm-up the episodes are spread over
+    their phases as in the run that was stopped.
+    """
+    from mjnav.learn.ppo import update_warmup
+
+    steps = cfg.max_steps // 2 if cfg.warmup_steps is None else cfg.warmup_steps
+    if steps <= 0:
+        return env_state
+    key = jax.random.fold_in(state.rng, 11)
+    env_state = update_warmup(update)(state, env_state, key, steps)
+    jax.block_until_ready(env_state)
+    inc.clock.mark("worlds warmed up", f"{steps} steps with the starting policy, not learned from")
+    return env_state
+
+
+class _Mixer:
+    """The adaptive world mix inside the loop (``--world-mix adaptive``; nothing for ``fixed``):
+    the assignment a resumed run had, then the next one after every update."""
+
+    def __init__(
+        self, cfg: TrainConfig, env: Any, state: TrainState, resumed: Path | None, log: Any
+    ) -> None:
+        self.on = getattr(env, "mix", "fixed") == "adaptive"
+        self.env, self.state, self.resumed, self.log = env, state, resumed, log
+        if self.on:
+            from mjnav.learn.mix import WorldMix
+
+            self.mix = WorldMix(env, cfg.mix_floor, cfg.mix_rate)
+            self.reassign = jax.jit(env.reassign)
+
+    def start(self, env_state: Any) -> Any:
+        """A resumed run continues with the instances per world of its last curve line."""
+        if not self.on or self.resumed is None:
+            return env_state
+        recs = runs.read_curve(self.resumed / "progress.jsonl")
+        last = recs[-1] if recs else {}
+        counts = {
+            k.split("/")[1]: v
+            for k, v in last.items()
+            if k.startswith("world/") and k.endswith("/instances")
+        }
+        assign = self.mix.from_counts(counts)
+        if assign is None:
+            self.log(
+                "world mix: the run's last line has no instances of these worlds; starting from the fixed mix"
+            )
+            return env_state
+        key = jax.random.fold_in(self.state.rng, 13)
+        return self.reassign(env_state, assign, key)
+
+    def after_update(self, env_state: Any, tracker: SuccessTracker, u: int) -> Any:
+        """Move instances towards the targets of the windowed success rates."""
+        if not self.on:
+            return env_state
+        now = self.env.assignment(env_state)
+        nxt = self.mix.step(now, tracker.rates())
+        if all(np.array_equal(a, b) for a, b in zip(now, nxt, strict=True)):
+            return env_state
+        key = jax.random.fold_in(jax.random.fold_in(self.state.rng, 17), u)
+        return self.reassign(env_state, nxt, key)
 
 
 def ddqn_config_for(cfg: TrainConfig, batch: int) -> Any:

@@ -59,6 +59,81 @@ def _sizes(cfg: TrainConfig, num_envs: int) -> tuple[int, int, int, float]:
     )
 
 
+def _wmean(x: jax.Array, w: jax.Array) -> jax.Array:
+    """The mean of ``x`` over the elements of weight ``w`` (broadcast over trailing axes)."""
+    w = w.reshape(w.shape + (1,) * (x.ndim - w.ndim))
+    return jnp.sum(x * w) / jnp.maximum(jnp.sum(jnp.broadcast_to(w, x.shape)), 1.0)
+
+
+def weighted_ppo_loss(
+    params: ppo_losses.PPONetworkParams,
+    normalizer_params: Any,
+    data: Any,
+    rng: jax.Array,
+    ppo_network: Any,
+    entropy_cost: float,
+    discounting: float,
+    gae_lambda: float,
+    clipping_epsilon: float,
+    normalize_advantage: bool = True,
+) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """Brax's PPO loss (``compute_ppo_loss``: the same GAE, clipped surrogate, value and entropy
+    terms, and metrics) with every mean taken over the transitions of weight 1 only.
+
+    The adaptive world mix (:mod:`mjnav.learn.mix`) batches every agent slot of a group, and an
+    instance of a smaller world has padded slots: ``data.extras["state_extras"]["weight"]`` is 0
+    there, so those slots neither move the gradient nor the advantage's normalisation. With all
+    weights 1 this equals Brax's loss.
+    """
+    dist = ppo_network.parametric_action_distribution
+    data = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), data)  # [T, B, ...]
+    w = data.extras["state_extras"]["weight"]
+    logits = ppo_network.policy_network.apply(normalizer_params, params.policy, data.observation)
+    baseline = ppo_network.value_network.apply(normalizer_params, params.value, data.observation)
+    last_obs = jax.tree.map(lambda x: x[-1], data.next_observation)
+    bootstrap = ppo_network.value_network.apply(normalizer_params, params.value, last_obs)
+    truncation = data.extras["state_extras"]["truncation"]
+    termination = (1 - data.discount) * (1 - truncation)
+    vs, adv = ppo_losses.compute_gae(
+        truncation=truncation,
+        termination=termination,
+        rewards=data.reward,
+        values=baseline,
+        bootstrap_value=bootstrap,
+        lambda_=gae_lambda,
+        discount=discounting,
+    )
+    if normalize_advantage:
+        mean = _wmean(adv, w)
+        std = jnp.sqrt(_wmean((adv - mean) ** 2, w))
+        adv = (adv - mean) / (std + 1e-8)
+    log_prob = dist.log_prob(logits, data.extras["policy_extras"]["raw_action"])
+    rho = jnp.exp(log_prob - data.extras["policy_extras"]["log_prob"])
+    surrogate = jnp.minimum(
+        rho * adv, jnp.clip(rho, 1 - clipping_epsilon, 1 + clipping_epsilon) * adv
+    )
+    policy_loss = -_wmean(surrogate, w)
+    v_loss = _wmean((vs - baseline) ** 2, w) * 0.5 * 0.5  # Brax: 0.5 * vf_coefficient 0.5
+    entropy = _wmean(dist.entropy(logits, rng), w)
+    entropy_loss = entropy_cost * -entropy
+    total = policy_loss + v_loss + entropy_loss
+    new = dist.create_dist(logits)
+    old = dist.create_dist(data.extras["policy_extras"]["distribution_params"])
+    return total, {
+        "total_loss": total,
+        "policy_loss": policy_loss,
+        "v_loss": v_loss,
+        "entropy_loss": entropy_loss,
+        "kl_mean": _wmean(new.kl_divergence(old), w),
+        "policy_dist_mean_std": _wmean(new.scale, w),
+        "policy_dist_max_std": jnp.max(new.scale),
+        "policy_dist_min_std": jnp.min(new.scale),
+        "policy_dist_mean_loc": _wmean(new.loc, w),
+        "policy_dist_max_loc": jnp.max(new.loc),
+        "policy_dist_min_loc": jnp.min(new.loc),
+    }
+
+
 def make_learner(cfg: TrainConfig, env: AgentBatchEnv):
     """The learning half of ``cfg``: (network spec, PPO networks, optimizer, loss_fn, grad_step).
 
@@ -76,7 +151,7 @@ def make_learner(cfg: TrainConfig, env: AgentBatchEnv):
     optimizer = optax.adam(cfg.learning_rate)
     _, _, _, clip = _sizes(cfg, env.num_envs)
     loss_fn = functools.partial(
-        ppo_losses.compute_ppo_loss,
+        weighted_ppo_loss if env.mix == "adaptive" else ppo_losses.compute_ppo_loss,
         ppo_network=nets,
         entropy_cost=cfg.entropy_cost,
         discounting=cfg.discounting,
@@ -178,8 +253,15 @@ def _unroll(env, env_state, policy, key, length: int, extra_fields: tuple[str, .
 def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
     spec, nets, optimizer, _, grad_step = make_learner(cfg, env)
     n_mb, epochs, per_mb, _ = _sizes(cfg, env.num_envs)
+    # XLA:CPU runs a loop body several times slower than the same steps written out (the learn
+    # half of a 1081-beam update: 17.0 s as loops, 1.9 s unrolled; docs/benchmarks.md), so
+    # ``unroll_sgd`` writes the epochs and minibatches out, for a longer compile.
+    sgd_unroll = (n_mb, epochs) if cfg.unroll_sgd else (1, 1)
     make_policy = ppo_networks.make_inference_fn(nets, compute_value=True)
+    adaptive = env.mix == "adaptive"
     extra_fields = ("truncation", "time_out", "outcome", "terms")
+    if adaptive:  # each element's weight (0: a padded agent slot) and world
+        extra_fields += ("weight", "world")
 
     def init(rng: jax.Array) -> TrainState:
         k_pol, k_val, rng = jax.random.split(rng, 3)
@@ -226,7 +308,7 @@ def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
             return (opt_state, params, k), metrics
 
         (opt_state, params, _), metrics = jax.lax.scan(
-            minibatch, (opt_state, params, k_loss), shuffle(data, k_perm)
+            minibatch, (opt_state, params, k_loss), shuffle(data, k_perm), unroll=sgd_unroll[0]
         )
         return (opt_state, params, key), metrics
 
@@ -241,12 +323,16 @@ def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
     def learn(state: TrainState, keys, data):
         """The learning half of an update: normaliser, epochs of SGD, metrics."""
         rng, k_sgd = keys
-        normalizer_params = running_statistics.update(state.normalizer_params, data.observation)
+        weights = data.extras["state_extras"]["weight"] if adaptive else None
+        normalizer_params = running_statistics.update(
+            state.normalizer_params, data.observation, weights=weights
+        )
         (opt_state, params, _), loss_metrics = jax.lax.scan(
             functools.partial(sgd_epoch, data=data, normalizer_params=normalizer_params),
             (state.optimizer_state, state.params, k_sgd),
             None,
             length=epochs,
+            unroll=sgd_unroll[1],
         )
         new_state = TrainState(
             params=params,
@@ -262,10 +348,23 @@ def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
         new_state, metrics = learn(state, keys, data)
         return new_state, env_state, metrics
 
+    def warmup(state: TrainState, env_state, key: jax.Array, steps: int):
+        """Run the worlds ``steps`` steps with the state's policy, learning nothing and counting
+        nothing: the robots' episodes spread over their phases (see ``TrainConfig.warmup_steps``)."""
+        step = _agent_step(env, policy_of(state), ())
+
+        def body(carry, k):
+            nstate, _ = step(carry, k)
+            return nstate, ()
+
+        env_state, _ = jax.lax.scan(body, env_state, jax.random.split(key, steps))
+        return env_state
+
     # init is jitted too: its outputs are then arrays of the types update returns (the normaliser's
     # python-float std_eps would otherwise become an array after the first update and recompile it).
     jitted = jax.jit(update, donate_argnums=(1,))
     _PARTS[jitted] = (collect, learn)
+    _WARMUPS[jitted] = jax.jit(warmup, static_argnums=(3,), donate_argnums=(1,))
     _PIECES[jitted] = UpdatePieces(
         actor_step=actor_step,
         postprocess=postprocess,
@@ -281,7 +380,8 @@ def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
 
 
 def _update_metrics(env: AgentBatchEnv, data, loss_metrics) -> dict[str, jax.Array]:
-    """An update's metrics: losses, outcome rates, per-world goals and ended episodes, rewards."""
+    """An update's metrics: losses, outcome rates, per-world goals and ended episodes, rewards;
+    with the adaptive mix also each world's share of the agent-steps and its instances."""
     extras = data.extras["state_extras"]
     outcome = extras["outcome"]
     ended = jnp.maximum((outcome > 0).sum(), 1)
@@ -289,16 +389,44 @@ def _update_metrics(env: AgentBatchEnv, data, loss_metrics) -> dict[str, jax.Arr
     for code, name in OUTCOME_NAMES.items():
         metrics[f"episode/{name}_rate"] = (outcome == code).sum() / ended
     metrics["episode/ended"] = (outcome > 0).sum().astype(jnp.float32)
-    # Per trained world: goals and ended agent-episodes (the loop pools them for the criterion).
-    start = 0
-    for slot in env.slots:
-        o = outcome[start : start + slot.num_agents]
-        start += slot.num_agents
-        metrics[f"world/{slot.label}/goals"] = (o == 1).sum().astype(jnp.float32)
-        metrics[f"world/{slot.label}/ended"] = (o > 0).sum().astype(jnp.float32)
+    if env.mix == "adaptive":
+        metrics.update(_adaptive_world_metrics(env, data))
+    else:
+        # Per trained world: goals and ended agent-episodes (the loop pools them for the criterion).
+        start = 0
+        for slot in env.slots:
+            o = outcome[start : start + slot.num_agents]
+            start += slot.num_agents
+            metrics[f"world/{slot.label}/goals"] = (o == 1).sum().astype(jnp.float32)
+            metrics[f"world/{slot.label}/ended"] = (o > 0).sum().astype(jnp.float32)
+    if env.mix == "adaptive":  # means over live agent slots
+        weight = extras["weight"]
+        for k in REWARD_TERMS:
+            metrics[f"reward/{k}"] = _wmean(extras["terms"][k], weight)
+        metrics["reward/total"] = _wmean(data.reward, weight)
+        return metrics
     for k in REWARD_TERMS:
         metrics[f"reward/{k}"] = extras["terms"][k].mean()
     metrics["reward/total"] = data.reward.mean()
+    return metrics
+
+
+def _adaptive_world_metrics(env: AgentBatchEnv, data) -> dict[str, jax.Array]:
+    """Per world of the adaptive mix: goals, ended episodes, share of the update's live
+    agent-steps and instances (each element's world is in the data, as its assignment moves)."""
+    extras = data.extras["state_extras"]
+    world, outcome, weight = extras["world"], extras["outcome"], extras["weight"]
+    live = jnp.maximum(weight.sum(), 1.0)
+    metrics = {"mix/live_fraction": weight.mean()}
+    for k, slot in enumerate(env.slots):
+        here = world == k
+        metrics[f"world/{slot.label}/goals"] = ((outcome == 1) & here).sum().astype(jnp.float32)
+        metrics[f"world/{slot.label}/ended"] = ((outcome > 0) & here).sum().astype(jnp.float32)
+        metrics[f"world/{slot.label}/share"] = (weight * here).sum() / live
+        # Agent slots of world k at the unroll's first step, over its agents: its instances.
+        metrics[f"world/{slot.label}/instances"] = (here[:, 0].sum() / slot.env.num_agents).astype(
+            jnp.float32
+        )
     return metrics
 
 
@@ -307,6 +435,16 @@ def _update_metrics(env: AgentBatchEnv, data, loss_metrics) -> dict[str, jax.Arr
 # with it (ids of freed functions are reused).
 _PARTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _PIECES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_WARMUPS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def update_warmup(update: Any) -> Any:
+    """The jitted ``warmup(state, env_state, key, steps) -> env_state`` of an update made by
+    :func:`make_trainer`: the worlds stepped with the state's policy, nothing learned."""
+    try:
+        return _WARMUPS[update]
+    except (KeyError, TypeError):
+        raise MjnavError("update_warmup: not an update made by make_trainer") from None
 
 
 def update_pieces(update: Any) -> UpdatePieces:
@@ -405,4 +543,6 @@ __all__ = [
     "shard_over_devices",
     "update_parts",
     "update_pieces",
+    "update_warmup",
+    "weighted_ppo_loss",
 ]
