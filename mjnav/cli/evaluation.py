@@ -92,6 +92,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
     r.require_episodes("raise --max-steps or --chunk")
     dt = time.time() - t0
     print(r.markdown())
+    print(r.nav_markdown())
     print(
         f"{plural(r.episodes, 'agent-episode')} in {plural(r.steps, 'step')}, {dt:.1f} s "
         "(compile included)"

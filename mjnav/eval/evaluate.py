@@ -29,6 +29,7 @@ from mjnav.eval.rollout import (
     evaluate,
     evaluate_episodes,
     markdown_table,
+    nav_markdown_table,
     shortest_paths,
 )
 from mjnav.eval.stats import (
@@ -268,19 +269,31 @@ def paper_tables(
     protocol = PaperProtocol(num_worlds, episodes_scale, num_steps, seed, deterministic)
     lines = _paper_header(title, policy_arg, beams, protocol, table, picked)
     bar = Progress(len(picked), "rows", f"paper {kind}", progress, every_s=0.0)
+    measured: list[tuple[str, EvalResult]] = []
     for done, i in enumerate(picked, start=1):
         t0 = time.time()
         world: str | World = (worlds or {}).get(table[i][0], table[i][0])
-        line, episodes = _paper_row(table[i], world, policy_arg, beams, protocol, i, max_agents)
+        line, r = _paper_row(table[i], world, policy_arg, beams, protocol, i, max_agents)
         lines.append(line)
+        measured.append((f"#{i} {table[i][0]}, {plural(table[i][1], 'agent')}", r))
         bar.update(
             done,
             f"{table[i][0]} {plural(table[i][1], 'agent')}: "
-            f"{plural(episodes, 'agent-episode')} in {time.time() - t0:.1f} s",
+            f"{plural(r.episodes, 'agent-episode')} in {time.time() - t0:.1f} s",
         )
         if on_row is not None:
-            on_row("\n".join(lines), done, len(picked))
-    return "\n".join(lines)
+            on_row("\n".join(lines + _paper_nav(measured)), done, len(picked))
+    return "\n".join(lines + _paper_nav(measured))
+
+
+def _paper_nav(measured: list[tuple[str, EvalResult]]) -> list[str]:
+    """The navigation metrics of the rows measured so far, as a second table (docs/observation.md)."""
+    head = [
+        "",
+        "Navigation metrics of the same episodes (mean ± 95 % half-width; docs/observation.md):",
+        "",
+    ]
+    return head + nav_markdown_table(measured).split("\n")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -368,8 +381,8 @@ def _paper_row(
     protocol: PaperProtocol,
     index: int,
     max_agents: int | None,
-) -> tuple[str, int]:
-    """One row of a paper table, measured: ``(Markdown line, agent-episodes counted)``."""
+) -> tuple[str, EvalResult]:
+    """One row of a paper table, measured: ``(Markdown line, the episodes counted)``."""
     from mjnav.sim.env import make_env
 
     name, agents, max_steps, p_goal, p_to, p_col = row
@@ -400,7 +413,7 @@ def _paper_row(
     cells += [timeout, f"{p_to:.2f} %"]
     cells += [rate_cell(rt["collision"], ci["collision"]), f"{p_col:.2f} %"]
     cells += [mean_cell(m["path_ratio"]), mean_cell(m["spl"])]
-    return "| " + " | ".join(cells) + " |", r.episodes
+    return "| " + " | ".join(cells) + " |", r
 
 
 __all__ = [

@@ -32,6 +32,7 @@ import jax
 import numpy as np
 
 from mjnav.errors import MjnavError, plural
+from mjnav.eval.nav_metrics import NAV_COLUMNS
 from mjnav.eval.progress import Emit
 from mjnav.eval.rollout import EvalResult, Policy, Trace, evaluate_episodes
 from mjnav.sim.env import NavEnv
@@ -112,7 +113,10 @@ EPISODE_COLUMNS = (
     "travelled",
     "shortest",
     "path",
+    *NAV_COLUMNS,
 )
+# Columns of floats (NaN unknown), the rest ints or points.
+_FLOAT_COLUMNS = ("duration", "travelled", "shortest", *NAV_COLUMNS)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -390,6 +394,7 @@ def _finished_rows(tr: dict[str, Any], result: EvalResult) -> list[dict[str, Any
                 "duration": float(result.duration[k]),
                 "travelled": float(result.travelled[k]),
                 "shortest": float(result.shortest[k]),
+                **{c: float(result.nav[c][k]) if c in result.nav else math.nan for c in NAV_COLUMNS},
             }
         )
         last_end[w, a] = t
@@ -428,6 +433,7 @@ def _running_rows(
                     "duration": (F - 1 - s) * float(env.config.ctrl_dt),
                     "travelled": float(travelled),
                     "shortest": math.nan,
+                    **dict.fromkeys(NAV_COLUMNS, math.nan),  # measured when an episode ends
                 }
             )
     return rows
@@ -460,7 +466,7 @@ def _episode_columns(rows: list[dict[str, Any]], index: np.ndarray) -> dict[str,
             episodes[col] = index.astype(np.int32)
         elif col in ("start", "goal", "end"):
             episodes[col] = np.asarray([r[col] for r in rows], np.float64).reshape(-1, 2)
-        elif col in ("duration", "travelled", "shortest"):
+        elif col in _FLOAT_COLUMNS:
             episodes[col] = np.asarray([r[col] for r in rows], np.float64)
         else:
             episodes[col] = np.asarray([r[col] for r in rows], np.int32)
@@ -563,7 +569,7 @@ def encode_replay(replay: Replay) -> dict[str, Any]:
                 for k in ("world", "agent", "start_frame", "end_frame", "outcome", "path")
             },
             **{k: _pack(_q(ep[k], 1 / POS_UNIT), "i2") for k in ("start", "goal", "end")},
-            **{k: [_num(v) for v in ep[k]] for k in ("duration", "travelled", "shortest")},
+            **{k: [_num(v) for v in ep[k]] for k in _FLOAT_COLUMNS},
         },
         "paths": [_q(p, 1 / POS_UNIT).astype(int).ravel().tolist() for p in replay.paths],
     }
@@ -599,8 +605,9 @@ def decode_replay(doc: dict[str, Any]) -> Replay:
     for k in EPISODE_COLUMNS:
         if k in ("start", "goal", "end"):
             episodes[k] = _unpack(e[k]).astype(np.float64).reshape(-1, 2) * unit
-        elif k in ("duration", "travelled", "shortest"):
-            episodes[k] = np.asarray([np.nan if v is None else v for v in e[k]], np.float64)
+        elif k in _FLOAT_COLUMNS:  # pages written before the navigation metrics lack them
+            values = e.get(k, [None] * len(e["outcome"]))
+            episodes[k] = np.asarray([np.nan if v is None else v for v in values], np.float64)
         else:
             episodes[k] = np.asarray(e[k], np.int32)
     return Replay(

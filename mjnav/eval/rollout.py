@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjnav.errors import MjnavError, plural
+from mjnav.eval import nav_metrics as navm
 from mjnav.eval.progress import Emit, Progress
 from mjnav.eval.stats import (
     json_number,
@@ -189,6 +190,8 @@ class EvalResult:
         after every step, stacked along a leading time axis of ``steps + 1`` (None without one).
       start_step: ``[n]`` the rollout step (0-based, all chunks together) at which each episode
         began (None when unknown); :meth:`started_before` selects on it.
+      nav: ``[n]`` per episode for each of :data:`mjnav.eval.nav_metrics.NAV_COLUMNS` (clearances,
+        near misses, jerk, path irregularity, time to collision; empty when not measured).
     """
 
     world: str
@@ -207,6 +210,7 @@ class EvalResult:
     carry: Any = dataclasses.field(default=None, repr=False)
     trace: Any = dataclasses.field(default=None, repr=False)
     start_step: np.ndarray | None = None
+    nav: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
     @property
     def episodes(self) -> int:
@@ -239,6 +243,16 @@ class EvalResult:
             "path_ratio": mean_ci(path_ratio(self.travelled[goal], self.shortest[goal])),
             "spl": mean_ci(spl(goal, self.travelled, self.shortest)),
         }
+
+    def nav_metrics(self) -> dict[str, tuple[float, float, float]]:
+        """``(mean, low, high)`` over all episodes of each navigation metric (NaN and ``inf``
+        entries, e.g. the robot clearance of a lone robot, left out; see
+        :mod:`mjnav.eval.nav_metrics`)."""
+        out = {}
+        for k in navm.NAV_COLUMNS:
+            v = np.asarray(self.nav.get(k, np.zeros(0)), np.float64)
+            out[k] = mean_ci(v[np.isfinite(v)])
+        return out
 
     def require_episodes(self, hint: str) -> EvalResult:
         """This result, or an MjnavError when no agent-episode ended (a table of ``n/a`` is no result).
@@ -273,6 +287,7 @@ class EvalResult:
             goal=self.goal[keep],
             shortest=self.shortest[keep],
             start_step=self.start_step[keep],
+            nav={k: v[keep] for k, v in self.nav.items()},
         )
 
     def merge(self, other: EvalResult) -> EvalResult:
@@ -293,6 +308,7 @@ class EvalResult:
             goal=cat([self.goal, other.goal]),
             shortest=cat([self.shortest, other.shortest]),
             step_metrics=metrics,
+            nav={k: cat([v, other.nav[k]]) for k, v in self.nav.items() if k in other.nav},
             carry=other.carry,
             start_step=(
                 None
@@ -326,6 +342,12 @@ class EvalResult:
                 k: {"mean": f(m), "ci95": [f(a), f(b)]} for k, (m, a, b) in self.metrics().items()
             },
         }
+        if self.nav:
+            d["nav_metrics"] = {
+                k: {"mean": f(m), "ci95": [f(a), f(b)]}
+                for k, (m, a, b) in self.nav_metrics().items()
+            }
+            d["near_miss_m"] = navm.NEAR_MISS_M
         if episodes:
             # Metres to the millimetre and seconds to the millisecond: positions are float32 in
             # the simulator, and their widened digits past that are noise.
@@ -337,11 +359,17 @@ class EvalResult:
                 "goal": rounded(self.goal.tolist(), 3),
                 "shortest_m": rounded(self.shortest.tolist(), 3),
             }
+            for k, v in self.nav.items():  # NaN and inf (none measured, never) become null
+                d["per_episode"][k] = rounded(np.asarray(v).tolist(), 3)
         return d
 
     def markdown(self) -> str:
         """A one-row Markdown table of this result (see :func:`markdown_table`)."""
         return markdown_table([(self.world, self)])
+
+    def nav_markdown(self) -> str:
+        """A one-row Markdown table of its navigation metrics (see :func:`nav_markdown_table`)."""
+        return nav_markdown_table([(self.world, self)])
 
 
 def markdown_table(rows: list[tuple[str, EvalResult]]) -> str:
@@ -363,8 +391,65 @@ def markdown_table(rows: list[tuple[str, EvalResult]]) -> str:
     return "\n".join(lines)
 
 
+# The navigation metrics' table: (column, header, digits).
+NAV_HEADERS: tuple[tuple[str, str, int], ...] = (
+    ("min_clearance_world_m", "Min clearance, walls (m)", 3),
+    ("min_clearance_robot_m", "Min clearance, robots (m)", 3),
+    ("near_miss_steps", f"Near-miss steps (< {navm.NEAR_MISS_M:g} m)", 2),
+    ("jerk_lin", "Linear jerk (m/s³)", 2),
+    ("jerk_ang", "Angular jerk (rad/s³)", 2),
+    ("irregularity_rad_per_m", "Path irregularity (rad/m)", 2),
+    ("min_ttc_s", "Min TTC, robots (s)", 2),
+)
+
+
+def nav_markdown_table(rows: list[tuple[str, EvalResult]]) -> str:
+    """The navigation metrics of every command, one row per ``(label, result)``: per-episode
+    values (:mod:`mjnav.eval.nav_metrics`) as mean ± 95 % half-width over the episodes."""
+    lines = [
+        "| Environment | Episodes | " + " | ".join(h for _, h, _ in NAV_HEADERS) + " |",
+        "|---|---|" + "---|" * len(NAV_HEADERS),
+    ]
+    for label, r in rows:
+        m = r.nav_metrics()
+        cells = [label, str(r.episodes)] + [mean_cell(m[k], d) for k, _, d in NAV_HEADERS]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 # --------------------------------------------------------------------------------------------------
 # The batched rollout
+
+
+def _nav_step(env: NavEnv) -> Callable[..., dict[str, jax.Array]]:
+    """The batched update of the navigation metrics' accumulators (:mod:`mjnav.eval.nav_metrics`)
+    after one step: ``(acc, prev_pose, pose, prev_parked, restart, action, state) -> acc``."""
+    arrays = env.world_arrays()
+    radius, dt = float(env.config.robot.radius), float(env.config.ctrl_dt)
+
+    def one(acc, prev_pose, pose, prev_parked, restart, action, end_xy):
+        active = ~prev_parked
+        cmd = jnp.where(active[:, None], env.action_to_command(action), 0.0)
+        wall = navm.world_clearance(end_xy, arrays.boxes, arrays.circles, radius)
+        return navm.step_acc(
+            acc,
+            prev_pose=prev_pose,
+            end_xy=end_xy,
+            yaw=pose[:, 2],
+            continued=~restart,
+            active=active,
+            cmd=cmd,
+            wall_clearance=wall,
+            radius=radius,
+            dt=dt,
+        )
+
+    def measure(acc, prev_pose, pose, prev_parked, restart, action, state):
+        return jax.vmap(one)(
+            acc, prev_pose, pose, prev_parked, restart, action, state.info["end_xy"]
+        )
+
+    return measure
 
 
 def _make_runner(
@@ -373,22 +458,28 @@ def _make_runner(
     """A jitted ``(carry, key) -> (carry, records)`` running ``num_steps`` steps of ``num_worlds``
     (``records["trace"]``: ``trace`` of the state after every step, when given)."""
 
+    measure = _nav_step(env)
+
     def init(key: jax.Array):
         state = jax.vmap(env.reset)(jax.random.split(key, num_worlds))
         pos = jax.vmap(env.poses)(state.pipeline_state)[..., :2]
-        return state, jnp.zeros(pos.shape[:2]), pos
+        return state, jnp.zeros(pos.shape[:2]), pos, navm.init_acc(pos.shape[:2])
 
     def run(carry, key):
         def body(carry, key):
-            state, travelled, start = carry
+            state, travelled, start, acc = carry
             keys = jax.random.split(key, num_worlds)
             action = jax.vmap(policy)(state.obs, keys)
-            prev_pos = jax.vmap(env.poses)(state.pipeline_state)[..., :2]
+            prev_pose = jax.vmap(env.poses)(state.pipeline_state)
+            prev_pos = prev_pose[..., :2]
             prev_info = state.info
             state = jax.vmap(env.step)(state, action)
-            pos = jax.vmap(env.poses)(state.pipeline_state)[..., :2]
+            pose = jax.vmap(env.poses)(state.pipeline_state)
+            pos = pose[..., :2]
             out = state.info["outcome"]
             finished = out > 0
+            restart = finished | prev_info["parked"]
+            acc = measure(acc, prev_pose, pose, prev_info["parked"], restart, action, state)
             # end_xy is the pose before a finished agent is moved to its next start: exact.
             step_dist = jnp.linalg.norm(state.info["end_xy"] - prev_pos, axis=-1)
             total = travelled + jnp.where(prev_info["parked"], 0.0, step_dist)
@@ -400,14 +491,14 @@ def _make_runner(
                 "goal": prev_info["goal"],
                 # Summed over worlds here; averaged over steps on the host.
                 "metrics": jax.tree.map(lambda m: m.sum() / num_worlds, state.metrics),
+                "nav": acc,
             }
             if trace is not None:
                 rec["trace"] = trace(state)
             # A finished or previously parked agent begins a new episode at its (teleported) position.
-            restart = finished | prev_info["parked"]
             travelled = jnp.where(restart, 0.0, total)
             start = jnp.where(restart[..., None], pos, start)
-            return (state, travelled, start), rec
+            return (state, travelled, start, navm.restart_acc(acc, restart)), rec
 
         return jax.lax.scan(body, carry, jax.random.split(key, num_steps))
 
@@ -433,6 +524,7 @@ def _collect(env: NavEnv, rec: dict[str, Any], resolution: float) -> dict[str, A
         "shortest": np.maximum(reference - env.config.goal_tolerance, 0.0),
         "step_metrics": {k: float(np.mean(v)) for k, v in rec["metrics"].items()},
         "start_step": ended - rec["steps"][mask].astype(np.int64),
+        "nav": navm.finish({k: v[mask] for k, v in rec["nav"].items()}, rec["travelled"][mask]),
     }
 
 
@@ -541,6 +633,7 @@ __all__ = [
     "evaluate",
     "evaluate_episodes",
     "markdown_table",
+    "nav_markdown_table",
     "reference_grid",
     "reference_paths",
     "shortest_paths",
