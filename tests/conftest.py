@@ -132,3 +132,40 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     the first half of this order to one worker (it steals from the other's end), so the long tests
     share one process and its compiled programs."""
     items.sort(key=lambda item: (item.get_closest_marker("slow") is None, _first(item)))
+
+
+# A rollout of a randomly initialised network policy (64 beams, no lidar noise, two robots in the
+# tiny room, two worlds) recorded for a ROS 2 bag, with the run, its numpy export and the bag: one
+# compilation shared by test_rosbag.py and test_drive_bag.py (issue 29 §1, §2).
+BAG_BEAMS, BAG_STEPS, BAG_WORLDS = 64, 12, 2
+
+
+@pytest.fixture(scope="session")
+def bag_rollout(tmp_path_factory):
+    import jax
+    from test_policy_export import _random_params
+
+    from mjnav.eval.evaluate import policy_from_arg
+    from mjnav.eval.rollout import evaluate_episodes
+    from mjnav.export import export_numpy
+    from mjnav.interop.rosbag import bag_trace, write_bag
+    from mjnav.learn.config import make_config
+    from mjnav.learn.runs import save_run
+    from mjnav.sim.env import make_env
+
+    tmp = tmp_path_factory.mktemp("bag")
+    spec, params = _random_params(BAG_BEAMS, 3)
+    run = save_run(
+        tmp / "run", make_config("smoke", num_beams=BAG_BEAMS, out=str(tmp)), params, spec, []
+    )
+    npz = export_numpy(run, tmp / "policy.npz")
+    env = make_env(
+        world_from_dict(tiny_world_dict()), 2, lidar__num_beams=BAG_BEAMS, lidar__noise=0.0,
+        max_steps=60,
+    )  # fmt: skip
+    policy = policy_from_arg(str(run), env)
+    result = evaluate_episodes(
+        env, policy, jax.random.PRNGKey(1), BAG_WORLDS, None, BAG_STEPS, trace=bag_trace(env)
+    )
+    bag = write_bag(tmp / "rollout.mcap", env, result)
+    return {"env": env, "run": run, "npz": npz, "result": result, "bag": bag}

@@ -120,6 +120,24 @@ def _writers(tmp: Path) -> dict[str, tuple[list[str], str, str]]:
             "--replay",
             "r.html",
         ),
+        "eval --bag": (
+            ["eval", "--policy", "scripted", "--world", "no-such-world"],
+            "--bag",
+            "r.mcap",
+        ),
+        "replay --bag": (
+            [
+                "replay",
+                "--policy",
+                "scripted",
+                "--world",
+                "no-such-world",
+                "-o",
+                str(tmp / "r.html"),
+            ],
+            "--bag",
+            "r.mcap",
+        ),
         "bench-train": (["bench-train", "--preset", "no-such-preset"], "--json", "bt.json"),
         "pack-run": (["pack-run", missing], "-o", "run.tar.gz"),
     }
@@ -182,7 +200,7 @@ def test_every_writing_option_follows_the_rule():
     for command, parser in sub.choices.items():
         for action in parser._actions:
             names = action.option_strings
-            if set(names) & {"-o", "--output", "--out", "--json", "--replay"}:
+            if set(names) & {"-o", "--output", "--out", "--json", "--replay", "--bag"}:
                 seen.add(f"{command} {'-o' if '-o' in names else names[0]}")
     assert seen == set(OUTPUTS) | set(FOLDER_OUTPUTS)
 

@@ -76,6 +76,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
     check_policy_arg(args.policy)
     out = check_output("eval", args.json, force=args.force, option="--json")
     page = replay_output(args)
+    bag = check_output("eval", args.bag, force=args.force, option="--bag")
     env, policy, beams = rollout_env(args)
     print(rollout_banner(args, env, beams), flush=True)
     t0 = time.time()
@@ -87,7 +88,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
         args.episodes,
         chunk_steps=args.chunk,
         progress=progress_line,
-        trace=replay_trace_of(env, page),
+        trace=replay_trace_of(env, page, bag),
     )
     r.require_episodes("raise --max-steps or --chunk")
     dt = time.time() - t0
@@ -107,6 +108,10 @@ def cmd_eval(args: argparse.Namespace) -> None:
 
         rp = build_replay(env, r, rays=(0, 0), policy_name=args.policy, seed=args.seed)
         print(replay_summary(write_replay(page, rp), rp))
+    if bag is not None:
+        from mjnav.interop.rosbag import bag_summary, write_bag
+
+        print(bag_summary(write_bag(bag, env, r), r))
 
 
 def replay_output(args: argparse.Namespace) -> Path | None:
@@ -114,8 +119,13 @@ def replay_output(args: argparse.Namespace) -> Path | None:
     return check_output("eval", args.replay, force=args.force, option="--replay")
 
 
-def replay_trace_of(env: Any, page: Path | None) -> Any:
-    """The rollout trace ``eval --replay`` records (robot 0 of world 0 with its rays), or None."""
+def replay_trace_of(env: Any, page: Path | None, bag: Path | None = None) -> Any:
+    """The rollout trace ``eval --replay`` records (robot 0 of world 0 with its rays), with every
+    scan for ``--bag`` (:func:`mjnav.interop.rosbag.bag_trace`), or None without either."""
+    if bag is not None:
+        from mjnav.interop.rosbag import bag_trace
+
+        return bag_trace(env, (0, 0) if page is not None else None)
     if page is None:
         return None
     from mjnav.eval.replay import replay_trace
@@ -286,6 +296,16 @@ def add_rollout_arguments(s: argparse.ArgumentParser, *, worlds: int) -> None:
     s.add_argument("--seed", type=seed, default=0, help="random seed")
 
 
+def add_bag_option(s: argparse.ArgumentParser) -> None:
+    """``--bag OUT.mcap``: the rollout as a ROS 2 bag (``eval``, ``replay``; docs/interop.md)."""
+    s.add_argument(
+        "--bag",
+        default=None,
+        metavar="OUT.mcap",
+        help="also write the rollout as a ROS 2 bag, MCAP storage (docs/interop.md)",
+    )
+
+
 def register(sub: Any) -> None:
     """Add this group's commands to the ``mjnav`` sub-parsers."""
     _register_eval(sub)
@@ -318,6 +338,7 @@ def _register_eval(sub: Any) -> None:
         metavar="PAGE.html",
         help="also write the rollouts as an interactive HTML page (docs/replay.md)",
     )
+    add_bag_option(s)
     add_force_option(s)
     s.set_defaults(func=cmd_eval)
 

@@ -30,6 +30,8 @@ OUTPUTS: dict[str, tuple[str, ...]] = {
     "replay -o": (".html", ".htm"),
     "eval --json": (".json",),
     "eval --replay": (".html", ".htm"),
+    "eval --bag": (".mcap",),
+    "replay --bag": (".mcap",),
     "paper -o": (".md",),
     "transfer -o": (".md",),  # and the .json beside it
     "bench --json": (".json", ".jsonl"),

@@ -12,6 +12,7 @@ from typing import Any
 
 from mjnav.cli.args import nonneg_int, positive_int
 from mjnav.cli.evaluation import (
+    add_bag_option,
     add_rollout_arguments,
     jax_key,
     progress_line,
@@ -37,6 +38,7 @@ def cmd_replay(args: argparse.Namespace) -> None:
 
     check_policy_arg(args.policy)
     out = check_output("replay", args.output, force=args.force)
+    bag = check_output("replay", args.bag, force=args.force, option="--bag")
     env, policy, beams = rollout_env(args)
     rays = None if args.no_rays else (args.rays_world, args.rays)
     check_rays(rays, args.worlds, env.num_agents)
@@ -56,10 +58,15 @@ def cmd_replay(args: argparse.Namespace) -> None:
         policy_name=args.policy,
         seed=args.seed,
         progress=progress_line,
+        bag=bag is not None,
     )
     if result.episodes:
         print(result.markdown())
     print(replay_summary(write_replay(out, replay), replay))
+    if bag is not None:
+        from mjnav.interop.rosbag import bag_summary, write_bag
+
+        print(bag_summary(write_bag(bag, env, result), result))
 
 
 def register(sub: Any) -> None:
@@ -83,5 +90,6 @@ def register(sub: Any) -> None:
     )
     s.add_argument("--no-rays", action="store_true", help="record no lidar scans (a smaller file)")
     s.add_argument("-o", "--output", required=True, help="output .html path")
+    add_bag_option(s)
     add_force_option(s)
     s.set_defaults(func=cmd_replay)

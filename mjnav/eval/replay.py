@@ -152,6 +152,21 @@ def replay_trace(env: NavEnv, rays: tuple[int, int] | None) -> Trace:
     return trace
 
 
+def bag_trace(env: NavEnv, rays: tuple[int, int] | None = None) -> Trace:
+    """:func:`replay_trace` plus every robot's newest scan ``lidar [W, A, B]`` (what a bag needs;
+    :func:`mjnav.interop.rosbag.write_bag` writes)."""
+    from mjnav.eval.policies import last_frame
+
+    base = replay_trace(env, rays)
+
+    def trace(state: Any) -> dict[str, jax.Array]:
+        out = base(state)
+        out["lidar"] = jax.vmap(lambda o: last_frame(env, o)[0])(state.obs)
+        return out
+
+    return trace
+
+
 def check_rays(rays: tuple[int, int] | None, num_worlds: int, num_agents: int) -> None:
     """MjnavError unless ``rays = (world, robot)`` names a recorded robot; cheap, checked first."""
     if rays is None:
@@ -176,6 +191,7 @@ def record_replay(
     policy_name: str = "",
     seed: int | None = None,
     progress: Emit | None = None,
+    bag: bool = False,
 ) -> tuple[EvalResult, Replay]:
     """Roll ``policy`` out in ``num_worlds`` worlds for ``num_steps`` steps and record a replay.
 
@@ -189,6 +205,7 @@ def record_replay(
       policy_name: shown in the page.
       seed: shown in the page.
       progress: progress lines.
+      bag: also record every robot's scans, for :func:`mjnav.interop.rosbag.write_bag`.
 
     Returns:
       The evaluation result (every finished agent-episode) and the replay.
@@ -204,7 +221,7 @@ def record_replay(
         None,
         replay_chunk(num_steps),
         progress=progress,
-        trace=replay_trace(env, rays),
+        trace=bag_trace(env, rays) if bag else replay_trace(env, rays),
         total_steps=num_steps,
     )
     if progress is not None:
@@ -394,7 +411,9 @@ def _finished_rows(tr: dict[str, Any], result: EvalResult) -> list[dict[str, Any
                 "duration": float(result.duration[k]),
                 "travelled": float(result.travelled[k]),
                 "shortest": float(result.shortest[k]),
-                **{c: float(result.nav[c][k]) if c in result.nav else math.nan for c in NAV_COLUMNS},
+                **{
+                    c: float(result.nav[c][k]) if c in result.nav else math.nan for c in NAV_COLUMNS
+                },
             }
         )
         last_end[w, a] = t
@@ -569,7 +588,11 @@ def encode_replay(replay: Replay) -> dict[str, Any]:
                 for k in ("world", "agent", "start_frame", "end_frame", "outcome", "path")
             },
             **{k: _pack(_q(ep[k], 1 / POS_UNIT), "i2") for k in ("start", "goal", "end")},
-            **{k: [_num(v) for v in ep[k]] for k in _FLOAT_COLUMNS},
+            # A replay built without the navigation metrics has none (null, shown as a dash).
+            **{
+                k: [_num(v) for v in ep.get(k, np.full(len(ep["outcome"]), np.nan))]
+                for k in _FLOAT_COLUMNS
+            },
         },
         "paths": [_q(p, 1 / POS_UNIT).astype(int).ravel().tolist() for p in replay.paths],
     }
@@ -696,6 +719,7 @@ __all__ = [
     "replay_chunk",
     "replay_html",
     "replay_summary",
+    "bag_trace",
     "replay_trace",
     "steps_that_fit",
     "template",

@@ -192,6 +192,9 @@ class EvalResult:
         began (None when unknown); :meth:`started_before` selects on it.
       nav: ``[n]`` per episode for each of :data:`mjnav.eval.nav_metrics.NAV_COLUMNS` (clearances,
         near misses, jerk, path irregularity, time to collision; empty when not measured).
+      commands: ``[steps, num_worlds, num_agents, 2]`` the commanded (v, omega) of every step, and
+      actions: the policy's actions they came from (both recorded with a ``trace``, else None);
+        step ``t``'s act on the observation of trace entry ``t``.
     """
 
     world: str
@@ -211,6 +214,8 @@ class EvalResult:
     trace: Any = dataclasses.field(default=None, repr=False)
     start_step: np.ndarray | None = None
     nav: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    commands: np.ndarray | None = dataclasses.field(default=None, repr=False)
+    actions: np.ndarray | None = dataclasses.field(default=None, repr=False)
 
     @property
     def episodes(self) -> int:
@@ -423,13 +428,12 @@ def nav_markdown_table(rows: list[tuple[str, EvalResult]]) -> str:
 
 def _nav_step(env: NavEnv) -> Callable[..., dict[str, jax.Array]]:
     """The batched update of the navigation metrics' accumulators (:mod:`mjnav.eval.nav_metrics`)
-    after one step: ``(acc, prev_pose, pose, prev_parked, restart, action, state) -> acc``."""
+    after one step: ``(acc, prev_pose, pose, prev_parked, restart, cmd, state) -> acc``."""
     arrays = env.world_arrays()
     radius, dt = float(env.config.robot.radius), float(env.config.ctrl_dt)
 
-    def one(acc, prev_pose, pose, prev_parked, restart, action, end_xy):
+    def one(acc, prev_pose, pose, prev_parked, restart, cmd, end_xy):
         active = ~prev_parked
-        cmd = jnp.where(active[:, None], env.action_to_command(action), 0.0)
         wall = navm.world_clearance(end_xy, arrays.boxes, arrays.circles, radius)
         return navm.step_acc(
             acc,
@@ -444,10 +448,8 @@ def _nav_step(env: NavEnv) -> Callable[..., dict[str, jax.Array]]:
             dt=dt,
         )
 
-    def measure(acc, prev_pose, pose, prev_parked, restart, action, state):
-        return jax.vmap(one)(
-            acc, prev_pose, pose, prev_parked, restart, action, state.info["end_xy"]
-        )
+    def measure(acc, prev_pose, pose, prev_parked, restart, cmd, state):
+        return jax.vmap(one)(acc, prev_pose, pose, prev_parked, restart, cmd, state.info["end_xy"])
 
     return measure
 
@@ -479,7 +481,10 @@ def _make_runner(
             out = state.info["outcome"]
             finished = out > 0
             restart = finished | prev_info["parked"]
-            acc = measure(acc, prev_pose, pose, prev_info["parked"], restart, action, state)
+            # The commanded (v, omega) of this step (a parked agent's is zero, as the env sets it).
+            cmd = jax.vmap(env.action_to_command)(action)
+            cmd = jnp.where(prev_info["parked"][..., None], 0.0, cmd)
+            acc = measure(acc, prev_pose, pose, prev_info["parked"], restart, cmd, state)
             # end_xy is the pose before a finished agent is moved to its next start: exact.
             step_dist = jnp.linalg.norm(state.info["end_xy"] - prev_pos, axis=-1)
             total = travelled + jnp.where(prev_info["parked"], 0.0, step_dist)
@@ -495,6 +500,7 @@ def _make_runner(
             }
             if trace is not None:
                 rec["trace"] = trace(state)
+                rec["command"], rec["action"] = cmd, action
             # A finished or previously parked agent begins a new episode at its (teleported) position.
             travelled = jnp.where(restart, 0.0, total)
             start = jnp.where(restart[..., None], pos, start)
@@ -579,6 +585,7 @@ def evaluate_episodes(
     k_reset, rng = jax.random.split(rng)
     carry = init(k_reset)
     traced: list[Any] = []
+    commands: list[tuple[np.ndarray, np.ndarray]] = []
     if trace is not None:
         first = jax.device_get(jax.jit(trace)(carry[0]))
         traced.append(jax.tree.map(lambda x: np.asarray(x)[None], first))
@@ -589,6 +596,7 @@ def evaluate_episodes(
         rec = jax.device_get(rec)
         if trace is not None:
             traced.append(rec.pop("trace"))
+            commands.append((rec.pop("command"), rec.pop("action")))
         chunk = _collect(env, rec, resolution)
         part = EvalResult(
             world=env.world.name,
@@ -610,7 +618,12 @@ def evaluate_episodes(
         if done:
             if traced:
                 stacked = jax.tree.map(lambda *xs: np.concatenate(xs), *traced)
-                result = dataclasses.replace(result, trace=stacked)
+                result = dataclasses.replace(
+                    result,
+                    trace=stacked,
+                    commands=np.concatenate([c for c, _ in commands]),
+                    actions=np.concatenate([a for _, a in commands]),
+                )
             return result
 
 
