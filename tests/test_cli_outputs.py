@@ -138,6 +138,16 @@ def _writers(tmp: Path) -> dict[str, tuple[list[str], str, str]]:
             "--bag",
             "r.mcap",
         ),
+        "drive-bag": (
+            ["drive-bag", str(tmp / "no.bag"), "--policy", missing, "--goal", "1", "2"],
+            "-o",
+            "cmds.json",
+        ),
+        "drive-bag --plot": (
+            ["drive-bag", str(tmp / "no.bag"), "--policy", missing, "--goal", "1", "2"],
+            "--plot",
+            "cmds.png",
+        ),
         "bench-train": (["bench-train", "--preset", "no-such-preset"], "--json", "bt.json"),
         "pack-run": (["pack-run", missing], "-o", "run.tar.gz"),
     }
@@ -200,7 +210,7 @@ def test_every_writing_option_follows_the_rule():
     for command, parser in sub.choices.items():
         for action in parser._actions:
             names = action.option_strings
-            if set(names) & {"-o", "--output", "--out", "--json", "--replay", "--bag"}:
+            if set(names) & {"-o", "--output", "--out", "--json", "--replay", "--bag", "--plot"}:
                 seen.add(f"{command} {'-o' if '-o' in names else names[0]}")
     assert seen == set(OUTPUTS) | set(FOLDER_OUTPUTS)
 

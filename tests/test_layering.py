@@ -21,6 +21,7 @@ RANK = {
     "learn": 3,
     "eval": 4,
     "export": 4,
+    "scan_mapping": 4,
     "interop": 4,
     "cli": 5,
     "__main__": 5,

@@ -53,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from mjnav.cli import (
         bench,
+        drive_bag,
         evaluation,
         export_policy,
         interop,
@@ -64,6 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     for group in (worlds, learn, evaluation, render, replay, plot, bench, export_policy, interop):
+        group.register(sub)
+    for group in (drive_bag,):  # issue 29: robot tools
         group.register(sub)
     return p
 

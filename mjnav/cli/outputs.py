@@ -32,6 +32,8 @@ OUTPUTS: dict[str, tuple[str, ...]] = {
     "eval --replay": (".html", ".htm"),
     "eval --bag": (".mcap",),
     "replay --bag": (".mcap",),
+    "drive-bag -o": (".json", ".csv"),
+    "drive-bag --plot": (".png",),
     "paper -o": (".md",),
     "transfer -o": (".md",),  # and the .json beside it
     "bench --json": (".json", ".jsonl"),
