@@ -6,9 +6,14 @@ BIN := $(VENV)/bin
 
 .PHONY: demo test test-fast lint install sysdeps
 
+# Debian 12 packages of ROS 1 (ros_comm 1.15) for the system Python 3.11, and its numpy.
+ROS_PACKAGES := python3-rospy python3-roslaunch ros-core python3-sensor-msgs python3-nav-msgs \
+  python3-geometry-msgs python3-numpy
+
 # Off-screen rendering on a CPU machine needs Mesa's OSMesa (Debian libosmesa6), the browser test of
-# `mjnav replay` a headless Chromium (Debian chromium). Installed when running as root with apt and
-# missing; otherwise those tests skip and `mjnav render` says what is missing.
+# `mjnav replay` a headless Chromium (Debian chromium), the ROS node test ROS 1 (ROS_PACKAGES).
+# Installed when running as root with apt and missing; otherwise those tests skip and `mjnav
+# render` says what is missing.
 sysdeps:
 	@if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
@@ -22,6 +27,15 @@ sysdeps:
 	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) || \
 	      echo "warning: could not install chromium; the replay browser test will be skipped"; \
 	  else echo "note: chromium not found (apt-get install chromium) for the replay browser test"; fi; \
+	fi
+
+	@# ROS 1 (Debian 12's ros_comm) and numpy for the system Python, for the ROS node test
+	@# (tests/test_ros_node.py runs train/ros_node.py against a real roscore).
+	@if ! command -v roscore >/dev/null || ! /usr/bin/python3 -c "import rospy, numpy" 2>/dev/null; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(ROS_PACKAGES) >/dev/null) || \
+	      echo "warning: could not install ROS 1; the ROS node test will be skipped"; \
+	  else echo "note: ROS 1 not found (apt-get install $(ROS_PACKAGES)) for the ROS node test"; fi; \
 	fi
 
 $(VENV)/.installed: pyproject.toml constraints.txt
