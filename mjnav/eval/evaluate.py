@@ -287,10 +287,10 @@ def paper_tables(
 
 
 def _paper_nav(measured: list[tuple[str, EvalResult]]) -> list[str]:
-    """The navigation metrics of the rows measured so far, as a second table (docs/observation.md)."""
+    """The navigation metrics of the rows measured so far, as a second table (docs/metrics.md)."""
     head = [
         "",
-        "Navigation metrics of the same episodes (mean ± 95 % half-width; docs/observation.md):",
+        "Navigation metrics of the same episodes (mean ± 95 % half-width; docs/metrics.md):",
         "",
     ]
     return head + nav_markdown_table(measured).split("\n")

@@ -3,7 +3,7 @@
 Accumulated inside the compiled rollout (:mod:`mjnav.eval.rollout`), one value per agent-episode, from
 what every control step ends with (``info["end_xy"]``: the pose before a finished robot restarts) and
 the command the policy gave. With ``dt`` the control step and ``r`` the robot radius (formulas and
-sources in ``docs/observation.md``, section "Navigation metrics"):
+sources in ``docs/metrics.md``):
 
 - ``min_clearance_world_m``: min over the episode's steps of (distance from the robot centre to the
   nearest obstacle surface) - r; 0 or less is a contact (a world collision).
