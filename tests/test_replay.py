@@ -559,13 +559,19 @@ def test_replay_and_eval_replay_commands(capsys, tmp_path, small_world):
     common = ["--policy", "scripted", "--world", "tube", "--beams", "8", "--worlds", "1"]
     # eval --replay: the evaluation's chunks, every step of them, in one page.
     ev = tmp_path / "eval.html"
+    bag = tmp_path / "eval.mcap"  # and the same rollout as a ROS 2 bag (docs/interop.md)
     argv = ["eval", *common, "--episodes", "1", "--chunk", "30", "--replay", str(ev)]
-    assert main(argv) == 0
+    assert main([*argv, "--bag", str(bag)]) == 0
     out = capsys.readouterr().out
-    assert f"wrote {ev}" in out
+    assert f"wrote {ev}" in out and f"wrote {bag}: ROS 2 bag (MCAP)" in out
     r = rp.read_replay(ev)
     assert (r.frames - 1) % 30 == 0 and (r.episodes["outcome"] > 0).sum() >= 1
     assert r.meta["rays_world"] == 0 and r.meta["rays_robot"] == 0
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts["/world_0/robot_1/scan"] == counts["/world_0/robot_0/cmd_vel"] == r.frames - 1
 
 
 @pytest.mark.parametrize("case", ["no_rays", "no_episodes", "parked"])
