@@ -143,3 +143,17 @@ def test_bag_suffix_is_checked_before_any_rollout(capsys, tmp_path):
     err = capsys.readouterr().err
     assert "--bag" in err and ".mcap" in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_bag_without_rosbags_is_one_line_before_any_rollout(capsys, tmp_path, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "rosbags" else real(name, *a)
+    )
+    argv = ["eval", "--policy", "scripted", "--world", "tube", "--bag", str(tmp_path / "x.mcap")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--bag needs the rosbags package" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x.mcap").exists()

@@ -28,8 +28,10 @@ def cmd_drive_bag(args: argparse.Namespace) -> None:
     beside the recorded cmd_vel."""
     from mjnav.export import NumpyPolicy
     from mjnav.interop.drive_bag import drive, plot_commands, read_bag, write_commands
+    from mjnav.interop.rosbag import require_rosbags
 
     goal = parse_goal(args.goal)
+    require_rosbags("drive-bag")
     out = check_output("drive-bag", args.output, force=args.force)
     plot = check_output("drive-bag", args.plot, force=args.force, option="--plot")
     policy = NumpyPolicy.load(args.policy)

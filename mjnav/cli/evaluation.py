@@ -76,7 +76,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
     check_policy_arg(args.policy)
     out = check_output("eval", args.json, force=args.force, option="--json")
     page = replay_output(args)
-    bag = check_output("eval", args.bag, force=args.force, option="--bag")
+    bag = bag_output("eval", args)
     env, policy, beams = rollout_env(args)
     print(rollout_banner(args, env, beams), flush=True)
     t0 = time.time()
@@ -294,6 +294,16 @@ def add_rollout_arguments(s: argparse.ArgumentParser, *, worlds: int) -> None:
     )
     s.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
     s.add_argument("--seed", type=seed, default=0, help="random seed")
+
+
+def bag_output(command: str, args: argparse.Namespace) -> Path | None:
+    """``--bag OUT.mcap`` checked before any work (the path, and that rosbags is installed)."""
+    bag = check_output(command, args.bag, force=args.force, option="--bag")
+    if bag is not None:
+        from mjnav.interop.rosbag import require_rosbags
+
+        require_rosbags()
+    return bag
 
 
 def add_bag_option(s: argparse.ArgumentParser) -> None:

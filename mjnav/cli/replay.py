@@ -14,6 +14,7 @@ from mjnav.cli.args import nonneg_int, positive_int
 from mjnav.cli.evaluation import (
     add_bag_option,
     add_rollout_arguments,
+    bag_output,
     jax_key,
     progress_line,
     rollout_banner,
@@ -38,7 +39,7 @@ def cmd_replay(args: argparse.Namespace) -> None:
 
     check_policy_arg(args.policy)
     out = check_output("replay", args.output, force=args.force)
-    bag = check_output("replay", args.bag, force=args.force, option="--bag")
+    bag = bag_output("replay", args)
     env, policy, beams = rollout_env(args)
     rays = None if args.no_rays else (args.rays_world, args.rays)
     check_rays(rays, args.worlds, env.num_agents)

@@ -42,6 +42,17 @@ MAP_RESOLUTION = 0.05
 TOPICS = ("scan", "odom", "cmd_vel", "goal")
 
 
+def require_rosbags(what: str = "--bag") -> None:
+    """A one-line MjnavError unless the ``rosbags`` package is installed (checked before any work)."""
+    import importlib.util
+
+    if importlib.util.find_spec("rosbags") is None:
+        raise MjnavError(
+            f"{what} needs the rosbags package: pip install -c constraints.txt '.[ros]' "
+            "(docs/interop.md)"
+        )
+
+
 def robot_ns(world: int, robot: int) -> str:
     """The topic and frame prefix of one robot of one world instance."""
     return f"world_{world}/robot_{robot}"
@@ -227,4 +238,12 @@ def bag_summary(path: Path, result: EvalResult) -> str:
     )
 
 
-__all__ = ["MAP_RESOLUTION", "TOPICS", "bag_summary", "bag_trace", "robot_ns", "write_bag"]
+__all__ = [
+    "MAP_RESOLUTION",
+    "TOPICS",
+    "bag_summary",
+    "bag_trace",
+    "require_rosbags",
+    "robot_ns",
+    "write_bag",
+]
