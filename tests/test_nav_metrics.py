@@ -14,6 +14,8 @@ import pytest
 from mjnav.eval import nav_metrics as navm
 
 DT, R = 0.25, 0.2
+# One compilation per robot count instead of one per eager op.
+STEP = jax.jit(navm.step_acc, static_argnames=("radius", "dt"))
 
 
 def _episode(xy: np.ndarray, yaw: np.ndarray, cmd: np.ndarray, wall: np.ndarray, other=None):
@@ -26,7 +28,7 @@ def _episode(xy: np.ndarray, yaw: np.ndarray, cmd: np.ndarray, wall: np.ndarray,
         pts = [xy] if other is None else [xy, other]
         prev = np.stack([np.r_[p[t], yaw[t] if k == 0 else 0.0] for k, p in enumerate(pts)])
         end = np.stack([p[t + 1] for p in pts])
-        acc = navm.step_acc(
+        acc = STEP(
             acc,
             prev_pose=jnp.asarray(prev, jnp.float32),
             end_xy=jnp.asarray(end, jnp.float32),
