@@ -134,11 +134,12 @@ def _policy_arrays(spec: Mapping[str, Any], params: Any) -> dict[str, np.ndarray
     return out
 
 
-def export_numpy(run_dir: str | Path, out_path: str | Path, env_config: Any = None) -> Path:
+def export_numpy(run_dir: str | Path | Any, out_path: str | Path, env_config: Any = None) -> Path:
     """Write the deterministic policy of a saved run as one pickle-free ``.npz``.
 
     Args:
-        run_dir: a directory written by :func:`mjnav.learn.runs.save_run`.
+        run_dir: a directory written by :func:`mjnav.learn.runs.save_run` (``RUN@best``,
+            ``RUN@143`` choose a checkpoint), or its :class:`~mjnav.learn.runs.RunWeights`.
         out_path: the ``.npz`` to write (parent directories are created; written atomically).
         env_config: the environment config the policy was trained with, for the lidar
             (``fov_deg``, ``range_min``, ``range_max``) and robot (``v_max``, ``w_max``) fields;
@@ -150,11 +151,11 @@ def export_numpy(run_dir: str | Path, out_path: str | Path, env_config: Any = No
     Raises:
         MjnavError: the run is missing, corrupt, or not a continuous policy (names the file).
     """
-    from mjnav.learn.runs import load_run
+    from mjnav.learn.runs import RunWeights, resolve_run
     from mjnav.sim.env import default_config
 
-    run_dir = Path(run_dir)
-    _, spec, params = load_run(run_dir)
+    run = run_dir if isinstance(run_dir, RunWeights) else resolve_run(run_dir)
+    spec, params, run_dir = run.spec, run.params(), run.path
     cfg = env_config if env_config is not None else default_config()
     try:
         arrays = _policy_arrays(spec, params)

@@ -12,13 +12,15 @@ from mjnav.cli.outputs import add_force_option, check_output
 def cmd_export_policy(args: argparse.Namespace) -> None:
     """Export a trained run's deterministic policy as a numpy .npz file for a robot computer."""
     from mjnav.export import NumpyPolicy, export_numpy
-    from mjnav.learn.runs import check_policy_dir
+    from mjnav.learn.runs import check_policy_dir, resolve_run, split_checkpoint
 
-    if not Path(args.run_dir).is_dir():  # a missing folder or a file (pol.npz): said first
-        check_policy_dir(args.run_dir)
+    head, _ = split_checkpoint(args.run_dir)
+    if not Path(head).is_dir():  # a missing folder or a file (pol.npz): said first
+        check_policy_dir(head)
     out = check_output("export-policy", args.output, force=args.force)  # before the run is read
-    check_policy_dir(args.run_dir)
-    out = export_numpy(args.run_dir, out)
+    run = resolve_run(args.run_dir)
+    print(run.loaded_line(), flush=True)
+    out = export_numpy(run, out)
     policy = NumpyPolicy.load(out)  # read back, so a bad export fails here and not on the robot
     lay = policy.layout
     print(
@@ -35,7 +37,12 @@ def register(sub: Any) -> None:
         help="export a trained policy as a numpy .npz",
         description=cmd_export_policy.__doc__,
     )
-    s.add_argument("run_dir", metavar="RUN_DIR", help="a training run directory")
+    s.add_argument(
+        "run_dir",
+        metavar="RUN_DIR",
+        help="a training run or shipped policy directory; RUN@best, RUN@latest or RUN@UPDATE "
+        "choose a checkpoint",
+    )
     s.add_argument("-o", "--output", required=True, help="output .npz path")
     add_force_option(s)
     s.set_defaults(func=cmd_export_policy)

@@ -11,10 +11,13 @@ from mjnav.cli.outputs import add_force_option, check_output
 def cmd_export_onnx(args: argparse.Namespace) -> None:
     """Export a trained run's (or shipped policy's) deterministic policy as ONNX for onnxruntime."""
     from mjnav.interop.onnx import export_onnx, model_layout
+    from mjnav.learn.runs import resolve_run
     from mjnav.sim.observation import ObsLayout
 
     check_output("export-onnx", args.output, force=args.force)  # before reading the run: fail fast
-    out = export_onnx(args.run_dir, args.output, force=args.force)
+    run = resolve_run(args.run_dir)
+    print(run.loaded_line(), flush=True)
+    out = export_onnx(run, args.output, force=args.force)
     lay = model_layout(out)
     print(
         f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB): input 'obs' [N, "
@@ -32,7 +35,12 @@ def register(sub: Any) -> None:
         help="export a trained policy as ONNX (observation in, action out)",
         description=cmd_export_onnx.__doc__,
     )
-    s.add_argument("run_dir", metavar="RUN", help="a training run or shipped policy directory")
+    s.add_argument(
+        "run_dir",
+        metavar="RUN",
+        help="a training run or shipped policy directory; RUN@best, RUN@latest or RUN@UPDATE "
+        "choose a checkpoint",
+    )
     s.add_argument("-o", "--output", required=True, help="output .onnx path")
     add_force_option(s)
     s.set_defaults(func=cmd_export_onnx)

@@ -18,10 +18,12 @@ import json
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import jax
 
 from mjnav.errors import MjnavError, plural
+from mjnav.eval.bench import check_memory
 from mjnav.eval.progress import Emit, Progress
 from mjnav.eval.rollout import (
     EvalResult,
@@ -44,6 +46,9 @@ from mjnav.sim.env import NavEnv
 from mjnav.sim.observation import DEFAULT_FRAMES, ObsLayout
 from mjnav.worlds.schema import World
 
+if TYPE_CHECKING:
+    from mjnav.learn.runs import RunWeights
+
 # --------------------------------------------------------------------------------------------------
 # Policies from the command line
 
@@ -51,43 +56,101 @@ BUILTIN_POLICIES = ("scripted", "random")
 
 
 def check_policy_arg(arg: str) -> None:
-    """Refuse a policy argument that is neither built in nor an existing directory, suggesting the
-    closest built-in name (``scriptd`` -> ``scripted``); cheap, so commands call it before any work."""
-    if arg in BUILTIN_POLICIES or Path(arg).is_dir():
-        return
-    if Path(arg).is_file():  # one wording for a file in every command that takes a policy
-        from mjnav.learn.runs import policy_dir_problem
+    """Refuse a policy argument that is neither built in nor an existing directory (``RUN@best``:
+    its ``RUN``), suggesting the closest built-in name (``scriptd`` -> ``scripted``); cheap, so
+    commands call it before any work."""
+    from mjnav.learn.runs import policy_dir_problem, split_checkpoint
 
-        raise MjnavError(policy_dir_problem(arg))
+    if isinstance(arg, PolicyArg) or arg in BUILTIN_POLICIES:
+        return
+    head, _ = split_checkpoint(arg)
+    if Path(head).is_dir():
+        return
+    if Path(head).is_file():  # one wording for a file in every command that takes a policy
+        raise MjnavError(policy_dir_problem(head))
     close = difflib.get_close_matches(arg, BUILTIN_POLICIES, n=1, cutoff=0.6)
     hint = f"did you mean {close[0]!r}? " if close else ""
-    what = "is a file, not a policy directory" if Path(arg).exists() else "policy not found"
+    what = "is a file, not a policy directory" if Path(head).exists() else "policy not found"
     raise MjnavError(
-        f"{arg}: {what}; {hint}(a run or shipped-policy directory, or one of "
-        f"{', '.join(BUILTIN_POLICIES)})"
+        f"{arg}: {what}; {hint}(a run or shipped-policy directory, RUN@best, RUN@latest or "
+        f"RUN@UPDATE for a checkpoint, or one of {', '.join(BUILTIN_POLICIES)})"
     )
 
 
-def policy_from_arg(arg: str, env: NavEnv, deterministic: bool = True) -> Policy:
-    """``scripted`` (gap follower), ``random``, or a run directory saved by ``mjnav train``.
+@dataclasses.dataclass(frozen=True)
+class PolicyArg:
+    """A policy argument resolved once: ``scripted``, ``random`` or a run / shipped-policy folder
+    with its weights chosen (:class:`mjnav.learn.runs.RunWeights`: path, checkpoint, update,
+    agent-steps, spec, network). Every command that takes a policy takes this object, so the
+    checks and the messages are those of one place."""
+
+    arg: str
+    run: RunWeights | None = None
+
+    @property
+    def beams(self) -> int | None:
+        """The lidar beams the policy needs (None for scripted or random: any)."""
+        return None if self.run is None else self.run.num_beams
+
+    def beams_or(self, override: int | None, default: int = 1081) -> int:
+        """The beam count a command runs with: ``--beams``, else the policy's, else ``default``."""
+        return override or self.beams or default
+
+    @property
+    def action_space(self) -> str:
+        """``continuous``, or ``discrete`` for a DDQN run."""
+        return "continuous" if self.run is None else self.run.action_space
+
+    def loaded_line(self) -> str | None:
+        """The line saying which weights were loaded (update, agent-steps); None if built in."""
+        return None if self.run is None else self.run.loaded_line()
+
+    def check(self, env: NavEnv) -> None:
+        """MjnavError unless the policy fits ``env``'s observation and actions."""
+        if self.run is not None:
+            check_policy_spec(self.arg, self.run.spec, env)
+
+    def make(self, env: NavEnv, deterministic: bool = True) -> Policy:
+        """The policy acting in ``env`` (MjnavError if it does not fit)."""
+        from mjnav.eval.policies import gap_follower, random_policy
+
+        if self.run is None:
+            return gap_follower(env) if self.arg == "scripted" else random_policy(env)
+        from mjnav.learn.runs import make_policy
+
+        self.check(env)
+        return make_policy(
+            self.run.spec, self.run.params(), env.observation_size, deterministic=deterministic
+        )
+
+
+def resolve_policy(arg: str | PolicyArg, note: Callable[[str], None] | None = None) -> PolicyArg:
+    """``arg`` as a :class:`PolicyArg` (one already resolved is returned as it is).
+
+    Raises:
+      MjnavError: the name is unknown (with the closest built-in one), the folder or its files are
+        missing or corrupt, or the checkpoint after ``@`` does not exist (with those kept).
+    """
+    if isinstance(arg, PolicyArg):
+        return arg
+    check_policy_arg(arg)
+    if arg in BUILTIN_POLICIES:
+        return PolicyArg(arg)
+    from mjnav.learn.runs import resolve_run
+
+    return PolicyArg(arg, resolve_run(arg, note))
+
+
+def policy_from_arg(arg: str | PolicyArg, env: NavEnv, deterministic: bool = True) -> Policy:
+    """``scripted`` (gap follower), ``random``, or a run directory saved by ``mjnav train``
+    (``RUN@best``, ``RUN@latest``, ``RUN@143`` choose a checkpoint).
 
     Raises:
       MjnavError: the name is unknown (with the closest built-in one), the directory or its files are
         missing or corrupt, or the policy's beam count, frame count or action space differs from the
         environment's (naming both).
     """
-    from mjnav.eval.policies import gap_follower, random_policy
-
-    check_policy_arg(arg)
-    if arg == "scripted":
-        return gap_follower(env)
-    if arg == "random":
-        return random_policy(env)
-    from mjnav.learn.runs import load_run, make_policy
-
-    _, spec, params = load_run(arg)
-    check_policy_spec(arg, spec, env)
-    return make_policy(spec, params, env.observation_size, deterministic=deterministic)
+    return resolve_policy(arg).make(env, deterministic)
 
 
 def check_policy_spec(arg: str, spec: dict, env: NavEnv) -> None:
@@ -117,26 +180,30 @@ def check_policy_spec(arg: str, spec: dict, env: NavEnv) -> None:
         )
 
 
-def _network_spec(arg: str) -> dict:
-    """A policy directory's ``network.json`` as a dict; empty for the built-in policies or an
+def _network_spec(arg: str | PolicyArg) -> dict:
+    """A policy argument's ``network.json`` as a dict; empty for the built-in policies or an
     unreadable spec (``policy_from_arg`` reports the missing or corrupt file)."""
+    if isinstance(arg, PolicyArg):
+        return {} if arg.run is None else arg.run.spec
     if arg in BUILTIN_POLICIES:
         return {}
+    from mjnav.learn.runs import split_checkpoint
+
     try:
-        spec = json.loads((Path(arg) / "network.json").read_text())
+        spec = json.loads((Path(split_checkpoint(arg)[0]) / "network.json").read_text())
     except (OSError, ValueError):
         return {}
     return spec if isinstance(spec, dict) else {}
 
 
-def policy_action_space(arg: str) -> str:
+def policy_action_space(arg: str | PolicyArg) -> str:
     """The action space a policy argument acts in: its ``network.json``'s (a DDQN run is
     ``discrete``), ``continuous`` for the built-in policies or an unreadable spec."""
     space = _network_spec(arg).get("action_space")
     return space if space in ("continuous", "discrete") else "continuous"
 
 
-def policy_beams(arg: str) -> int | None:
+def policy_beams(arg: str | PolicyArg) -> int | None:
     """The lidar beam count a policy argument needs (``None`` for scripted/random: any)."""
     try:
         return int(_network_spec(arg)["num_beams"])
@@ -217,7 +284,7 @@ RowCallback = Callable[[str, int, int], None]
 
 def paper_tables(
     kind: str,
-    policy_arg: str,
+    policy_arg: str | PolicyArg,
     *,
     num_worlds: int = 16,
     episodes_scale: float = 1.0,
@@ -235,7 +302,7 @@ def paper_tables(
 
     Args:
       kind: ``known`` (Table 3), ``unknown`` (Table 4) or ``multi`` (Table 5).
-      policy_arg: as :func:`policy_from_arg`.
+      policy_arg: as :func:`policy_from_arg`, or a :class:`PolicyArg` already resolved.
       num_worlds: parallel world instances per row.
       episodes_scale: steps per row are ``episodes_scale * 4 * max_steps`` (the episodes of the
         first three timeouts' worth, each followed to its end), unless ``num_steps`` is given.
@@ -258,20 +325,20 @@ def paper_tables(
     """
     if kind not in PAPER_TABLES:
         raise MjnavError(f"unknown table {kind!r} (one of {', '.join(PAPER_TABLES)})")
-    check_policy_arg(policy_arg)
+    policy = resolve_policy(policy_arg)
     title, table = PAPER_TABLES[kind]
     picked = list(range(len(table))) if rows is None else list(rows)
     bad = [i for i in picked if not 0 <= i < len(table)]
     if bad or not picked:
         raise MjnavError(f"table {kind} has rows 0 to {len(table) - 1}, got {picked}")
-    beams = num_beams or policy_beams(policy_arg) or 1081
+    beams = policy.beams_or(num_beams)
     protocol = PaperProtocol(num_worlds, episodes_scale, num_steps, seed, deterministic)
-    lines = _paper_header(title, policy_arg, beams, protocol, table, picked)
+    lines = _paper_header(title, policy.arg, beams, protocol, table, picked)
     bar = Progress(len(picked), "rows", f"paper {kind}", progress, every_s=0.0)
     for done, i in enumerate(picked, start=1):
         t0 = time.time()
         world: str | World = (worlds or {}).get(table[i][0], table[i][0])
-        line, episodes = _paper_row(table[i], world, policy_arg, beams, protocol, i, max_agents)
+        line, episodes = _paper_row(table[i], world, policy, beams, protocol, i, max_agents)
         lines.append(line)
         bar.update(
             done,
@@ -363,7 +430,7 @@ def _paper_header(
 def _paper_row(
     row: PaperRow,
     world: str | World,
-    policy_arg: str,
+    policy_arg: PolicyArg,
     beams: int,
     protocol: PaperProtocol,
     index: int,
@@ -379,9 +446,10 @@ def _paper_row(
         n,
         lidar__num_beams=beams,
         max_steps=max_steps,
-        action_space=policy_action_space(policy_arg),
+        action_space=policy_arg.action_space,
     )
-    policy = policy_from_arg(policy_arg, env, protocol.deterministic)
+    policy = policy_arg.make(env, protocol.deterministic)
+    check_memory(env, protocol.num_worlds)
     steps = protocol.steps(max_steps)
     r = evaluate(env, policy, jax.random.PRNGKey(protocol.seed + index), protocol.num_worlds, steps)
     complete = protocol.complete(max_steps)
@@ -413,6 +481,7 @@ __all__ = [
     "Z95",
     "EvalResult",
     "Policy",
+    "PolicyArg",
     "evaluate",
     "evaluate_episodes",
     "markdown_table",
@@ -424,6 +493,7 @@ __all__ = [
     "check_policy_arg",
     "check_policy_spec",
     "policy_from_arg",
+    "resolve_policy",
     "shortest_paths",
     "spl",
     "wilson_interval",

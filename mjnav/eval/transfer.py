@@ -33,7 +33,7 @@ SETTINGS: dict[str, dict[str, Any]] = {
 
 
 def transfer_study(
-    policy_arg: str,
+    policy_arg: str | Any,
     worlds: Sequence[str],
     settings: Sequence[str] = tuple(SETTINGS),
     episodes: int = 200,
@@ -53,7 +53,8 @@ def transfer_study(
     Raises:
       MjnavError: an unknown setting or policy, or a row in which no agent-episode ended.
     """
-    from mjnav.eval.evaluate import check_policy_arg, policy_beams, policy_from_arg
+    from mjnav.eval.bench import check_memory
+    from mjnav.eval.evaluate import resolve_policy
     from mjnav.eval.rollout import evaluate_episodes
     from mjnav.learn.config import parse_world_spec
     from mjnav.sim.env import make_env
@@ -61,9 +62,9 @@ def transfer_study(
     unknown = [s for s in settings if s not in SETTINGS]
     if unknown:
         raise MjnavError(f"unknown setting {unknown[0]!r} (one of {', '.join(SETTINGS)})")
-    check_policy_arg(policy_arg)
+    policy_ref = resolve_policy(policy_arg)
     bar = Progress(len(worlds) * len(settings), "rows", "transfer", progress, every_s=0.0)
-    beams = num_beams or policy_beams(policy_arg) or 1081
+    beams = policy_ref.beams_or(num_beams)
     rows = []
     for w_i, spec in enumerate(worlds):
         name, agents, _ = parse_world_spec(spec, 1)
@@ -72,8 +73,9 @@ def transfer_study(
             env = make_env(
                 name, agents, lidar__num_beams=beams, max_steps=max_steps, **SETTINGS[setting]
             )
-            policy = policy_from_arg(policy_arg, env)
+            policy = policy_ref.make(env)
             n = c_worlds if setting.endswith("/c") else num_worlds
+            check_memory(env, n, option="--c-worlds" if setting.endswith("/c") else "--num-worlds")
             r = evaluate_episodes(env, policy, jax.random.PRNGKey(seed + w_i), n, episodes)
             r.require_episodes("raise --max-steps or --episodes")
             rates, cis = r.rates(), r.rate_cis()

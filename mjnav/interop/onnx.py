@@ -271,13 +271,14 @@ def max_deviation(model: Any, reference: Any, n: int = 32, seed: int = 0) -> flo
 
 
 def export_onnx(
-    run_dir: str | Path, out_path: str | Path, *, force: bool = False, verify: bool = True
+    run_dir: str | Path | Any, out_path: str | Path, *, force: bool = False, verify: bool = True
 ) -> Path:
     """Write the deterministic policy of a run (or shipped policy directory) as ONNX.
 
     Args:
         run_dir: a training run or a shipped policy directory (``config.json``, ``network.json``,
-            ``params.msgpack`` or ``policy.msgpack``).
+            ``params.msgpack`` or ``policy.msgpack``; ``RUN@best`` ... a checkpoint), or its
+            :class:`~mjnav.learn.runs.RunWeights`.
         out_path: the ``.onnx`` file (parents are created; written atomically).
         force: overwrite an existing file.
         verify: run the graph with onnxruntime (when installed) against the numpy policy on

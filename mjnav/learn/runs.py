@@ -250,38 +250,226 @@ def load_run(
     reads back is used, and ``note`` (default: a line on stderr) says which update.
 
     Raises:
-      MjnavError: a file is missing or cannot be read (names the file).
+      MjnavError: a file is missing or cannot be read (names the file); ``path`` may choose a
+        checkpoint as :func:`resolve_run` reads it (``RUN@best``).
     """
+    run = resolve_run(path, note)
+    return run.config, run.spec, run.params()
+
+
+# ------------------------------------------------------------------------ choosing weights
+
+# What may follow ``@`` in a policy argument (``runs/R@best``), besides an update number.
+CHECKPOINT_WORDS = ("best", "latest")
+CHECKPOINT_HELP = "RUN, RUN@best, RUN@latest or RUN@UPDATE"
+
+
+@dataclasses.dataclass
+class RunWeights:
+    """A run or shipped-policy folder with the weights a user chose, read once.
+
+    ``arg`` is what the user typed (``runs/R@best``), ``path`` the folder, ``choice`` what followed
+    ``@`` (``""`` for none, ``best``, ``latest`` or an update), ``source`` the file or checkpoint the
+    weights come from (``params.msgpack``, ``checkpoints/143``, ``best/140``), ``update`` and
+    ``agent_steps`` the training they hold (None where the run does not say). The params are read
+    on first use of :meth:`params` (a check of the spec needs none).
+    """
+
+    arg: str
+    path: Path
+    choice: str
+    config: TrainConfig
+    spec: dict[str, Any]
+    source: str
+    update: int | None
+    agent_steps: int | None
+    _params: Any = dataclasses.field(default=None, repr=False)
+
+    @property
+    def num_beams(self) -> int:
+        """The lidar beams the network reads."""
+        return int(self.spec.get("num_beams", self.config.num_beams))
+
+    @property
+    def action_space(self) -> str:
+        """``continuous`` or ``discrete`` (a DDQN run)."""
+        space = self.spec.get("action_space", "continuous")
+        return space if space in ("continuous", "discrete") else "continuous"
+
+    def params(self) -> Any:
+        """The acting params (read from :attr:`source` once)."""
+        if self._params is None:
+            self._params = _read_weights(self.path, self.source, self.spec)
+        return self._params
+
+    def loaded_line(self) -> str:
+        """One line saying which weights were loaded: ``policy runs/R: update 143, 1,234 agent-steps
+        (checkpoints/143)``."""
+        trained = "update unknown" if self.update is None else f"update {self.update}"
+        if self.agent_steps is not None:
+            trained += f", {self.agent_steps:,} agent-steps"
+        return f"policy {self.arg}: {trained} ({self.path / self.source})"
+
+
+def split_checkpoint(arg: str) -> tuple[str, str]:
+    """``runs/R@best`` -> ``("runs/R", "best")``; a folder whose name holds ``@`` stays whole."""
+    if "@" not in arg or Path(arg).is_dir():
+        return arg, ""
+    head, _, choice = arg.rpartition("@")
+    return head, choice.strip()
+
+
+def _kept_steps(directory: Path) -> list[int]:
+    """The update numbers of the checkpoints in ``directory`` (no Orbax: a listing)."""
+    if not directory.is_dir():
+        return []
+    return sorted(int(p.name) for p in directory.iterdir() if p.is_dir() and p.name.isdigit())
+
+
+def _kept_words(path: Path) -> str:
+    """What ``path`` keeps, for a message: ``checkpoints 120, 130, 143 and best 140``."""
+    steps, best = _kept_steps(path / "checkpoints"), read_best(path)
+    parts = [f"checkpoints {', '.join(map(str, steps))}"] if steps else []
+    if best is not None and "update" in best:
+        parts.append(f"best {best['update']}")
+    return " and ".join(parts) if parts else "no checkpoints"
+
+
+def _inside_run(arg: str) -> str | None:
+    """The ``RUN@...`` spelling of a folder inside a run (``runs/R/best`` -> ``runs/R@best``,
+    ``runs/R/checkpoints/143`` -> ``runs/R@143``, ``runs/R/checkpoints`` -> ``runs/R@latest``),
+    else None."""
+    p = Path(arg)
+    if p.name in ("best", "checkpoints") and (p.parent / "config.json").is_file():
+        return f"{p.parent}@{'best' if p.name == 'best' else 'latest'}"
+    if p.name.isdigit() and p.parent.name in ("best", "checkpoints"):
+        run = p.parent.parent
+        if (run / "config.json").is_file():
+            return f"{run}@{'best' if p.parent.name == 'best' else p.name}"
+    return None
+
+
+def _curve_record(path: Path, update: int | None) -> dict[str, Any]:
+    """The curve record of ``update`` (the last one for None), ``{}`` if the run has none."""
+    recs = read_curve(path / "progress.jsonl")
+    if update is None:
+        return recs[-1] if recs else {}
+    return next((r for r in recs if r.get("update") == update), {})
+
+
+def _final_training(path: Path) -> tuple[int | None, int | None]:
+    """``(update, agent_steps)`` of a folder's final weights: a run's last curve record, a shipped
+    policy's card (``last_update``)."""
+    rec = _curve_record(path, None)
+    if not rec:
+        try:
+            card = json.loads((path / "card.json").read_text())
+        except (OSError, ValueError):
+            card = {}
+        rec = card.get("last_update", {}) if isinstance(card, dict) else {}
+    update, steps = rec.get("update"), rec.get("agent_steps")
+    return (
+        None if update is None else int(update),
+        None if steps is None else int(steps),
+    )
+
+
+def _best(path: Path, arg: str) -> tuple[str, int, int | None]:
+    """``(source, update, agent_steps)`` of a run's best-by-success checkpoint."""
+    best = read_best(path)
+    if best is None or "update" not in best or not (path / "best").is_dir():
+        raise MjnavError(
+            f"{arg}: {path} has no best checkpoint (best.json and best/); it keeps "
+            f"{_kept_words(path)}"
+        )
+    update = int(best["update"])
+    steps = best.get("agent_steps", _curve_record(path, update).get("agent_steps"))
+    return f"best/{update}", update, None if steps is None else int(steps)
+
+
+def _numbered(path: Path, arg: str, choice: str) -> tuple[str, int, int | None]:
+    """``(source, update, agent_steps)`` of ``checkpoints/<choice>``."""
+    if not choice.isdigit():
+        raise MjnavError(
+            f"{arg}: unknown checkpoint {choice!r} after @; expected {CHECKPOINT_HELP} "
+            "(e.g. runs/R@best)"
+        )
+    update = int(choice)
+    if update not in _kept_steps(path / "checkpoints"):
+        raise MjnavError(
+            f"{arg}: {path} has no checkpoint of update {update}; it keeps {_kept_words(path)}"
+        )
+    steps = _curve_record(path, update).get("agent_steps")
+    return f"checkpoints/{update}", update, None if steps is None else int(steps)
+
+
+def _latest(path: Path, arg: str, explicit: bool, note: Callable[[str], None]) -> RunWeights:
+    """The newest checkpoint of ``path`` that reads back, params read (a damaged newer one is
+    said and skipped). Without ``explicit`` (``RUN`` of a run stopped before its end) ``note``
+    also says that the run has no final weights, as it always has."""
+    if not _kept_steps(path / "checkpoints"):
+        raise MjnavError(
+            f"{arg}: {path} keeps no checkpoints (a shipped policy or a finished DDQN run has "
+            f"none; pass {path} for its final weights)"
+        )
+    shown = note if not explicit else (lambda s: note(s) if "skipped" in s else None)
+    update, params = newest_checkpoint_params(path, shown)
+    steps = _curve_record(path, update).get("agent_steps")
+    cfg, spec = load_config(path), load_spec(path)
+    return RunWeights(
+        arg, path, "latest", cfg, spec, f"checkpoints/{update}", update,
+        None if steps is None else int(steps), params,
+    )  # fmt: skip
+
+
+def resolve_run(arg: str | Path, note: Callable[[str], None] | None = None) -> RunWeights:
+    """A policy argument naming a run or shipped-policy folder (``RUN``, ``RUN@best``,
+    ``RUN@latest``, ``RUN@143``) as :class:`RunWeights`: folder, settings and spec read, the weights
+    chosen (read on use, except for ``latest``, which reads them to find the newest that reads
+    back). ``RUN`` alone is its final weights, else (a run still training or killed) its newest
+    checkpoint, said through ``note`` (default: a line on stderr).
+
+    Raises:
+      MjnavError: in the user's words: a file or a missing folder, a folder inside a run (with the
+        ``@`` spelling that chooses it), no such checkpoint (with the ones kept), a corrupt file.
+    """
+    text = str(arg)
+    head, choice = split_checkpoint(text)
+    path = Path(head)
+    if (hint := _inside_run(head)) is not None:
+        raise MjnavError(f"{text}: a folder inside a run; pass {hint} to use those weights")
+    check_policy_dir(path)
+    if choice == "" and not any((path / n).is_file() for n in ("params.msgpack", "policy.msgpack")):
+        return _latest(path, text, False, note or _default_note)
+    if choice == "latest":
+        return _latest(path, text, True, note or _default_note)
+    if choice == "":
+        source = "params.msgpack" if (path / "params.msgpack").is_file() else "policy.msgpack"
+        update, steps = _final_training(path)
+    elif choice == "best":
+        source, update, steps = _best(path, text)
+    else:
+        source, update, steps = _numbered(path, text, choice)
+    return RunWeights(text, path, choice, load_config(path), load_spec(path), source, update, steps)
+
+
+def _read_weights(path: Path, source: str, spec: dict[str, Any]) -> Any:
+    """The acting params of ``path/source`` (a msgpack file or a checkpoint)."""
     from flax import serialization
 
-    path = Path(path)
-    if path.is_file() or not path.is_dir():
-        check_policy_dir(path)
-    weights = "params.msgpack" if (path / "params.msgpack").is_file() else "policy.msgpack"
-    if not (path / weights).is_file() and (path / "checkpoints").is_dir():
-        cfg, spec = load_config(path), load_spec(path)
-        _, params = newest_checkpoint_params(path, note or _default_note)
-        return cfg, spec, params
-    for name in ("config.json", "network.json", weights):
-        if not (path / name).is_file():
-            raise MjnavError(
-                f"{path / name}: missing (a policy directory holds config.json, network.json and "
-                f"params.msgpack or policy.msgpack)"
-            )
-    cfg, spec = load_config(path), load_spec(path)
+    folder, _, step = source.partition("/")
+    if step:
+        return params_from_checkpoint(path, int(step), folder=folder)
     try:
         template = _spec_template(spec)
     except ConfigError as e:
         raise MjnavError(f"{path / 'network.json'}: {e}") from None
-    if weights == "policy.msgpack":
+    if source == "policy.msgpack":
         template = template[:2]
     try:
-        params = serialization.from_bytes(template, (path / weights).read_bytes())
+        return serialization.from_bytes(template, (path / source).read_bytes())
     except Exception as e:  # msgpack raises several types for corrupt or mismatched data
-        raise MjnavError(
-            f"{path / weights}: cannot be read as this network's params: {e}"
-        ) from None
-    return cfg, spec, params
+        raise MjnavError(f"{path / source}: cannot be read as this network's params: {e}") from None
 
 
 def newest_checkpoint_params(
@@ -694,6 +882,9 @@ __all__ = [
     "atomic_write",
     "check_output_dir",
     "check_policy_dir",
+    "CHECKPOINT_HELP",
+    "CHECKPOINT_WORDS",
+    "RunWeights",
     "checkpoint_manager",
     "clean_checkpoint_tmp",
     "clear_half_made",
@@ -713,7 +904,9 @@ __all__ = [
     "params_from_checkpoint",
     "read_best",
     "read_curve",
+    "resolve_run",
     "restore_latest_intact",
+    "split_checkpoint",
     "save_ddqn_run",
     "save_params",
     "save_run",
