@@ -14,9 +14,17 @@ from pathlib import Path
 from typing import Any
 
 from mjnav.cli.args import TABLES_HELP, add_num_worlds, positive_int, seed
-from mjnav.cli.outputs import add_force_option, check_output, check_output_dir, check_output_file
+from mjnav.cli.outputs import (
+    add_force_option,
+    check_output,
+    check_output_file,
+    check_output_folder,
+)
 from mjnav.errors import plural
 from mjnav.paths import DEFAULT_POLICY
+
+# demo's default folder: the only output whose parent (out/) is made, so it runs on a fresh clone.
+DEMO_OUT = "out/demo"
 
 
 def progress_line(line: str) -> None:
@@ -31,30 +39,48 @@ def write_text(path: Path, text: str) -> None:
     atomic_write(path, text)
 
 
+def loaded_policy(arg: str, show: Any = print) -> Any:
+    """The policy argument ``arg`` resolved once (:func:`mjnav.eval.evaluate.resolve_policy`), and
+    the line saying which weights it loaded (update, agent-steps) given to ``show``, before the
+    work."""
+    from mjnav.eval.evaluate import resolve_policy
+
+    policy = resolve_policy(arg)
+    if (line := policy.loaded_line()) is not None:
+        show(line)
+    return policy
+
+
+def check_batch_memory(env: Any, num_worlds: int, option: str = "--num-worlds") -> None:
+    """Refuse a batch of ``num_worlds`` worlds that does not fit the device's free memory, at
+    once and with the estimate, as ``mjnav bench`` does (nothing is allocated to find out)."""
+    from mjnav.eval.bench import check_memory
+
+    check_memory(env, num_worlds, option=option)
+
+
 def rollout_env(args: argparse.Namespace) -> tuple[Any, Any, int]:
     """``(env, policy, beams)`` from the options of :func:`add_rollout_arguments`, with every check
-    of ``mjnav eval`` (policy name, world, agents, beams, dynamics, engine, a mismatched policy)."""
-    from mjnav.eval.evaluate import (
-        check_policy_arg,
-        policy_action_space,
-        policy_beams,
-        policy_from_arg,
-    )
+    of ``mjnav eval`` (policy name, world, agents, beams, dynamics, engine, a mismatched policy,
+    memory); the policy argument is resolved once (``RUN@best`` ...) and the weights it loaded
+    said on one line."""
     from mjnav.sim.env import make_env
 
-    check_policy_arg(args.policy)
-    beams = args.beams or policy_beams(args.policy) or 1081
+    resolved = loaded_policy(args.policy)
+    beams = resolved.beams_or(args.beams)
     env = make_env(
         args.world,
         args.agents,
         lidar__num_beams=beams,
-        action_space=policy_action_space(args.policy),
+        action_space=resolved.action_space,
         max_steps=args.max_steps,
         dynamics=args.dynamics,
         physics__engine=args.engine,
         randomize__enabled=args.randomize,
     )
-    policy = policy_from_arg(args.policy, env, deterministic=not args.stochastic)
+    resolved.check(env)
+    check_batch_memory(env, args.worlds)
+    policy = resolved.make(env, deterministic=not args.stochastic)
     return env, policy, beams
 
 
@@ -143,9 +169,10 @@ def cmd_paper(args: argparse.Namespace) -> None:
         note = "" if done == total else f"\n\n_{done} of {total} rows so far (stopped or running)._"
         write_text(out, text + note + "\n")
 
+    policy = loaded_policy(args.policy, progress_line)  # stdout is the table
     text = paper_tables(
         args.table,
-        args.policy,
+        policy,
         num_worlds=worlds,
         num_steps=steps,
         num_beams=args.beams,
@@ -168,8 +195,9 @@ def cmd_transfer(args: argparse.Namespace) -> None:
     out = check_output("transfer", args.output, force=args.force)
     if out is not None:
         check_output_file(out.with_suffix(".json"), force=args.force)
+    policy = loaded_policy(args.policy, progress_line)  # stdout is the table
     rows = transfer_study(
-        args.policy,
+        policy,
         args.worlds,
         settings=args.settings,
         episodes=args.episodes,
@@ -197,23 +225,26 @@ def cmd_demo(args: argparse.Namespace) -> None:
         check_policy_arg,
         evaluate_episodes,
         markdown_table,
-        policy_beams,
-        policy_from_arg,
+        resolve_policy,
     )
     from mjnav.sim.env import make_env
 
     check_policy_arg(args.policy)
-    folder = check_output_dir(args.out) if args.out else None
-    beams = policy_beams(args.policy) or 1081
+    default = args.out == DEMO_OUT
+    if args.out:  # the folder's name and parent, before anything is built
+        check_output_folder(args.out, force=args.force, make_parents=default)
+    resolved = loaded_policy(args.policy)
+    beams = resolved.beams_or(None)
     env = make_env(args.world, args.agents, lidar__num_beams=beams)
-    if (
-        folder is not None
-    ):  # the files it will write, refused now if they exist (before any rollout)
-        png = folder / f"{env.world.name}.png"
-        video = folder / f"{env.world.name}_{env.num_agents}.mp4"
-        for path in (png, video) if folder.is_dir() else ():  # a new folder is made on writing
-            check_output_file(path, force=args.force, option="--out")
-    trained = policy_from_arg(args.policy, env)  # a mismatched policy fails here, before any work
+    folder = png = video = None
+    if args.out:  # the files it will write, refused now if they exist (before any rollout)
+        png, video = f"{env.world.name}.png", f"{env.world.name}_{env.num_agents}.mp4"
+        folder = check_output_folder(
+            args.out, force=args.force, writes=(png, video), make_parents=default
+        )
+        png, video = folder / png, folder / video
+    check_batch_memory(env, args.worlds)
+    trained = resolved.make(env)  # a mismatched policy fails here, before any work
     print(
         f"world {args.world}: {plural(env.num_agents, 'agent')} x {plural(args.worlds, 'world')}, "
         f"policy {args.policy} "
@@ -223,7 +254,7 @@ def cmd_demo(args: argparse.Namespace) -> None:
     rows = []
     for label, policy in (
         (f"{env.world.name} (trained)", trained),
-        (f"{env.world.name} (scripted)", policy_from_arg("scripted", env)),
+        (f"{env.world.name} (scripted)", resolve_policy("scripted").make(env)),
     ):
         t0 = time.time()
         r = evaluate_episodes(
@@ -243,9 +274,11 @@ def cmd_demo(args: argparse.Namespace) -> None:
         )
         rows.append((label, r))
     print(markdown_table(rows))
-    if folder is None:
+    if folder is None or png is None or video is None:
         return
     from mjnav.eval.render import render_rollout, show_world
+
+    folder.mkdir(parents=default, exist_ok=True)
 
     png = show_world(env.world, png)
     print(f"world map: {png}")
@@ -407,7 +440,10 @@ def _register_demo(sub: Any) -> None:
     )
     s.add_argument("--seed", type=seed, default=0, help="random seed")
     s.add_argument(
-        "--out", default="out/demo", help="folder for the world map and video ('' for none)"
+        "--out",
+        default=DEMO_OUT,
+        help="a new or empty folder for the world map and video ('' for none); its parent must "
+        "exist (the default's is made)",
     )
     s.add_argument(
         "--video-steps", type=positive_int, default=120, help="control steps in the video"

@@ -113,6 +113,14 @@ def _run_config(args: argparse.Namespace, out: Path):
             init_from=args.init_from,
         )
     cfg = _resume_config(args, out)
+    if cfg.algo == "ddqn":
+        from mjnav.errors import MjnavError
+
+        raise MjnavError(
+            f"--resume {out}: a DDQN run cannot be continued (it keeps no replay buffer); start a "
+            f"new one with --algo ddqn --out OTHER_FOLDER, or use this one's policy as it is "
+            f"(mjnav eval --policy {out})"
+        )
     done = read_curve(out / "progress.jsonl")
     trained = int(done[-1].get("agent_steps", 0)) if done else 0
     updates = int(done[-1].get("update", 0)) if done else 0
@@ -238,8 +246,18 @@ def _train(args: argparse.Namespace, session: Any) -> None:
     if args.no_eval or not session.primary:
         return
     print(_evaluation_table(cfg, out))
-    written = sorted(p.name + ("/" if p.is_dir() else "") for p in out.iterdir())
-    print(f"saved {out}: {' '.join(written)}")
+    print(saved_line(out))
+
+
+def saved_line(out: Path) -> str:
+    """``saved runs/R: best/ checkpoints/ config.json ...``: what the finished run keeps, without
+    the lock (``train.lock`` is held while this prints, and gone once the command ends)."""
+    from mjnav.learn.distributed import LOCK_NAME
+
+    kept = sorted(
+        p.name + ("/" if p.is_dir() else "") for p in out.iterdir() if p.name != LOCK_NAME
+    )
+    return f"saved {out}: {' '.join(kept)}"
 
 
 def cmd_ship_policy(args: argparse.Namespace) -> None:

@@ -222,6 +222,58 @@ def check_output_dir(path: str | Path, *, option: str = "--out") -> Path:
     return out
 
 
+def check_output_folder(
+    path: str | Path,
+    *,
+    force: bool,
+    writes: Sequence[str] | None = None,
+    option: str = "--out",
+    make_parents: bool = False,
+) -> Path:
+    """``path`` as the folder a command writes its files into (``demo --out``), by the rule of
+    :func:`check_output_file`: a folder name (not ``.``, ``..`` or a name with a file suffix such as
+    ``x.foo``), whose parent exists (it is not made, unless ``make_parents``: the command's
+    documented default such as ``out/demo``) and can be written; an existing folder is refused
+    unless it is empty or ``force`` is given, and a file the command ``writes`` there that exists
+    is named (``--out out/demo/swap.png: already exists``). ``writes`` None skips the checks of
+    what the folder holds (a command that learns its file names later calls again with them).
+    """
+    text = str(path)
+    out = Path(text)
+    example = f"e.g. {option} out/demo"
+    if not text.strip():
+        raise MjnavError(f"{option} {text!r}: an empty path; expected a folder ({example})")
+    if out.name in ("", ".", "..") or text.rstrip("/") in (".", ".."):
+        raise MjnavError(f"{option} {text}: names the current or parent folder; expected a new "
+                         f"folder of its own ({example})")  # fmt: skip
+    if out.exists() and not out.is_dir():
+        raise MjnavError(f"{option} {out}: is a file, expected a folder")
+    if not out.exists() and out.suffix:
+        raise MjnavError(
+            f"{option} {out}: looks like a file name ({out.suffix}); expected a folder ({example})"
+        )
+    base = _first_existing(out)
+    if not base.is_dir():
+        raise MjnavError(f"{option} {out}: {base} is a file, not a folder")
+    if not make_parents and base != out and base != out.parent:
+        raise MjnavError(f"{option} {out}: folder {out.parent} does not exist; create it first")
+    if out.is_dir() and writes is not None:
+        for name in writes:
+            if (out / name).exists() and not force:
+                raise MjnavError(
+                    f"{option} {out / name}: already exists; pass --force to replace it"
+                )
+        others = sorted(p.name for p in out.iterdir() if p.name not in writes)
+        if others and not force:
+            shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
+            raise MjnavError(
+                f"{option} {out}: already holds other files ({shown}); choose a new or empty "
+                "folder, or pass --force to write beside them"
+            )
+    _probe_writable(base, f"{option} {out}")
+    return out
+
+
 def image_side(limit: int = MAX_IMAGE_SIDE):
     """An argparse type: an image side in pixels, from 16 to ``limit`` (a size past it would take
     minutes and gigabytes, and a PNG past Pillow's limit does not read back)."""
@@ -250,5 +302,6 @@ __all__ = [
     "check_output",
     "check_output_dir",
     "check_output_file",
+    "check_output_folder",
     "image_side",
 ]

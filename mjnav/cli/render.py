@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from mjnav.cli.args import nonneg_int, positive_int, seed
+from mjnav.cli.args import nonneg_int, positive_float, positive_int, seed
 from mjnav.cli.outputs import MAX_VIDEO_SIDE, add_force_option, check_output, image_side
 from mjnav.errors import MjnavError, plural
 
@@ -14,18 +14,26 @@ def cmd_render(args: argparse.Namespace) -> None:
     """Render a rollout of one world as an MP4 or GIF (trails, goals, outcome marks, lidar, A*)."""
     import jax
 
-    from mjnav.cli.evaluation import progress_line
-    from mjnav.eval.evaluate import check_policy_arg, policy_beams, policy_from_arg
+    from mjnav.cli.evaluation import loaded_policy, progress_line
+    from mjnav.eval.evaluate import check_policy_arg
     from mjnav.eval.render import gl_backend, render_rollout
     from mjnav.sim.env import make_env
 
     out = check_output("render", args.output, force=args.force)
+    check_fps(args.fps, out.suffix.lower())
     check_policy_arg(args.policy)
-    beams = args.beams or policy_beams(args.policy) or 1081
-    env = make_env(args.world, args.agents, lidar__num_beams=beams, max_steps=args.max_steps)
+    resolved = loaded_policy(args.policy)
+    beams = resolved.beams_or(args.beams)
+    env = make_env(
+        args.world,
+        args.agents,
+        lidar__num_beams=beams,
+        max_steps=args.max_steps,
+        action_space=resolved.action_space,
+    )
     check_robot_options(args, env.num_agents)
     backend = gl_backend()  # no GL (or a bad MUJOCO_GL) is said before the rollout, not after
-    policy = policy_from_arg(args.policy, env, deterministic=not args.stochastic)
+    policy = resolved.make(env, deterministic=not args.stochastic)
     frames = render_rollout(
         env,
         policy,
@@ -41,6 +49,21 @@ def cmd_render(args: argparse.Namespace) -> None:
     )
     h, w = frames[0].shape[:2]
     print(f"wrote {out} ({plural(len(frames), 'frame')} {w}x{h}, GL {backend})")
+
+
+# The highest frame rate each format plays: a GIF counts frame times in 10 ms and players show
+# frames under 20 ms at 10 fps (so 50 fps); an MP4 here is for people, at most 240 fps.
+MAX_FPS = {".gif": 50.0, ".mp4": 240.0}
+
+
+def check_fps(fps: float | None, suffix: str) -> None:
+    """``--fps`` within what the output format plays (:data:`MAX_FPS`), said before any work."""
+    limit = MAX_FPS.get(suffix)
+    if fps is not None and limit is not None and fps > limit:
+        raise MjnavError(
+            f"--fps {fps:g}: a {suffix} plays at most {limit:g} frames per second; pass "
+            f"--fps {limit:g} or less (the default is real time, 4 fps)"
+        )
 
 
 def check_robot_options(args: argparse.Namespace, num_agents: int) -> None:
@@ -100,7 +123,13 @@ def register(sub: Any) -> None:
         default=None,
         help="pixels (default: 640 on the longer side)",
     )
-    s.add_argument("--fps", type=float, default=None, help="frame rate (default: real time)")
+    s.add_argument(
+        "--fps",
+        type=positive_float,
+        default=None,
+        help="frame rate, above 0 and at most 50 for .gif, 240 for .mp4 (default: real time, "
+        "1 / the control step)",
+    )
     s.add_argument("--stochastic", action="store_true", help="sample actions (default: mean)")
     s.add_argument("--seed", type=seed, default=0, help="random seed")
     add_force_option(s)

@@ -303,10 +303,17 @@ def state_bytes(env: Any, num_worlds: int) -> int:
     return int(sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes)))
 
 
-def check_memory(env: Any, num_worlds: int, free: int | None = None, device: str = "") -> int:
+def check_memory(
+    env: Any,
+    num_worlds: int,
+    free: int | None = None,
+    device: str = "",
+    option: str = "--num-worlds",
+) -> int:
     """The estimated bytes of a batched rollout (``STATE_COPIES`` x the batched state), or an
     MjnavError naming the estimate when it exceeds the device's free memory (``free``: default
-    :func:`free_memory`), so a too-large batch is refused instead of failing in XLA's allocator."""
+    :func:`free_memory`), so a too-large batch is refused instead of failing in XLA's allocator.
+    ``option`` is the option that sets the count (the message names the count that fits)."""
     per_world = state_bytes(env, 1)
     need = STATE_COPIES * per_world * int(num_worlds)
     if free is None:
@@ -316,7 +323,7 @@ def check_memory(env: Any, num_worlds: int, free: int | None = None, device: str
         raise MjnavError(
             f"{num_worlds:,} worlds need about {need / 1e9:.1f} GB ({per_world / 1e6:.3f} MB of "
             f"state per world x {STATE_COPIES} copies), but the {device or 'device'} has "
-            f"{free / 1e9:.1f} GB free; use --worlds {fits:,} or fewer"
+            f"{free / 1e9:.1f} GB free; use {option} {fits} or fewer"
         )
     return need
 
