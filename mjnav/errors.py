@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 
 class MjnavError(Exception):
     """Base class of every error that is the user's input, not a bug."""
@@ -41,3 +43,12 @@ def plural(count: int, word: str, words: str | None = None) -> str:
       words: the plural noun where it is not ``word + "s"``.
     """
     return f"{count} {word if count == 1 else (words or word + 's')}"
+
+
+def did_you_mean(word: object, choices: Iterable[str]) -> str:
+    """``"; did you mean 'smoke'?"`` where one of ``choices`` is close to ``word`` (as world names
+    are suggested), else ``""``: the end of a message that lists what an option accepts."""
+    import difflib
+
+    close = difflib.get_close_matches(str(word), list(choices), n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""

@@ -147,7 +147,9 @@ def test_too_many_worlds_are_refused_with_the_estimate(world_file: Path) -> None
     assert per_world > 0 and state_bytes(env, 10) == 10 * per_world
     need = check_memory(env, 100, free=10**15)
     assert need == STATE_COPIES * per_world * 100
-    with pytest.raises(MjnavError, match=r"100 worlds need about .* GB .* use --num-worlds 1 or fewer"):
+    with pytest.raises(
+        MjnavError, match=r"100 worlds need about .* GB .* use --num-worlds 1 or fewer"
+    ):
         check_memory(env, 100, free=STATE_COPIES * per_world + 1, device="test GPU")
     with pytest.raises(MjnavError, match="worlds need about"):
         run_bench(str(world_file), None, 10**12, 1, num_beams=16)

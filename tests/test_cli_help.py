@@ -58,7 +58,7 @@ def test_the_old_worlds_count_still_works_with_a_note(capsys, command):
     assert new.worlds == 3 and capsys.readouterr().err == ""
 
 
-@pytest.mark.parametrize("command", ["eval", "paper", "transfer", "demo"])
+@pytest.mark.parametrize("command", ["eval", "paper", "transfer", "demo", "train", "replay"])
 def test_tables_say_what_plus_minus_is(capsys, command):
     with pytest.raises(SystemExit):
         main([command, "--help"])

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from mjnav.cli import distributed
-from mjnav.cli.args import TRAIN_BAR_HELP, positive_float, positive_int
+from mjnav.cli.args import TABLES_HELP, TRAIN_BAR_HELP, positive_float, positive_int
 from mjnav.cli.outputs import add_force_option, check_output, check_output_dir
 
 
@@ -190,6 +190,24 @@ def _start_from_state(args: argparse.Namespace, out: Path) -> None:
     args.resume = True
 
 
+def check_init_beams(source: str, spec: dict[str, Any], cfg: Any) -> None:
+    """``--init-from`` a policy of another beam count, refused before the worlds are built, with
+    how to match it: ``--set num_beams=N``, or the presets that have N."""
+    from mjnav.errors import MjnavError
+    from mjnav.learn.config import PRESETS, TrainConfig
+
+    theirs = int(spec.get("num_beams", cfg.num_beams))
+    if theirs == cfg.num_beams:
+        return
+    default = TrainConfig().num_beams
+    presets = [n for n, p in PRESETS.items() if p.get("num_beams", default) == theirs]
+    also = f", or a preset with {theirs} beams ({', '.join(presets)})" if presets else ""
+    raise MjnavError(
+        f"--init-from {source}: its policy reads {theirs} lidar beams, this run {cfg.num_beams} "
+        f"(--preset {cfg.preset}); pass --set num_beams={theirs} to match it{also}"
+    )
+
+
 def cmd_train(args: argparse.Namespace) -> None:
     """Train a shared policy with PPO, A2C or DDQN (resumable PPO/A2C, Orbax checkpoints, TensorBoard).
 
@@ -208,8 +226,9 @@ def _train(args: argparse.Namespace, session: Any) -> None:
     out = Path(args.out or f"runs/{args.preset or 'smoke'}")
     check_output_dir(out)  # an unwritable --out is refused before anything is built or printed
     session.lock_out(out)  # one run per folder
+    init_spec = None
     if args.init_from:  # a missing or wrong folder is named now, not after building the worlds
-        check_init_from(args.init_from)
+        init_spec = check_init_from(args.init_from)
     if args.state:  # a file given as the state folder (a packed run?) is refused as early
         increment.check_state_dir(args.state, must_exist=False)
     clock = increment.PhaseClock(lambda s: print(s, flush=True))
@@ -222,6 +241,8 @@ def _train(args: argparse.Namespace, session: Any) -> None:
     cfg = _run_config(args, out)
     if cfg is None:
         return
+    if init_spec is not None:
+        check_init_beams(args.init_from, init_spec, cfg)
     cfg = session.for_process(cfg, args.resume)  # processes other than 0 write a scratch copy
     log = lambda s: print(s, flush=True)  # noqa: E731
     if cfg.algo == "ddqn":
@@ -324,7 +345,7 @@ def _add_train(sub: Any) -> None:
         "train",
         help="train a policy (PPO / A2C / DDQN)",
         description=cmd_train.__doc__,
-        epilog=TRAIN_BAR_HELP,
+        epilog=f"{TRAIN_BAR_HELP} {TABLES_HELP}",
     )
     _train_what(s)
     _train_run(s)

@@ -68,6 +68,80 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _commands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    """Every command's own parser, by name."""
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(action.choices)
+
+
+def _long_options(parser: argparse.ArgumentParser) -> list[str]:
+    """The options a command shows in its help (the renamed spellings left out)."""
+    return [
+        o
+        for a in parser._actions
+        if a.help != argparse.SUPPRESS
+        for o in a.option_strings
+        if o.startswith("--")
+    ]
+
+
+def _refuse_unknown(parser: argparse.ArgumentParser, command: str, extra: list[str]) -> None:
+    """An option the command does not take: its own usage and error, the nearest of its options,
+    and the commands the option belongs to (``transfer --json``: eval, bench, bench-train)."""
+    import difflib
+
+    commands = _commands(parser)
+    own = commands[command]
+    notes = []
+    for word in extra:
+        name = word.split("=", 1)[0]
+        if not name.startswith("-"):
+            continue
+        close = difflib.get_close_matches(name, _long_options(own), n=1, cutoff=0.7)
+        others = sorted(c for c, p in commands.items() if c != command and name in _long_options(p))
+        if close:
+            notes.append(f"did you mean {close[0]}?")
+        if others:
+            notes.append(f"{name} is an option of mjnav {', '.join(others)}.")
+    note = f" ({' '.join(notes)})" if notes else ""
+    own.error(f"unrecognized arguments: {' '.join(extra)}{note}")
+
+
+def _option_of(parser: argparse.ArgumentParser, args: argparse.Namespace, key: str) -> str:
+    """The option a user typed for a config ``key``: ``preset`` -> ``--preset``, ``set.lr`` ->
+    ``--set lr``, ``physics.engine`` -> ``--engine``; a training field without an option of its
+    own -> ``--set FIELD``."""
+    head, _, rest = key.partition(".")
+    if head in ("set", "env"):
+        return f"--{head} {rest}".rstrip()
+    dest = ENV_OPTIONS.get(key, key.replace(".", "_"))
+    own = _commands(parser).get(getattr(args, "command", ""), None)
+    for action in own._actions if own is not None else ():
+        if action.dest == dest and action.help != argparse.SUPPRESS and action.option_strings:
+            return max(action.option_strings, key=len)
+    if hasattr(args, "set"):  # train and bench-train: the field is set with --set
+        return f"--set {key}"
+    return key
+
+
+# Environment settings a rollout command sets with an option of its own (the option's dest).
+ENV_OPTIONS = {
+    "physics.engine": "engine",
+    "lidar.num_beams": "beams",
+    "randomize.enabled": "randomize",
+}
+
+
+def user_message(parser: argparse.ArgumentParser, args: argparse.Namespace, e: Exception) -> str:
+    """An error as the user should read it: a config error begins with the option they typed
+    (``--preset: unknown preset 'smok' ...``), not the config's internal key."""
+    from mjnav.errors import PATH_KEYS, ConfigError
+
+    if isinstance(e, ConfigError) and e.key not in PATH_KEYS:
+        return f"{_option_of(parser, args, e.key)}: {e.message}"
+    return str(e)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``mjnav`` console script."""
     from mjnav.eval.render import gl_env_error  # a bad MUJOCO_GL makes `import mujoco` raise
@@ -76,11 +150,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mjnav: error: {bad_gl}", file=sys.stderr)
         return 2
     _quiet_imports()
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        _refuse_unknown(parser, args.command, extra)
     try:
         args.func(args)
     except MjnavError as e:
-        print(f"mjnav {args.command}: error: {e}", file=sys.stderr)
+        print(f"mjnav {args.command}: error: {user_message(parser, args, e)}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # output piped into `head` and the like
         return 0

@@ -39,6 +39,7 @@ def register(sub: Any) -> None:
     s.add_argument(
         "kind",
         choices=("algos", "worlds"),
+        metavar="{algos,worlds}",
         help="algos: success per algorithm over seeds (Figure 3); worlds: one run's success per world",
     )
     s.add_argument(

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from mjnav.cli.args import nonneg_int, positive_int
+from mjnav.cli.args import TABLES_HELP, nonneg_int, positive_int
 from mjnav.cli.evaluation import (
     add_rollout_arguments,
     jax_key,
@@ -68,6 +68,7 @@ def register(sub: Any) -> None:
         "replay",
         help="evaluation rollouts as an interactive HTML replay",
         description=cmd_replay.__doc__,
+        epilog=TABLES_HELP,
     )
     add_rollout_arguments(s, worlds=8)
     s.add_argument("--steps", type=positive_int, default=500, help="control steps (0.25 s each)")

@@ -255,7 +255,7 @@ def page_size_note(num_worlds: int, num_agents: int, steps: int, beams: int | No
         f"note: {plural(steps, 'step')} of {plural(num_worlds, 'world')} x "
         f"{plural(num_agents, 'robot')} make a page of about {size / 1e6:.1f} MB, past the "
         f"{PAGE_BUDGET_BYTES / 1e6:.0f} MB a browser replays smoothly; --steps {fit} fits "
-        f"(or fewer --worlds{rays}). Recording all {steps} anyway."
+        f"(or a smaller --num-worlds{rays}). Recording all {steps} anyway."
     )
 
 

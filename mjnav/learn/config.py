@@ -9,7 +9,7 @@ import json
 import math
 from typing import Any
 
-from mjnav.errors import ConfigError
+from mjnav.errors import ConfigError, did_you_mean
 
 ALGOS = ("ppo", "a2c", "ddqn")
 
@@ -27,7 +27,12 @@ def parse_world_spec(spec: str, default_worlds: int) -> tuple[str, int | None, i
             "worlds", f"agent and instance counts must be integers in {spec!r}"
         ) from None
     if (agents is not None and agents < 1) or worlds < 1:
-        raise ConfigError("worlds", f"counts must be positive in {spec!r}")
+        which = "AGENTS" if agents is not None and agents < 1 else "INSTANCES"
+        raise ConfigError(
+            "worlds",
+            f"{spec}: {which} must be an integer >= 1 (an entry is NAME[:AGENTS[:INSTANCES]], "
+            f"e.g. {parts[0]}:2:4)",
+        )
     return parts[0], agents, worlds
 
 
@@ -124,7 +129,9 @@ class TrainConfig:
 
         if self.algo not in ALGOS:
             raise ConfigError(
-                "algo", f"unknown algorithm {self.algo!r} (one of {', '.join(ALGOS)})"
+                "algo",
+                f"unknown algorithm {self.algo!r} (one of {', '.join(ALGOS)})"
+                f"{did_you_mean(self.algo, ALGOS)}",
             )
         if not isinstance(self.worlds, tuple) or not self.worlds:
             raise ConfigError("worlds", "at least one NAME[:AGENTS[:INSTANCES]] entry is needed")
@@ -166,7 +173,8 @@ class TrainConfig:
         if self.compute_dtype not in COMPUTE_DTYPES:
             raise ConfigError(
                 "compute_dtype",
-                f"unknown dtype {self.compute_dtype!r} (one of {', '.join(COMPUTE_DTYPES)})",
+                f"unknown dtype {self.compute_dtype!r} (one of {', '.join(COMPUTE_DTYPES)})"
+                f"{did_you_mean(self.compute_dtype, COMPUTE_DTYPES)}",
             )
         check_lidar_pool(self.num_beams, self.lidar_pool)
         if self.success_target is not None and not 0.0 < number("success_target") <= 1.0:
@@ -176,7 +184,9 @@ class TrainConfig:
             or not isinstance(self.seed, int)
             or not 0 <= self.seed < 2**32
         ):
-            raise ConfigError("seed", f"must be an integer in [0, 2**32), got {self.seed!r}")
+            raise ConfigError(
+                "seed", f"expected a seed, an integer from 0 to {2**32 - 1}, got {self.seed!r}"
+            )
         if not isinstance(self.env_overrides, dict):
             raise ConfigError("env_overrides", f"must be a mapping, got {self.env_overrides!r}")
         # PPO/A2C here train the Gaussian (continuous) head; DDQN needs the discrete actions. A
@@ -244,7 +254,10 @@ def make_config(preset: str, **overrides: Any) -> TrainConfig:
       ConfigError: unknown preset, or a field out of range (named).
     """
     if preset not in PRESETS:
-        raise ConfigError("preset", f"unknown preset {preset!r} (one of {', '.join(PRESETS)})")
+        raise ConfigError(
+            "preset",
+            f"unknown preset {preset!r} (one of {', '.join(PRESETS)}){did_you_mean(preset, PRESETS)}",
+        )
     values = dict(PRESETS[preset], preset=preset, out=f"runs/{preset}")
     values.update({k: v for k, v in overrides.items() if v is not None})
     return TrainConfig(**values)
@@ -360,7 +373,9 @@ def parse_config_override(text: str) -> tuple[str, Any]:
         raise ConfigError("set", f"expected FIELD=VALUE, got {text!r}")
     if key not in SETTABLE:
         raise ConfigError(
-            "set", f"unknown or fixed field {key!r} (settable: {', '.join(SETTABLE)})"
+            "set",
+            f"unknown or fixed field {key!r} (settable: {', '.join(SETTABLE)})"
+            f"{did_you_mean(key, SETTABLE)}",
         )
     default = getattr(TrainConfig(), key)
     want = int if isinstance(default, int) else float

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from mjnav.errors import ConfigError
+from mjnav.errors import ConfigError, did_you_mean
 from mjnav.sim.robot import KOBUKI_WHEEL_RADIUS, KOBUKI_WHEEL_SEPARATION
 from mjnav.worlds.schema import World
 
@@ -442,7 +442,10 @@ _STRATEGIES: dict[str, Dynamics] = {"planar": Planar(), "wheeled": Wheeled()}
 def get_dynamics(name: str) -> Dynamics:
     """The strategy object of the dynamics model ``name`` (ConfigError naming ``dynamics`` if unknown)."""
     if not isinstance(name, str) or name not in _STRATEGIES:
-        raise ConfigError("dynamics", f"unknown dynamics {name!r} (one of {', '.join(DYNAMICS)})")
+        raise ConfigError(
+            "dynamics",
+            f"unknown dynamics {name!r} (one of {', '.join(DYNAMICS)}){did_you_mean(name, DYNAMICS)}",
+        )
     return _STRATEGIES[name]
 
 

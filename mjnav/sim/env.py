@@ -46,7 +46,7 @@ import numpy as np
 from brax.envs.base import Env, State
 from ml_collections import config_dict
 
-from mjnav.errors import ConfigError, MjnavError, plural
+from mjnav.errors import ConfigError, MjnavError, did_you_mean, plural
 from mjnav.sim import randomize
 from mjnav.sim._mjx import mjx
 from mjnav.sim.collision import robot_collisions, world_collisions
@@ -330,7 +330,11 @@ def _check_config(cfg: config_dict.ConfigDict) -> None:
     if cfg.lidar.scan_age < 0 or cfg.lidar.sweep_time < 0:
         raise ConfigError("lidar.scan_age", "scan_age and sweep_time must not be negative")
     if cfg.physics.engine not in ("mjx", "c"):
-        raise ConfigError("physics.engine", f"unknown {cfg.physics.engine!r} (one of mjx, c)")
+        raise ConfigError(
+            "physics.engine",
+            f"unknown engine {cfg.physics.engine!r} (one of mjx, c; lower case)"
+            f"{did_you_mean(str(cfg.physics.engine).lower(), ('mjx', 'c'))}",
+        )
     if cfg.max_steps < 1:
         raise ConfigError("max_steps", f"must be positive, got {cfg.max_steps}")
     if cfg.frames < 1:
