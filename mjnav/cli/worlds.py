@@ -8,7 +8,7 @@ from typing import Any
 
 from mjnav.cli.args import positive_int, seed
 from mjnav.cli.outputs import add_force_option, check_output
-from mjnav.errors import plural
+from mjnav.errors import WorldError, plural
 from mjnav.files import atomic_write
 
 
@@ -45,6 +45,31 @@ Wherever a command takes a world, it also accepts:
                               'mjnav import-map MAP.yaml -o world.yaml' turns one into a world file"""
 
 
+def import_map_words(e: Any, args: argparse.Namespace) -> str:
+    """A map's node error in ``import-map``'s options (``--nodes 300``, ``--agents 100``), not the
+    ``@nodes=`` form of ``--world`` nor a count the user never gave."""
+    from mjnav.worlds.ros_map import TooFewNodesError
+
+    if e.field != "nodes":
+        return str(e)
+    if not isinstance(e, TooFewNodesError):  # fewer than 2 asked for
+        return f"--nodes {args.nodes}: {e.message}"
+    if e.fit < 2:
+        asked = f"--nodes {args.nodes}" if args.nodes else f"--agents {args.agents}"
+        return f"{asked}: {e.source}: {e.message.split(' (')[0]}"
+    room = f"only {e.fit} nodes fit the largest connected free area of {e.source}"
+    if args.nodes is not None:
+        return (
+            f"--nodes {args.nodes}: {room}; pass --nodes {e.fit} or fewer (at most "
+            f"{e.fit - 1} agents: --agents {e.fit - 1})"
+        )
+    agents = args.agents if args.agents is not None else "the default"
+    return (
+        f"--agents {agents}: {room}, so at most {e.fit - 1} agents fit this map; pass "
+        f"--agents {e.fit - 1} or fewer"
+    )
+
+
 def cmd_import_map(args: argparse.Namespace) -> None:
     """Import a ROS map_server map (YAML + image) as a world file you can edit and use as --world.
 
@@ -60,7 +85,10 @@ def cmd_import_map(args: argparse.Namespace) -> None:
     out = check_output("import-map", args.output, force=args.force, inputs=(src,))
     if not is_ros_map(read_yaml(src)):
         raise MjnavError(f"{src}: not a ROS map_server map (no image/resolution/origin fields)")
-    world = load_ros_map(src, agents=args.agents, num_nodes=args.nodes, seed=args.seed)
+    try:
+        world = load_ros_map(src, agents=args.agents, num_nodes=args.nodes, seed=args.seed)
+    except WorldError as e:
+        raise MjnavError(import_map_words(e, args)) from None
     text = world.to_yaml() if out.suffix != ".json" else world.to_json()
     header = (
         ""

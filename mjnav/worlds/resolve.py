@@ -152,7 +152,7 @@ def get_world(world: str | Path | World) -> World:
     text = str(world)
     target, options = split_options(text)
     path = Path(target)
-    if path.suffix in WORLD_SUFFIXES or (_exists(path) and path.is_file()):
+    if path.suffix.lower() in WORLD_SUFFIXES:
         return load_world_or_map(path, options)
     if options:
         raise WorldError(text, "", "@key=value options follow a ROS map's .yaml path")
@@ -161,6 +161,14 @@ def get_world(world: str | Path | World) -> World:
         return load_world_or_map(candidate)
     if text.startswith("procgen"):
         return generate_from_name(text)
+    if _exists(path):  # read nothing that is not a world file (never echo another file's text)
+        kind = "a folder" if path.is_dir() else f"a {path.suffix} file" if path.suffix else "a file"
+        raise WorldError(
+            text,
+            "",
+            f"is {kind}, not a world file (a world file ends in .yaml, .yml or .json; or pass a "
+            "world name, procgen-<seed> or a ROS map's .yaml)",
+        )
     raise WorldError(
         text,
         "",

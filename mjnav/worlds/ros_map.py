@@ -351,6 +351,15 @@ def _map_frame_nodes(
     return pts
 
 
+class TooFewNodesError(WorldError):
+    """Fewer start/goal nodes fit a map than were asked for: ``fit`` of ``wanted`` (a command
+    says it in its own options: ``import-map --nodes``, ``--world MAP.yaml@nodes=N``)."""
+
+    def __init__(self, source: str, message: str, fit: int, wanted: int) -> None:
+        super().__init__(source, "nodes", message)
+        self.fit, self.wanted = fit, wanted
+
+
 def _sample_map_nodes(
     world: World,
     free: np.ndarray,
@@ -368,7 +377,7 @@ def _sample_map_nodes(
         most = most if isinstance(most, int) and not isinstance(most, bool) else 0
         num_nodes = max(16, most + 2, math.ceil(1.5 * most))
     if num_nodes < 2:
-        raise WorldError(src, "num_nodes", f"need at least 2 nodes, got {num_nodes}")
+        raise WorldError(src, "nodes", f"need at least 2 nodes, got {num_nodes}")
     # Inflating the map's own cells (not world.clearance over every rectangle) keeps this fast
     # on large maps. A free cell centre then keeps radius + margin from every occupied cell
     # (whose corner is up to sqrt(2)/2 cells from its centre), and a margin of half a cell makes
@@ -395,7 +404,9 @@ def _sample_map_nodes(
         fit = len(pts)
         while fit >= 2 and (got := len(sample(fit))) < fit:
             fit = got
-        raise WorldError(src, "nodes", _too_few_nodes(meta, free, fit, num_nodes, robot_radius))
+        raise TooFewNodesError(
+            src, _too_few_nodes(meta, free, fit, num_nodes, robot_radius), fit, num_nodes
+        )
     return [(round(x, 3), round(y, 3)) for x, y in pts]
 
 

@@ -408,9 +408,24 @@ def _points(src: str, field: str, value: Any, min_len: int = 1) -> tuple[tuple[f
 
 
 def _require(src: str, d: dict, key: str, where: str = "") -> Any:
+    """``d[key]``, or a WorldError naming the field, and a misspelling of it the file has
+    (``centre:`` for ``center``)."""
     if key not in d:
-        raise WorldError(src, f"{where}{key}", "required field is missing")
+        import difflib
+
+        near = [k for k in d if isinstance(k, str) and _is_name(k)]
+        close = difflib.get_close_matches(key, near, n=1, cutoff=0.6)
+        spelled = f" (the file has {where}{close[0]}: did you mean {key}?)" if close else ""
+        raise WorldError(src, f"{where}{key}", f"required field is missing{spelled}")
     return d[key]
+
+
+def _is_name(key: object) -> bool:
+    """Whether ``key`` reads as a field name (short letters, digits, ``_``), so an error may repeat
+    it; anything else in a file (a password line, a sentence) is never echoed."""
+    import re
+
+    return isinstance(key, str) and re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,39}", key) is not None
 
 
 def segment_box(a: tuple[float, float], b: tuple[float, float], thickness: float) -> Box:
@@ -474,12 +489,25 @@ def world_from_dict(
     reach its goals).
     """
     src = source
+    if d is None:
+        raise WorldError(src, "", "the file is empty; expected a world (arena, nodes, ...; "
+                         "docs/worlds.md)")  # fmt: skip
     if not isinstance(d, dict):
-        raise WorldError(src, "", f"expected a mapping, got {type(d).__name__}")
-    unknown = sorted(set(d) - set(_WORLD_FIELDS))
+        what = {list: "a list", str: "plain text"}.get(type(d), "a single value")
+        raise WorldError(src, "", f"holds {what}, not a world (fields arena, nodes, ...; "
+                         "docs/worlds.md)")  # fmt: skip
+    unknown = sorted((k for k in d if k not in _WORLD_FIELDS), key=str)
     if unknown:
+        import difflib
+
         known = ", ".join(sorted(_WORLD_FIELDS))
-        raise WorldError(src, unknown[0], f"unknown field (known: {known})")
+        if not _is_name(unknown[0]):  # never echo what may be any file's content
+            raise WorldError(
+                src, "", f"is not a world file (its keys are no world fields: {known})"
+            )
+        close = difflib.get_close_matches(unknown[0], list(_WORLD_FIELDS), n=1, cutoff=0.6)
+        hint = f"did you mean {close[0]}? " if close else ""
+        raise WorldError(src, unknown[0], f"unknown field ({hint}known: {known})")
     name = d.get("name") or Path(source).stem
     if not isinstance(name, str):
         raise WorldError(src, "name", f"expected a string, got {plain(name)}")
@@ -635,9 +663,19 @@ _EXPECTED_TEXT = {
 }
 
 
+def _yaml_problem(e: yaml.YAMLError) -> str:
+    """A YAML syntax error as ``line 2, column 5: mapping values are not allowed here``: where in
+    the file (never PyYAML's ``"<unicode string>"``) and what, without the file's text."""
+    mark = getattr(e, "problem_mark", None) or getattr(e, "context_mark", None)
+    what = getattr(e, "problem", None) or getattr(e, "context", None) or "cannot be parsed"
+    return f"line {mark.line + 1}, column {mark.column + 1}: {what}" if mark else str(what)
+
+
 def read_yaml(path: str | Path) -> Any:
     """The parsed content of a YAML (or JSON) file; a missing file or bad syntax is a WorldError."""
     path = Path(path)
+    if path.is_dir():
+        raise WorldError(str(path), "", "is a folder, not a world file")
     if not path.is_file():
         raise WorldError(str(path), "", "no such file")
     if kind := describe_file(path):  # an image or a model where text is expected
@@ -645,7 +683,7 @@ def read_yaml(path: str | Path) -> Any:
     try:
         return yaml.load(path.read_text(), Loader=_SAFE_LOADER)  # noqa: S506 (a safe loader)
     except yaml.YAMLError as e:
-        raise WorldError(str(path), "", f"not valid YAML/JSON: {e}") from None
+        raise WorldError(str(path), "", f"not valid YAML/JSON: {_yaml_problem(e)}") from None
     except UnicodeDecodeError:
         raise WorldError(
             str(path), "", f"is a binary file, not YAML/JSON text; {_EXPECTED_TEXT[False]}"
