@@ -58,7 +58,7 @@ def test_demo_out_refuses_a_folder_holding_other_files(capsys, tmp_path):
 def test_a_batch_too_large_for_memory_is_refused_at_once(capsys, tmp_path, argv):
     argv = [a.format(tmp=tmp_path) for a in argv]
     err = _err(capsys, [*argv, "--num-worlds", "100000000"])
-    assert "100000000 worlds need about" in err and "or fewer" in err, err
+    assert "100,000,000 worlds need about" in err and "or fewer" in err, err
     assert "use --num-worlds " in err and "--worlds" not in err.replace("--num-worlds", "")
     assert not list(tmp_path.iterdir())
 

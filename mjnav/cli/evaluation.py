@@ -125,13 +125,20 @@ def cmd_eval(args: argparse.Namespace) -> None:
     if r.episodes < args.episodes:
         print(f"warning: only {r.episodes} of {args.episodes} agent-episodes finished (step limit)")
     if out is not None:
-        write_text(out, json.dumps(r.to_dict(episodes=args.per_episode), indent=1))
+        write_text(out, json.dumps(eval_json(r, args), indent=1))
         print(f"wrote {out}")
     if page is not None:
         from mjnav.eval.replay import build_replay, replay_summary, write_replay
 
         rp = build_replay(env, r, rays=(0, 0), policy_name=args.policy, seed=args.seed)
         print(replay_summary(write_replay(page, rp), rp))
+
+
+def eval_json(r: Any, args: argparse.Namespace) -> dict[str, Any]:
+    """``eval --json``'s content in the schema of docs/json.md (``mjnav.eval/1``)."""
+    from mjnav.eval.schema import stamp
+
+    return stamp("mjnav.eval", {"policy": args.policy, **r.to_dict(episodes=args.per_episode)})
 
 
 def replay_output(args: argparse.Namespace) -> Path | None:
@@ -190,7 +197,7 @@ def cmd_paper(args: argparse.Namespace) -> None:
 def cmd_transfer(args: argparse.Namespace) -> None:
     """Evaluate a planar-trained policy under wheeled dynamics (MJX and MuJoCo C), with and without
     domain randomization; print the table of success, collision and timeout per world."""
-    from mjnav.eval.transfer import markdown, rows_json, transfer_study
+    from mjnav.eval.transfer import markdown, transfer_json, transfer_study
 
     out = check_output("transfer", args.output, force=args.force)
     if out is not None:
@@ -211,7 +218,7 @@ def cmd_transfer(args: argparse.Namespace) -> None:
     print(text)
     if out is not None:
         write_text(out, text + "\n")
-        write_text(out.with_suffix(".json"), json.dumps(rows_json(rows), indent=1))
+        write_text(out.with_suffix(".json"), json.dumps(transfer_json(rows, args.policy), indent=1))
         print(f"wrote {out} and {out.with_suffix('.json')}")
 
 

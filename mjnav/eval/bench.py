@@ -41,6 +41,7 @@ import numpy as np
 
 from mjnav.errors import ConfigError, MjnavError
 from mjnav.eval.progress import Emit, Progress
+from mjnav.eval.schema import stamp
 from mjnav.eval.stats import rounded
 
 PEERS = ("jaxnav",)
@@ -493,7 +494,7 @@ def format_report(result: dict[str, Any]) -> str:
         lines.append(f"mjnav / {p['name']} agent-steps/s: {p['ratio']:.2f}x")
     # Six significant digits: timings and rates mean no more, and config values such as
     # 19.999999999999996 (a product of floats) read as what they are.
-    lines.append(json.dumps(rounded(result, significant=6)))
+    lines.append(json.dumps(stamp("mjnav.bench", rounded(result, significant=6))))
     return "\n".join(lines)
 
 
@@ -647,9 +648,8 @@ def format_train_report(r: dict[str, Any]) -> str:
             f"{sp['env_only_unroll']:.3f} s, policy inference {sp['policy_inference']:.3f} s), "
             f"learning {sp['learn']:.3f} s ({sp['per_minibatch_step'] * 1e3:.2f} ms per minibatch step)"
         )
-    lines += [
-        json.dumps(r),
-    ]
+    # No float noise (compile_s), and the schema of docs/json.md.
+    lines.append(json.dumps(stamp("mjnav.bench-train", rounded(r, significant=6))))
     return "\n".join(lines)
 
 

@@ -35,6 +35,8 @@ import jax.numpy as jnp
 
 from mjnav.errors import MjnavError
 from mjnav.eval.bench import update_settings
+from mjnav.eval.schema import stamp
+from mjnav.eval.stats import rounded
 
 
 @contextlib.contextmanager
@@ -254,7 +256,8 @@ def format_cost_report(r: dict[str, Any]) -> str:
         f"  total    {r['flops_per_agent_step'] / 1e6:9.2f} MFLOP "
         f"{r['bytes_per_agent_step'] / 1e3:9.1f} kB per agent-step"
     )
-    lines.append(json.dumps(r))
+    # No float noise (compile_s), and the schema of docs/json.md.
+    lines.append(json.dumps(stamp("mjnav.cost", rounded(r, significant=6))))
     return "\n".join(lines)
 
 

@@ -302,7 +302,8 @@ class EvalResult:
         )
 
     def to_dict(self, episodes: bool = False) -> dict[str, Any]:
-        """JSON-ready summary (and the per-episode arrays when ``episodes``).
+        """JSON-ready summary (and the per-episode arrays when ``episodes``), in the names of
+        ``docs/json.md`` (the CLI adds its ``schema`` and ``policy`` fields).
 
         Rates and their bounds are clamped to [0, 1] and every number is rounded to 6 decimals, so
         float noise (a bound of 1e-17) reads as what it is; NaN becomes ``null``.
@@ -329,8 +330,12 @@ class EvalResult:
         if episodes:
             # Metres to the millimetre and seconds to the millisecond: positions are float32 in
             # the simulator, and their widened digits past that are noise.
+            # Outcomes as words (docs/json.md); the path ratio of an episode that reached its goal
+            # (the table's Path ratio is their mean), null for the others.
+            ratio = np.where(self.outcome == 1, path_ratio(self.travelled, self.shortest), np.nan)
             d["per_episode"] = {
-                "outcome": self.outcome.tolist(),
+                "outcome": [OUTCOME_NAMES.get(int(c), "unknown") for c in self.outcome],
+                "path_ratio": rounded(ratio.tolist(), 3),
                 "duration_s": rounded(self.duration.tolist(), 3),
                 "travelled_m": rounded(self.travelled.tolist(), 3),
                 "start": rounded(self.start.tolist(), 3),

@@ -115,6 +115,16 @@ def rows_json(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def transfer_json(rows: list[dict[str, Any]], policy: str) -> dict[str, Any]:
+    """``transfer``'s JSON file in the schema of docs/json.md (``mjnav.transfer/1``): the rows of
+    :func:`rows_json` under the names every command's JSON shares (``num_agents``, ``rate_ci95``)."""
+    from mjnav.eval.schema import stamp
+
+    names = {"agents": "num_agents", "cis": "rate_ci95"}
+    shared = [{names.get(k, k): v for k, v in r.items()} for r in rows_json(rows)]
+    return stamp("mjnav.transfer", {"policy": policy, "rows": shared})
+
+
 def markdown(rows: list[dict[str, Any]], policy_arg: str) -> str:
     """The study as a Markdown table; "Change (pp)" is the setting's success minus ``planar/mjx``'s
     in the same world (percentage points, negative: worse), empty on the reference row."""
@@ -149,4 +159,4 @@ def markdown(rows: list[dict[str, Any]], policy_arg: str) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["rows_json", "SETTINGS", "markdown", "transfer_study"]
+__all__ = ["SETTINGS", "markdown", "rows_json", "transfer_json", "transfer_study"]

@@ -728,7 +728,7 @@ def read_best(out: str | Path) -> dict[str, Any] | None:
 
 def write_best(out: str | Path, record: dict[str, Any]) -> None:
     """Write ``best.json`` (after the best checkpoint it describes is complete)."""
-    atomic_write(Path(out) / "best.json", json.dumps(record, indent=1))
+    atomic_write(Path(out) / "best.json", tidy_json(record))  # float32 noise rounded away
 
 
 # ------------------------------------------------------------------------- DDQN runs
