@@ -61,3 +61,23 @@ def test_a_file_that_is_no_world_is_refused_unread(tmp_path: Path, capsys):
     odd = tmp_path / "odd.yaml"
     odd.write_text("password hunter2 is here: 1\n")
     assert "hunter2" not in _message(str(odd)) and "is not a world file" in _message(str(odd))
+
+
+@pytest.mark.parametrize(
+    "option, says",
+    [
+        (["--nodes", "300"], "--nodes 300: only 48 nodes fit the largest connected free area"),
+        (["--nodes", "300"], "pass --nodes 48 or fewer (at most 47 agents: --agents 47)"),
+        (["--nodes", "1"], "--nodes 1: need at least 2 nodes, got 1"),
+        (["--agents", "100"], "--agents 100: only 48 nodes fit"),
+        (["--agents", "100"], "so at most 47 agents fit this map; pass --agents 47 or fewer"),
+    ],
+)
+def test_import_map_speaks_of_its_options(capsys, tmp_path, option, says):
+    from mjnav.cli.main import main
+    from mjnav.paths import MAPS_DIR
+
+    argv = ["import-map", str(MAPS_DIR / "example.yaml"), "-o", str(tmp_path / "w.yaml")]
+    assert main([*argv, *option]) == 2
+    err = capsys.readouterr().err
+    assert says in err and "nodes=" not in err and "num_nodes" not in err and "150" not in err
