@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 from typing import Any
 
-from mjnav.cli.args import positive_int
+from mjnav.cli.args import nonneg_int
 from mjnav.cli.outputs import add_force_option, check_output
 
 
@@ -16,6 +18,8 @@ def cmd_plot(args: argparse.Namespace) -> None:
     from mjnav.eval.plots import plot_algorithms, plot_worlds
 
     out = check_output("plot", args.out, force=args.force)  # the path written: p7 -> p7.png
+    if note := smooth_note(args.smooth, args.runs):
+        print(note, file=sys.stderr)
     if args.kind == "worlds":
         if len(args.runs) != 1:
             raise MjnavError(
@@ -29,6 +33,20 @@ def cmd_plot(args: argparse.Namespace) -> None:
         print(f"wrote {out}")
         for _, group in sorted(groups.items()):
             print(f"  {group.note()}")
+
+
+def smooth_note(smooth: int, runs: list[str]) -> str | None:
+    """A note when ``--smooth`` is longer than every curve (each point then averages all the
+    updates before it), None otherwise or when no curve can be read (the plot says why)."""
+    from mjnav.learn.runs import read_curve
+
+    longest = max((len(read_curve(Path(r) / "progress.jsonl")) for r in runs), default=0)
+    if longest == 0 or smooth <= longest:
+        return None
+    return (
+        f"note: --smooth {smooth} is longer than the curve ({longest} updates); each point "
+        f"averages all the updates before it (--smooth {longest} or less is a moving average)"
+    )
 
 
 def register(sub: Any) -> None:
@@ -52,6 +70,11 @@ def register(sub: Any) -> None:
         "-o", "--out", required=True, help="output .png, .pdf or .svg (.png added if no suffix)"
     )
     s.add_argument("--metric", default="episode/goal_rate", help="curve key for algos")
-    s.add_argument("--smooth", type=positive_int, default=5, help="moving average over updates")
+    s.add_argument(
+        "--smooth",
+        type=nonneg_int,
+        default=5,
+        help="moving average over this many updates; 0 or 1: none (each point is its own update)",
+    )
     add_force_option(s)
     s.set_defaults(func=cmd_plot)

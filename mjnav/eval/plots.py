@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -218,6 +219,29 @@ def plot_algorithms(
     return groups
 
 
+def world_words(label: str) -> str:
+    """A curve's world label in words: ``tube_2`` -> ``tube, 2 robots``, ``procgen-3-2_2`` ->
+    ``procgen seed 3, 2 robots``, ``example@nodes=8_2`` -> ``example.yaml, 8 nodes, 2 robots``."""
+    name, _, agents = label.rpartition("_")
+    if not name or not agents.isdigit():
+        return label
+    robots = plural(int(agents), "robot")
+    if m := re.fullmatch(r"procgen-(\d+)(?:-\d+)?", name):
+        return f"procgen seed {m.group(1)}, {robots}"
+    base, _, options = name.partition("@")
+    if not options:
+        return f"{name}, {robots}"
+    words = {"nodes": "nodes", "seed": "seed"}
+    parts = []
+    for item in options.split(","):
+        key, _, value = item.partition("=")
+        if key == "nodes":
+            parts.append(plural(int(value), "node") if value.isdigit() else item)
+        elif key in words:
+            parts.append(f"{words[key]} {value}")
+    return ", ".join([f"{base}.yaml", *parts, robots])
+
+
 def plot_worlds(run: str | Path, out: str | Path, smooth: int = 1) -> list[str]:
     """Success per trained world over training (the windowed ``world/<label>/goal_rate``).
 
@@ -231,11 +255,11 @@ def plot_worlds(run: str | Path, out: str | Path, smooth: int = 1) -> list[str]:
     if not labels:
         raise MjnavError(f"{run}: the curve has no per-world success (world/<name>/goal_rate)")
     plt = _figure()
-    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
+    fig, ax = plt.subplots(figsize=(10, 4.5), dpi=120)
     cmap = plt.get_cmap("tab20")
     for i, label in enumerate(labels):
         x, y = series(recs, f"world/{label}/goal_rate", smooth)
-        ax.plot(x, y, color=cmap(i % 20), label=label, linewidth=1.2)
+        ax.plot(x, y, color=cmap(i % 20), label=world_words(label), linewidth=1.2)
     if any("success/mean_over_worlds" in r for r in recs):
         x, y = series(recs, "success/mean_over_worlds", smooth)
         ax.plot(x, y, color="black", linewidth=2.2, label="mean over worlds")
@@ -245,7 +269,8 @@ def plot_worlds(run: str | Path, out: str | Path, smooth: int = 1) -> list[str]:
     ax.set_ylabel("success rate")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2, loc="lower right")
+    # Beside the axes, never over the curves (near y = 0 a world that has not learned yet sits).
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     ax.set_title(f"Success per world: {Path(run).name} ({cfg.get('algo', 'ppo').upper()})")
     fig.tight_layout()
     out = png_path(out)
@@ -263,6 +288,7 @@ __all__ = [
     "plot_algorithms",
     "plot_worlds",
     "png_path",
+    "world_words",
     "read_curve",
     "series",
 ]
