@@ -98,6 +98,7 @@ def rollout_banner(args: argparse.Namespace, env: Any, beams: int) -> str:
 def cmd_eval(args: argparse.Namespace) -> None:
     """Evaluate a policy: outcome rates with 95 % intervals, time to goal, path ratio and SPL."""
     from mjnav.eval.evaluate import check_policy_arg, evaluate_episodes
+    from mjnav.eval.rollout import protocol_line
 
     check_policy_arg(args.policy)
     out = check_output("eval", args.json, force=args.force, option="--json")
@@ -117,6 +118,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
     )
     r.require_episodes("raise --max-steps or --chunk")
     dt = time.time() - t0
+    print(protocol_line([(r.world, r)], args.seed, not args.stochastic))
     print(r.markdown())
     print(
         f"{plural(r.episodes, 'agent-episode')} in {plural(r.steps, 'step')}, {dt:.1f} s "
@@ -232,6 +234,7 @@ def cmd_demo(args: argparse.Namespace) -> None:
         check_policy_arg,
         evaluate_episodes,
         markdown_table,
+        protocol_line,
         resolve_policy,
     )
     from mjnav.sim.env import make_env
@@ -280,6 +283,7 @@ def cmd_demo(args: argparse.Namespace) -> None:
             flush=True,
         )
         rows.append((label, r))
+    print(protocol_line(rows, args.seed))
     print(markdown_table(rows))
     if folder is None or png is None or video is None:
         return

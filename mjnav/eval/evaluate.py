@@ -31,6 +31,7 @@ from mjnav.eval.rollout import (
     evaluate,
     evaluate_episodes,
     markdown_table,
+    protocol_line,
     shortest_paths,
 )
 from mjnav.eval.stats import (
@@ -485,6 +486,7 @@ __all__ = [
     "evaluate",
     "evaluate_episodes",
     "markdown_table",
+    "protocol_line",
     "mean_ci",
     "paper_tables",
     "quick_rows",

@@ -349,9 +349,38 @@ class EvalResult:
         return markdown_table([(self.world, self)])
 
 
+def timeout_cell(r: EvalResult) -> str:
+    """The Timeout cell of a result: its rate, or ``n/a`` where no timeout can occur (no more
+    steps were run than the timeout: only the episodes that ended sooner are counted)."""
+    if r.steps <= r.max_steps:
+        return (
+            f"n/a (steps {r.steps} {'<' if r.steps < r.max_steps else '='} timeout {r.max_steps})"
+        )
+    return rate_cell(r.rates()["timeout"], r.rate_cis()["timeout"])
+
+
+def protocol_line(rows: list[tuple[str, EvalResult]], seed: int, deterministic: bool = True) -> str:
+    """What a table of :func:`markdown_table` counted, as ``paper``'s protocol line says it: the
+    worlds, steps run, timeout and actions of its rows (``demo``, ``eval``)."""
+    mode = "deterministic" if deterministic else "stochastic"
+    parts = []
+    for label, r in rows:
+        short = r.steps <= r.max_steps
+        why = " (not more than the timeout, so no timeout can occur: Timeout n/a)" if short else ""
+        parts.append(f"{label}: {plural(r.steps, 'step')} run, timeout {r.max_steps}{why}")
+    worlds = sorted({r.num_worlds for _, r in rows})
+    return (
+        f"Protocol: {plural(worlds[0], 'world')} per row, {mode} actions, seed {seed}; counted: "
+        f"the agent-episodes that ended within the steps run (long ones drop out); "
+        + "; ".join(parts)
+        + "."
+    )
+
+
 def markdown_table(rows: list[tuple[str, EvalResult]]) -> str:
     """The outcome table of every command, one row per ``(label, result)``: the paper's Reached
-    goal / Timeout / Collision rates with 95 % intervals, time to goal, path ratio and SPL."""
+    goal / Timeout / Collision rates with 95 % intervals, time to goal, path ratio and SPL; the
+    Timeout of a row that ran no more steps than its timeout is ``n/a`` (:func:`timeout_cell`)."""
     lines = [
         "| Environment | Num. agents | Episodes | Reached goal | Timeout | Collision (world) | "
         "Collision (robot) | Time to goal (s) | Path ratio | SPL |",
@@ -359,8 +388,8 @@ def markdown_table(rows: list[tuple[str, EvalResult]]) -> str:
     ]
     for label, r in rows:
         rt, ci, m = r.rates(), r.rate_cis(), r.metrics()
-        cells = [label, str(r.num_agents), str(r.episodes)]
-        cells += [rate_cell(rt[k], ci[k]) for k in ("goal", "timeout", "collision_world")]
+        cells = [label, str(r.num_agents), str(r.episodes), rate_cell(rt["goal"], ci["goal"])]
+        cells += [timeout_cell(r), rate_cell(rt["collision_world"], ci["collision_world"])]
         cells += [rate_cell(rt["collision_robot"], ci["collision_robot"])]
         cells += [mean_cell(m["time_to_goal_s"], 1), mean_cell(m["path_ratio"])]
         cells += [mean_cell(m["spl"])]
@@ -546,6 +575,8 @@ __all__ = [
     "evaluate",
     "evaluate_episodes",
     "markdown_table",
+    "protocol_line",
+    "timeout_cell",
     "reference_grid",
     "reference_paths",
     "shortest_paths",
