@@ -143,3 +143,16 @@ def test_card_of_the_shipped_policy_is_readable_json():
 
     card = json.loads((Path(DEFAULT_POLICY) / "card.json").read_text())
     assert card["last_update"]["update"] == 47
+
+
+def test_ship_policy_takes_a_checkpoint_choice(run, tmp_path):
+    from mjnav.learn.runs import ship_policy
+
+    dest = ship_policy(f"{run}@10", tmp_path / "p10")
+    card = json.loads((dest / "card.json").read_text())
+    assert card["checkpoint"] == 10 and card["last_update"]["update"] == 10
+    assert card["source_run"] == str(run)
+    best = ship_policy(run, tmp_path / "pbest", best=True)
+    assert json.loads((best / "card.json").read_text())["checkpoint"] == 15
+    base = _kernel(load_run(run)[2])
+    assert _kernel(load_run(best)[2]) == pytest.approx(15 * base)

@@ -439,7 +439,7 @@ def _add_ship_policy(sub: Any) -> None:
     s = sub.add_parser(
         "ship-policy", help="copy a run's policy into a folder", description=cmd_ship_policy.__doc__
     )
-    s.add_argument("run", help="training run directory")
+    s.add_argument("run", help="training run directory (RUN@best or RUN@UPDATE: that checkpoint)")
     s.add_argument("-o", "--out", required=True, help="destination folder (e.g. assets/policies/X)")
     s.add_argument("--note", default=None, help="provenance note stored in card.json")
     s.add_argument(

@@ -767,8 +767,9 @@ def ship_policy(
     """Copy a run's acting part into ``dest``: config, network spec, ``policy.msgpack`` (normalizer
     and policy, no value network: half the size) and ``card.json`` (where it came from).
 
-    ``best`` ships the best-by-success checkpoint (``best/``) instead of the final weights. A run
-    still training (no ``params.msgpack``) ships its newest checkpoint that reads back. The card
+    ``best`` ships the best-by-success checkpoint (``best/``) instead of the final weights, as
+    ``run`` = ``RUN@best`` does (any choice of :func:`resolve_run`: ``RUN@143``). A run still
+    training (no ``params.msgpack``) ships its newest checkpoint that reads back. The card
     holds ``card`` plus the run's curve record of the weights shipped (agent-steps, wall time,
     success).
 
@@ -776,21 +777,13 @@ def ship_policy(
       ConfigError: ``dest`` is not empty and ``force`` is off (nothing is overwritten).
       MjnavError: the run or its files are missing or corrupt (names the file).
     """
-    run, dest = Path(run), Path(dest)
+    dest = Path(dest)
     _refuse_existing(dest, force, "files (a policy?)")
-    upto: int | None = None
-    if best:
-        info_best = read_best(run)
-        if info_best is None or not (run / "best").is_dir():
-            raise MjnavError(f"{run}: has no best checkpoint (best.json and best/)")
-        cfg, spec = load_config(run), load_spec(run)
-        upto = int(info_best["update"])
-        params = params_from_checkpoint(run, upto, folder="best")
-    elif not (run / "params.msgpack").is_file() and (run / "checkpoints").is_dir():
-        cfg, spec = load_config(run), load_spec(run)
-        upto, params = newest_checkpoint_params(run)
-    else:
-        cfg, spec, params = load_run(run)
+    text = str(run)
+    weights = resolve_run(f"{text}@best" if best and "@" not in text else text)
+    run, best = weights.path, weights.choice == "best"
+    cfg, spec, params = weights.config, weights.spec, weights.params()
+    upto = weights.update if "/" in weights.source else None  # a checkpoint, not final weights
     save_params(dest, tuple(params[:2]), "policy.msgpack")
     write_run_header(dest, cfg, spec)
     info: dict[str, Any] = {"source_run": str(run)}
