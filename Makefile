@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test test-fast lint install sysdeps
+.PHONY: demo check-demo test test-fast lint install sysdeps
 
 # Off-screen rendering on a CPU machine needs Mesa's OSMesa (Debian libosmesa6), the browser test of
 # `mjnav replay` a headless Chromium (Debian chromium). Installed when running as root with apt and
@@ -34,6 +34,12 @@ install: $(VENV)/.installed
 
 demo: $(VENV)/.installed sysdeps
 	$(BIN)/mjnav demo --force
+
+# The demo again, its table compared with the figure the README quotes (docs/demo.md).
+check-demo: $(VENV)/.installed
+	mkdir -p out
+	$(BIN)/mjnav demo --out '' | tee out/demo_output.txt
+	$(BIN)/python train/check_readme_demo.py out/demo_output.txt
 
 test: $(VENV)/.installed sysdeps
 	$(BIN)/python -m pytest -q -n 2 --dist worksteal --durations=15 tests
