@@ -14,6 +14,7 @@ import re
 from pathlib import Path
 
 from mjnav.errors import WorldError
+from mjnav.files import describe_file
 from mjnav.paths import WORLDS_DIR
 from mjnav.worlds.procgen import generate_from_name
 from mjnav.worlds.ros_map import is_ros_map, load_ros_map
@@ -161,6 +162,8 @@ def get_world(world: str | Path | World) -> World:
         return load_world_or_map(candidate)
     if text.startswith("procgen"):
         return generate_from_name(text)
+    if _exists(path) and path.is_file() and describe_file(path):  # an image: say so, with the fix
+        read_yaml(path)
     if _exists(path):  # read nothing that is not a world file (never echo another file's text)
         kind = "a folder" if path.is_dir() else f"a {path.suffix} file" if path.suffix else "a file"
         raise WorldError(
