@@ -40,8 +40,8 @@ OUTPUTS: dict[str, tuple[str, ...]] = {
     "import-map -o": (".yaml", ".yml", ".json"),
     "pack-run -o": (".tar.gz", ".tgz"),
 }
-# Commands whose output is a folder (check_output_dir; a training run's folder is checked by
-# mjnav.learn.runs as the Python API's is).
+# Commands whose output is a folder (check_output_folder for demo --out, check_output_dir for the
+# others; a training run's folder is checked by mjnav.learn.runs as the Python API's is).
 FOLDER_OUTPUTS = ("demo --out", "ship-policy -o", "train --out", "unpack-state -o")
 
 # The largest image side a command draws: a PNG of 8192 x 8192 is 67 M pixels, under Pillow's
