@@ -407,7 +407,7 @@ def _latest(path: Path, arg: str, explicit: bool, note: Callable[[str], None]) -
     """The newest checkpoint of ``path`` that reads back, params read (a damaged newer one is
     said and skipped). Without ``explicit`` (``RUN`` of a run stopped before its end) ``note``
     also says that the run has no final weights, as it always has."""
-    if not _kept_steps(path / "checkpoints"):
+    if explicit and not _kept_steps(path / "checkpoints"):
         raise MjnavError(
             f"{arg}: {path} keeps no checkpoints (a shipped policy or a finished DDQN run has "
             f"none; pass {path} for its final weights)"
