@@ -98,7 +98,8 @@ def test_format_report_ends_with_json(result: dict[str, Any]) -> None:
     lines = text.splitlines()
     assert len(lines) > 2
     assert "agent-steps/s" in text
-    assert json.loads(lines[-1]) == rounded(json.loads(json.dumps(result)), significant=6)
+    want = rounded(json.loads(json.dumps(result)), significant=6)
+    assert json.loads(lines[-1]) == {"schema": "mjnav.bench/1", **want}  # docs/json.md
 
 
 def test_format_report_json_has_no_float_noise(result: dict[str, Any]) -> None:
