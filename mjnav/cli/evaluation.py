@@ -229,38 +229,49 @@ def cmd_demo(args: argparse.Namespace) -> None:
     outcome table, the world map (PNG) and a video (MP4)."""
     import jax
 
-    from mjnav.errors import MjnavError
-    from mjnav.eval.evaluate import (
-        check_policy_arg,
-        evaluate_episodes,
-        markdown_table,
-        protocol_line,
-        resolve_policy,
-    )
+    from mjnav.eval.evaluate import check_policy_arg, markdown_table, protocol_line
     from mjnav.sim.env import make_env
 
     check_policy_arg(args.policy)
-    default = args.out == DEMO_OUT
     if args.out:  # the folder's name and parent, before anything is built
-        check_output_folder(args.out, force=args.force, make_parents=default)
+        check_output_folder(args.out, force=args.force, make_parents=args.out == DEMO_OUT)
     resolved = loaded_policy(args.policy)
     beams = resolved.beams_or(None)
-    env = make_env(args.world, args.agents, lidar__num_beams=beams)
-    folder = png = video = None
-    if args.out:  # the files it will write, refused now if they exist (before any rollout)
-        png, video = f"{env.world.name}.png", f"{env.world.name}_{env.num_agents}.mp4"
-        folder = check_output_folder(
-            args.out, force=args.force, writes=(png, video), make_parents=default
-        )
-        png, video = folder / png, folder / video
+    env = make_env(
+        args.world, args.agents, lidar__num_beams=beams, action_space=resolved.action_space
+    )
+    files = demo_files(args, env)  # refused now if they exist (before any rollout)
     check_batch_memory(env, args.worlds)
     trained = resolved.make(env)  # a mismatched policy fails here, before any work
     print(
         f"world {args.world}: {plural(env.num_agents, 'agent')} x {plural(args.worlds, 'world')}, "
-        f"policy {args.policy} "
-        f"({beams} lidar beams), backend {jax.default_backend()}",
+        f"policy {args.policy} ({beams} lidar beams), backend {jax.default_backend()}",
         flush=True,
     )
+    rows = demo_rows(args, env, trained)
+    print(protocol_line(rows, args.seed))
+    print(markdown_table(rows))
+    if files is not None:
+        write_demo_files(args, env, trained, *files)
+
+
+def demo_files(args: argparse.Namespace, env: Any) -> tuple[Path, Path] | None:
+    """``(map.png, video.mp4)`` in ``demo --out``, checked by the folder rule (an existing file
+    refused without ``--force``); None for ``--out ''``."""
+    if not args.out:
+        return None
+    png, video = f"{env.world.name}.png", f"{env.world.name}_{env.num_agents}.mp4"
+    folder = check_output_folder(
+        args.out, force=args.force, writes=(png, video), make_parents=args.out == DEMO_OUT
+    )
+    return folder / png, folder / video
+
+
+def demo_rows(args: argparse.Namespace, env: Any, trained: Any) -> list[tuple[str, Any]]:
+    """The demo's table rows: the trained policy and the scripted baseline, each until
+    ``--episodes`` agent-episodes have ended."""
+    from mjnav.eval.evaluate import evaluate_episodes, resolve_policy
+
     rows = []
     for label, policy in (
         (f"{env.world.name} (trained)", trained),
@@ -270,7 +281,7 @@ def cmd_demo(args: argparse.Namespace) -> None:
         r = evaluate_episodes(
             env,
             policy,
-            jax.random.PRNGKey(args.seed),
+            jax_key(args.seed),
             num_worlds=args.worlds,
             min_episodes=args.episodes,
             progress=progress_line,
@@ -278,26 +289,27 @@ def cmd_demo(args: argparse.Namespace) -> None:
         r.require_episodes("raise --episodes")
         print(
             f"  {label}: {plural(r.episodes, 'agent-episode')} in {plural(r.steps, 'step')}, "
-            f"{time.time() - t0:.1f} s "
-            "(compile included)",
+            f"{time.time() - t0:.1f} s (compile included)",
             flush=True,
         )
         rows.append((label, r))
-    print(protocol_line(rows, args.seed))
-    print(markdown_table(rows))
-    if folder is None or png is None or video is None:
-        return
+    return rows
+
+
+def write_demo_files(
+    args: argparse.Namespace, env: Any, trained: Any, png: Path, video: Path
+) -> None:
+    """The world map and the video of the trained policy (no GL: said, the table stands)."""
+    from mjnav.errors import MjnavError
     from mjnav.eval.render import render_rollout, show_world
 
-    folder.mkdir(parents=default, exist_ok=True)
-
-    png = show_world(env.world, png)
-    print(f"world map: {png}")
+    png.parent.mkdir(parents=args.out == DEMO_OUT, exist_ok=True)
+    print(f"world map: {show_world(env.world, png)}")
     try:
         render_rollout(
             env,
             trained,
-            jax.random.PRNGKey(args.seed),
+            jax_key(args.seed),
             args.video_steps,
             video,
             show_lidar_of=0,
