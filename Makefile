@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test test-fast lint install sysdeps
+.PHONY: demo check-demo test test-fast lint install sysdeps
 
 # Debian 12 packages of ROS 1 (ros_comm 1.15) for the system Python 3.11, and its numpy.
 ROS_PACKAGES := python3-rospy python3-roslaunch ros-core python3-sensor-msgs python3-nav-msgs \
@@ -48,6 +48,12 @@ install: $(VENV)/.installed
 
 demo: $(VENV)/.installed sysdeps
 	$(BIN)/mjnav demo --force
+
+# The demo again, its table compared with the figure the README quotes (docs/demo.md).
+check-demo: $(VENV)/.installed
+	mkdir -p out
+	$(BIN)/mjnav demo --out '' | tee out/demo_output.txt
+	$(BIN)/python train/check_readme_demo.py out/demo_output.txt
 
 test: $(VENV)/.installed sysdeps
 	$(BIN)/python -m pytest -q -n 2 --dist worksteal --durations=15 tests

@@ -98,7 +98,8 @@ def test_format_report_ends_with_json(result: dict[str, Any]) -> None:
     lines = text.splitlines()
     assert len(lines) > 2
     assert "agent-steps/s" in text
-    assert json.loads(lines[-1]) == rounded(json.loads(json.dumps(result)), significant=6)
+    want = rounded(json.loads(json.dumps(result)), significant=6)
+    assert json.loads(lines[-1]) == {"schema": "mjnav.bench/1", **want}  # docs/json.md
 
 
 def test_format_report_json_has_no_float_noise(result: dict[str, Any]) -> None:
@@ -147,7 +148,9 @@ def test_too_many_worlds_are_refused_with_the_estimate(world_file: Path) -> None
     assert per_world > 0 and state_bytes(env, 10) == 10 * per_world
     need = check_memory(env, 100, free=10**15)
     assert need == STATE_COPIES * per_world * 100
-    with pytest.raises(MjnavError, match=r"100 worlds need about .* GB .* use --worlds 1 or fewer"):
+    with pytest.raises(
+        MjnavError, match=r"100 worlds need about .* GB .* use --num-worlds 1 or fewer"
+    ):
         check_memory(env, 100, free=STATE_COPIES * per_world + 1, device="test GPU")
     with pytest.raises(MjnavError, match="worlds need about"):
         run_bench(str(world_file), None, 10**12, 1, num_beams=16)

@@ -14,9 +14,17 @@ from pathlib import Path
 from typing import Any
 
 from mjnav.cli.args import TABLES_HELP, add_num_worlds, positive_int, seed
-from mjnav.cli.outputs import add_force_option, check_output, check_output_dir, check_output_file
+from mjnav.cli.outputs import (
+    add_force_option,
+    check_output,
+    check_output_file,
+    check_output_folder,
+)
 from mjnav.errors import plural
 from mjnav.paths import DEFAULT_POLICY
+
+# demo's default folder: the only output whose parent (out/) is made, so it runs on a fresh clone.
+DEMO_OUT = "out/demo"
 
 
 def progress_line(line: str) -> None:
@@ -31,30 +39,48 @@ def write_text(path: Path, text: str) -> None:
     atomic_write(path, text)
 
 
+def loaded_policy(arg: str, show: Any = print) -> Any:
+    """The policy argument ``arg`` resolved once (:func:`mjnav.eval.evaluate.resolve_policy`), and
+    the line saying which weights it loaded (update, agent-steps) given to ``show``, before the
+    work."""
+    from mjnav.eval.evaluate import resolve_policy
+
+    policy = resolve_policy(arg)
+    if (line := policy.loaded_line()) is not None:
+        show(line)
+    return policy
+
+
+def check_batch_memory(env: Any, num_worlds: int, option: str = "--num-worlds") -> None:
+    """Refuse a batch of ``num_worlds`` worlds that does not fit the device's free memory, at
+    once and with the estimate, as ``mjnav bench`` does (nothing is allocated to find out)."""
+    from mjnav.eval.bench import check_memory
+
+    check_memory(env, num_worlds, option=option)
+
+
 def rollout_env(args: argparse.Namespace) -> tuple[Any, Any, int]:
     """``(env, policy, beams)`` from the options of :func:`add_rollout_arguments`, with every check
-    of ``mjnav eval`` (policy name, world, agents, beams, dynamics, engine, a mismatched policy)."""
-    from mjnav.eval.evaluate import (
-        check_policy_arg,
-        policy_action_space,
-        policy_beams,
-        policy_from_arg,
-    )
+    of ``mjnav eval`` (policy name, world, agents, beams, dynamics, engine, a mismatched policy,
+    memory); the policy argument is resolved once (``RUN@best`` ...) and the weights it loaded
+    said on one line."""
     from mjnav.sim.env import make_env
 
-    check_policy_arg(args.policy)
-    beams = args.beams or policy_beams(args.policy) or 1081
+    resolved = loaded_policy(args.policy)
+    beams = resolved.beams_or(args.beams)
     env = make_env(
         args.world,
         args.agents,
         lidar__num_beams=beams,
-        action_space=policy_action_space(args.policy),
+        action_space=resolved.action_space,
         max_steps=args.max_steps,
         dynamics=args.dynamics,
         physics__engine=args.engine,
         randomize__enabled=args.randomize,
     )
-    policy = policy_from_arg(args.policy, env, deterministic=not args.stochastic)
+    resolved.check(env)
+    check_batch_memory(env, args.worlds)
+    policy = resolved.make(env, deterministic=not args.stochastic)
     return env, policy, beams
 
 
@@ -72,6 +98,7 @@ def rollout_banner(args: argparse.Namespace, env: Any, beams: int) -> str:
 def cmd_eval(args: argparse.Namespace) -> None:
     """Evaluate a policy: outcome rates with 95 % intervals, time to goal, path ratio and SPL."""
     from mjnav.eval.evaluate import check_policy_arg, evaluate_episodes
+    from mjnav.eval.rollout import protocol_line
 
     check_policy_arg(args.policy)
     out = check_output("eval", args.json, force=args.force, option="--json")
@@ -92,6 +119,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
     )
     r.require_episodes("raise --max-steps or --chunk")
     dt = time.time() - t0
+    print(protocol_line([(r.world, r)], args.seed, not args.stochastic))
     print(r.markdown())
     print(r.nav_markdown())
     print(
@@ -101,7 +129,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
     if r.episodes < args.episodes:
         print(f"warning: only {r.episodes} of {args.episodes} agent-episodes finished (step limit)")
     if out is not None:
-        write_text(out, json.dumps(r.to_dict(episodes=args.per_episode), indent=1))
+        write_text(out, json.dumps(eval_json(r, args), indent=1))
         print(f"wrote {out}")
     if page is not None:
         from mjnav.eval.replay import build_replay, replay_summary, write_replay
@@ -112,6 +140,13 @@ def cmd_eval(args: argparse.Namespace) -> None:
         from mjnav.interop.rosbag import bag_summary, write_bag
 
         print(bag_summary(write_bag(bag, env, r), r))
+
+
+def eval_json(r: Any, args: argparse.Namespace) -> dict[str, Any]:
+    """``eval --json``'s content in the schema of docs/json.md (``mjnav.eval/1``)."""
+    from mjnav.eval.schema import stamp
+
+    return stamp("mjnav.eval", {"policy": args.policy, **r.to_dict(episodes=args.per_episode)})
 
 
 def replay_output(args: argparse.Namespace) -> Path | None:
@@ -154,9 +189,10 @@ def cmd_paper(args: argparse.Namespace) -> None:
         note = "" if done == total else f"\n\n_{done} of {total} rows so far (stopped or running)._"
         write_text(out, text + note + "\n")
 
+    policy = loaded_policy(args.policy, progress_line)  # stdout is the table
     text = paper_tables(
         args.table,
-        args.policy,
+        policy,
         num_worlds=worlds,
         num_steps=steps,
         num_beams=args.beams,
@@ -174,13 +210,14 @@ def cmd_paper(args: argparse.Namespace) -> None:
 def cmd_transfer(args: argparse.Namespace) -> None:
     """Evaluate a planar-trained policy under wheeled dynamics (MJX and MuJoCo C), with and without
     domain randomization; print the table of success, collision and timeout per world."""
-    from mjnav.eval.transfer import markdown, rows_json, transfer_study
+    from mjnav.eval.transfer import markdown, transfer_json, transfer_study
 
     out = check_output("transfer", args.output, force=args.force)
     if out is not None:
         check_output_file(out.with_suffix(".json"), force=args.force)
+    policy = loaded_policy(args.policy, progress_line)  # stdout is the table
     rows = transfer_study(
-        args.policy,
+        policy,
         args.worlds,
         settings=args.settings,
         episodes=args.episodes,
@@ -194,7 +231,7 @@ def cmd_transfer(args: argparse.Namespace) -> None:
     print(text)
     if out is not None:
         write_text(out, text + "\n")
-        write_text(out.with_suffix(".json"), json.dumps(rows_json(rows), indent=1))
+        write_text(out.with_suffix(".json"), json.dumps(transfer_json(rows, args.policy), indent=1))
         print(f"wrote {out} and {out.with_suffix('.json')}")
 
 
@@ -203,44 +240,59 @@ def cmd_demo(args: argparse.Namespace) -> None:
     outcome table, the world map (PNG) and a video (MP4)."""
     import jax
 
-    from mjnav.errors import MjnavError
-    from mjnav.eval.evaluate import (
-        check_policy_arg,
-        evaluate_episodes,
-        markdown_table,
-        policy_beams,
-        policy_from_arg,
-    )
+    from mjnav.eval.evaluate import check_policy_arg, markdown_table, protocol_line
     from mjnav.sim.env import make_env
 
     check_policy_arg(args.policy)
-    folder = check_output_dir(args.out) if args.out else None
-    beams = policy_beams(args.policy) or 1081
-    env = make_env(args.world, args.agents, lidar__num_beams=beams)
-    if (
-        folder is not None
-    ):  # the files it will write, refused now if they exist (before any rollout)
-        png = folder / f"{env.world.name}.png"
-        video = folder / f"{env.world.name}_{env.num_agents}.mp4"
-        for path in (png, video) if folder.is_dir() else ():  # a new folder is made on writing
-            check_output_file(path, force=args.force, option="--out")
-    trained = policy_from_arg(args.policy, env)  # a mismatched policy fails here, before any work
+    if args.out:  # the folder's name and parent, before anything is built
+        check_output_folder(args.out, force=args.force, make_parents=args.out == DEMO_OUT)
+    resolved = loaded_policy(args.policy)
+    beams = resolved.beams_or(None)
+    env = make_env(
+        args.world, args.agents, lidar__num_beams=beams, action_space=resolved.action_space
+    )
+    files = demo_files(args, env)  # refused now if they exist (before any rollout)
+    check_batch_memory(env, args.worlds)
+    trained = resolved.make(env)  # a mismatched policy fails here, before any work
     print(
         f"world {args.world}: {plural(env.num_agents, 'agent')} x {plural(args.worlds, 'world')}, "
-        f"policy {args.policy} "
-        f"({beams} lidar beams), backend {jax.default_backend()}",
+        f"policy {args.policy} ({beams} lidar beams), backend {jax.default_backend()}",
         flush=True,
     )
+    rows = demo_rows(args, env, trained)
+    print(protocol_line(rows, args.seed))
+    print(markdown_table(rows))
+    if files is not None:
+        write_demo_files(args, env, trained, *files)
+
+
+def demo_files(args: argparse.Namespace, env: Any) -> tuple[Path, Path] | None:
+    """``(map.png, video.mp4)`` in ``demo --out``, checked by the folder rule (an existing file
+    refused without ``--force``); None for ``--out ''``."""
+    if not args.out:
+        return None
+    png, video = f"{env.world.name}.png", f"{env.world.name}_{env.num_agents}.mp4"
+    folder = check_output_folder(
+        args.out, force=args.force, writes=(png, video), make_parents=args.out == DEMO_OUT
+    )
+    return folder / png, folder / video
+
+
+def demo_rows(args: argparse.Namespace, env: Any, trained: Any) -> list[tuple[str, Any]]:
+    """The demo's table rows: the trained policy and the scripted baseline, each until
+    ``--episodes`` agent-episodes have ended."""
+    from mjnav.eval.evaluate import evaluate_episodes, resolve_policy
+
     rows = []
     for label, policy in (
         (f"{env.world.name} (trained)", trained),
-        (f"{env.world.name} (scripted)", policy_from_arg("scripted", env)),
+        (f"{env.world.name} (scripted)", resolve_policy("scripted").make(env)),
     ):
         t0 = time.time()
         r = evaluate_episodes(
             env,
             policy,
-            jax.random.PRNGKey(args.seed),
+            jax_key(args.seed),
             num_worlds=args.worlds,
             min_episodes=args.episodes,
             progress=progress_line,
@@ -248,23 +300,27 @@ def cmd_demo(args: argparse.Namespace) -> None:
         r.require_episodes("raise --episodes")
         print(
             f"  {label}: {plural(r.episodes, 'agent-episode')} in {plural(r.steps, 'step')}, "
-            f"{time.time() - t0:.1f} s "
-            "(compile included)",
+            f"{time.time() - t0:.1f} s (compile included)",
             flush=True,
         )
         rows.append((label, r))
-    print(markdown_table(rows))
-    if folder is None:
-        return
+    return rows
+
+
+def write_demo_files(
+    args: argparse.Namespace, env: Any, trained: Any, png: Path, video: Path
+) -> None:
+    """The world map and the video of the trained policy (no GL: said, the table stands)."""
+    from mjnav.errors import MjnavError
     from mjnav.eval.render import render_rollout, show_world
 
-    png = show_world(env.world, png)
-    print(f"world map: {png}")
+    png.parent.mkdir(parents=args.out == DEMO_OUT, exist_ok=True)
+    print(f"world map: {show_world(env.world, png)}")
     try:
         render_rollout(
             env,
             trained,
-            jax.random.PRNGKey(args.seed),
+            jax_key(args.seed),
             args.video_steps,
             video,
             show_lidar_of=0,
@@ -439,7 +495,10 @@ def _register_demo(sub: Any) -> None:
     )
     s.add_argument("--seed", type=seed, default=0, help="random seed")
     s.add_argument(
-        "--out", default="out/demo", help="folder for the world map and video ('' for none)"
+        "--out",
+        default=DEMO_OUT,
+        help="a new or empty folder for the world map and video ('' for none); its parent must "
+        "exist (the default's is made)",
     )
     s.add_argument(
         "--video-steps", type=positive_int, default=120, help="control steps in the video"

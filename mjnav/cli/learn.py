@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from mjnav.cli import distributed
-from mjnav.cli.args import TRAIN_BAR_HELP, positive_float, positive_int
+from mjnav.cli.args import TABLES_HELP, TRAIN_BAR_HELP, positive_float, positive_int
 from mjnav.cli.outputs import add_force_option, check_output, check_output_dir
 
 
@@ -120,6 +120,14 @@ def _run_config(args: argparse.Namespace, out: Path):
             init_from=args.init_from,
         )
     cfg = _resume_config(args, out)
+    if cfg.algo == "ddqn":
+        from mjnav.errors import MjnavError
+
+        raise MjnavError(
+            f"--resume {out}: a DDQN run cannot be continued (it keeps no replay buffer); start a "
+            f"new one with --algo ddqn --out OTHER_FOLDER, or use this one's policy as it is "
+            f"(mjnav eval --policy {out})"
+        )
     done = read_curve(out / "progress.jsonl")
     trained = int(done[-1].get("agent_steps", 0)) if done else 0
     updates = int(done[-1].get("update", 0)) if done else 0
@@ -189,6 +197,24 @@ def _start_from_state(args: argparse.Namespace, out: Path) -> None:
     args.resume = True
 
 
+def check_init_beams(source: str, spec: dict[str, Any], cfg: Any) -> None:
+    """``--init-from`` a policy of another beam count, refused before the worlds are built, with
+    how to match it: ``--set num_beams=N``, or the presets that have N."""
+    from mjnav.errors import MjnavError
+    from mjnav.learn.config import PRESETS, TrainConfig
+
+    theirs = int(spec.get("num_beams", cfg.num_beams))
+    if theirs == cfg.num_beams:
+        return
+    default = TrainConfig().num_beams
+    presets = [n for n, p in PRESETS.items() if p.get("num_beams", default) == theirs]
+    also = f", or a preset with {theirs} beams ({', '.join(presets)})" if presets else ""
+    raise MjnavError(
+        f"--init-from {source}: its policy reads {theirs} lidar beams, this run {cfg.num_beams} "
+        f"(--preset {cfg.preset}); pass --set num_beams={theirs} to match it{also}"
+    )
+
+
 def cmd_train(args: argparse.Namespace) -> None:
     """Train a shared policy with PPO, A2C or DDQN (resumable PPO/A2C, Orbax checkpoints, TensorBoard).
 
@@ -207,8 +233,9 @@ def _train(args: argparse.Namespace, session: Any) -> None:
     out = Path(args.out or f"runs/{args.preset or 'smoke'}")
     check_output_dir(out)  # an unwritable --out is refused before anything is built or printed
     session.lock_out(out)  # one run per folder
+    init_spec = None
     if args.init_from:  # a missing or wrong folder is named now, not after building the worlds
-        check_init_from(args.init_from)
+        init_spec = check_init_from(args.init_from)
     if args.state:  # a file given as the state folder (a packed run?) is refused as early
         increment.check_state_dir(args.state, must_exist=False)
     clock = increment.PhaseClock(lambda s: print(s, flush=True))
@@ -221,6 +248,8 @@ def _train(args: argparse.Namespace, session: Any) -> None:
     cfg = _run_config(args, out)
     if cfg is None:
         return
+    if init_spec is not None:
+        check_init_beams(args.init_from, init_spec, cfg)
     cfg = session.for_process(cfg, args.resume)  # processes other than 0 write a scratch copy
     log = lambda s: print(s, flush=True)  # noqa: E731
     if cfg.algo == "ddqn":
@@ -245,8 +274,18 @@ def _train(args: argparse.Namespace, session: Any) -> None:
     if args.no_eval or not session.primary:
         return
     print(_evaluation_table(cfg, out))
-    written = sorted(p.name + ("/" if p.is_dir() else "") for p in out.iterdir())
-    print(f"saved {out}: {' '.join(written)}")
+    print(saved_line(out))
+
+
+def saved_line(out: Path) -> str:
+    """``saved runs/R: best/ checkpoints/ config.json ...``: what the finished run keeps, without
+    the lock (``train.lock`` is held while this prints, and gone once the command ends)."""
+    from mjnav.learn.distributed import LOCK_NAME
+
+    kept = sorted(
+        p.name + ("/" if p.is_dir() else "") for p in out.iterdir() if p.name != LOCK_NAME
+    )
+    return f"saved {out}: {' '.join(kept)}"
 
 
 def cmd_ship_policy(args: argparse.Namespace) -> None:
@@ -313,7 +352,7 @@ def _add_train(sub: Any) -> None:
         "train",
         help="train a policy (PPO / A2C / DDQN)",
         description=cmd_train.__doc__,
-        epilog=TRAIN_BAR_HELP,
+        epilog=f"{TRAIN_BAR_HELP} {TABLES_HELP}",
     )
     _train_what(s)
     _train_run(s)
@@ -415,7 +454,7 @@ def _add_ship_policy(sub: Any) -> None:
     s = sub.add_parser(
         "ship-policy", help="copy a run's policy into a folder", description=cmd_ship_policy.__doc__
     )
-    s.add_argument("run", help="training run directory")
+    s.add_argument("run", help="training run directory (RUN@best or RUN@UPDATE: that checkpoint)")
     s.add_argument("-o", "--out", required=True, help="destination folder (e.g. assets/policies/X)")
     s.add_argument("--note", default=None, help="provenance note stored in card.json")
     s.add_argument(

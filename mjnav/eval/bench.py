@@ -41,6 +41,7 @@ import numpy as np
 
 from mjnav.errors import ConfigError, MjnavError
 from mjnav.eval.progress import Emit, Progress
+from mjnav.eval.schema import stamp
 from mjnav.eval.stats import rounded
 
 PEERS = ("jaxnav",)
@@ -303,10 +304,17 @@ def state_bytes(env: Any, num_worlds: int) -> int:
     return int(sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes)))
 
 
-def check_memory(env: Any, num_worlds: int, free: int | None = None, device: str = "") -> int:
+def check_memory(
+    env: Any,
+    num_worlds: int,
+    free: int | None = None,
+    device: str = "",
+    option: str = "--num-worlds",
+) -> int:
     """The estimated bytes of a batched rollout (``STATE_COPIES`` x the batched state), or an
     MjnavError naming the estimate when it exceeds the device's free memory (``free``: default
-    :func:`free_memory`), so a too-large batch is refused instead of failing in XLA's allocator."""
+    :func:`free_memory`), so a too-large batch is refused instead of failing in XLA's allocator.
+    ``option`` is the option that sets the count (the message names the count that fits)."""
     per_world = state_bytes(env, 1)
     need = STATE_COPIES * per_world * int(num_worlds)
     if free is None:
@@ -316,7 +324,7 @@ def check_memory(env: Any, num_worlds: int, free: int | None = None, device: str
         raise MjnavError(
             f"{num_worlds:,} worlds need about {need / 1e9:.1f} GB ({per_world / 1e6:.3f} MB of "
             f"state per world x {STATE_COPIES} copies), but the {device or 'device'} has "
-            f"{free / 1e9:.1f} GB free; use --worlds {fits:,} or fewer"
+            f"{free / 1e9:.1f} GB free; use {option} {fits} or fewer"
         )
     return need
 
@@ -486,7 +494,7 @@ def format_report(result: dict[str, Any]) -> str:
         lines.append(f"mjnav / {p['name']} agent-steps/s: {p['ratio']:.2f}x")
     # Six significant digits: timings and rates mean no more, and config values such as
     # 19.999999999999996 (a product of floats) read as what they are.
-    lines.append(json.dumps(rounded(result, significant=6)))
+    lines.append(json.dumps(stamp("mjnav.bench", rounded(result, significant=6))))
     return "\n".join(lines)
 
 
@@ -640,9 +648,8 @@ def format_train_report(r: dict[str, Any]) -> str:
             f"{sp['env_only_unroll']:.3f} s, policy inference {sp['policy_inference']:.3f} s), "
             f"learning {sp['learn']:.3f} s ({sp['per_minibatch_step'] * 1e3:.2f} ms per minibatch step)"
         )
-    lines += [
-        json.dumps(r),
-    ]
+    # No float noise (compile_s), and the schema of docs/json.md.
+    lines.append(json.dumps(stamp("mjnav.bench-train", rounded(r, significant=6))))
     return "\n".join(lines)
 
 
