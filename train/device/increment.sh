@@ -1,6 +1,10 @@
 #!/usr/bin/env bash
 # One GPU increment of a resumable training run, on the device machine (run from the repo root there):
 #   bash train/device/increment.sh MINUTES PRESET [--init-from DIR] [extra `mjnav train` options...]
+# Every increment trains the adaptive world mix (issue 28 §3): INCREMENT_MIX=fixed trains the fixed
+# one. For the known preset the adaptive batch is ADAPTIVE_WORLDS below: 248 instances of the
+# 16-agent step, 3,968 agent slots, the fixed batch's size (its 3,968 agents in 512 instances would
+# be 8,192 slots, half of them padding). A carried state of the other mix is refused by `train`.
 # carry [".gpu"]: .gpu/site.tar.xz (train/device/make_site.sh), .gpu/state/ (the compact state the
 # last increment returned: state.msgpack, opt.msgpack, run.tar.gz) and .gpu/cache/xla-<card>.tar.xz
 # (that card's XLA compile cache). Here, after the call: bash train/device/collect.sh FILES_AT.
@@ -28,9 +32,16 @@ fi
 # $OUT starts empty: the carried state goes there first, so it comes back even if nothing trains.
 cp .gpu/state/state.msgpack .gpu/state/opt.msgpack .gpu/state/run.tar.gz "$OUT"/ 2>/dev/null
 RUN=/tmp/runs/$PRESET
+MIX=${INCREMENT_MIX:-adaptive}
+ADAPTIVE_WORLDS="tube:2:16 room:5:16 four_rooms:12:24 hall:16:32 roblab:14:40 swap:16:24 intersection:8:16 intersection:16:32 bottleneck:4:16 bottleneck:8:16 constriction:8:16"
+MIXOPT=(--set "world_mix=$MIX")
+if [ "$MIX" = adaptive ] && [ "$PRESET" = known ] && ! printf '%s\n' "$@" | grep -qx -- --worlds; then
+  MIXOPT+=(--worlds $ADAPTIVE_WORLDS)
+fi
+echo "increment: world mix $MIX"
 # The time limit counts from the end of the first update; `timeout` leaves room for start-up.
 timeout --signal=INT ${INCREMENT_TIMEOUT:-$(( ${MIN%.*} * 60 + 240 ))} python3 -m mjnav train --preset "$PRESET" --out "$RUN" \
-  --state "$OUT" --compile-cache "$XLA" --checkpoint-every 10 --max-minutes "$MIN" --no-eval "$@"
+  --state "$OUT" --compile-cache "$XLA" --checkpoint-every 10 --max-minutes "$MIN" --no-eval "${MIXOPT[@]}" "$@"
 echo "increment: train rc $?"
 # A run stopped before its first update packed no cache: keep what it compiled (init, reset) anyway.
 if ! ls "$OUT"/xla-*.tar.xz >/dev/null 2>&1 && [ -d "$XLA" ]; then
