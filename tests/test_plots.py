@@ -123,3 +123,19 @@ def test_plot_algos_counts_distinct_seeds_and_says_where_curves_stop(tmp_path, c
     blue = (img[..., 2] - img[..., 0] > 60) & (img[..., 2] - img[..., 1] > 30)
     cols = np.nonzero(blue.any(0))[0]
     assert cols.max() > img.shape[1] * 0.8
+
+
+def test_plot_worlds_draws_the_adaptive_mix_shares(tmp_path):
+    from PIL import Image
+
+    plain = fake_run(tmp_path / "fixed", "ppo", lambda i: i / 20)
+    mixed = fake_run(tmp_path / "adaptive", "ppo", lambda i: i / 20)
+    lines = (mixed / "progress.jsonl").read_text().splitlines()[:-1]
+    recs = [json.loads(x) for x in lines]
+    for i, r in enumerate(recs):
+        r["world/tube_2/share"], r["world/room_5/share"] = 0.3 - i / 100, 0.7 + i / 100
+    (mixed / "progress.jsonl").write_text("\n".join(json.dumps(r) for r in recs) + "\n")
+    plot_worlds(plain, tmp_path / "f.png")
+    plot_worlds(mixed, tmp_path / "a.png")
+    one, two = Image.open(tmp_path / "f.png").size, Image.open(tmp_path / "a.png").size
+    assert one[0] == two[0] and two[1] > 1.5 * one[1]  # a second panel: the shares

@@ -165,4 +165,4 @@ def test_a_run_from_trained_weights_starts_with_spread_episodes(tmp_path):
     assert cold["world/tube_2/goals"] == 0.0  # the synchronised start: nobody is near a goal yet
     assert warm["world/tube_2/goals"] >= 3.0 and warm["episode/goal_rate"] >= 0.5
     rec = json.loads((tmp_path / "warm" / "config.json").read_text())
-    assert rec["warmup_steps"] is None  # the default (max_steps // 2) is what ran
+    assert rec["warmup_steps"] is None  # the default (max_steps) is what ran

@@ -245,8 +245,10 @@ def world_words(label: str) -> str:
 def plot_worlds(run: str | Path, out: str | Path, smooth: int = 1) -> list[str]:
     """Success per trained world over training (the windowed ``world/<label>/goal_rate``).
 
-    Also draws ``success/mean_over_worlds`` (the stopping criterion) and the run's target if set.
-    Returns the world labels drawn. Written to :func:`png_path` of ``out``.
+    Also draws ``success/mean_over_worlds`` (the stopping criterion) and the run's target if set,
+    and, for a run of the adaptive world mix, each world's share of the live agent-steps
+    (``world/<label>/share``) in a second panel. Returns the world labels drawn. Written to
+    :func:`png_path` of ``out``.
     """
     cfg, recs = read_curve(run)
     labels = sorted(
@@ -255,7 +257,13 @@ def plot_worlds(run: str | Path, out: str | Path, smooth: int = 1) -> list[str]:
     if not labels:
         raise MjnavError(f"{run}: the curve has no per-world success (world/<name>/goal_rate)")
     plt = _figure()
-    fig, ax = plt.subplots(figsize=(10, 4.5), dpi=120)
+    shares = any(f"world/{label}/share" in r for r in recs for label in labels)
+    if shares:
+        fig, (ax, ax_share) = plt.subplots(
+            2, 1, figsize=(10, 7.5), dpi=120, sharex=True, height_ratios=(3, 2)
+        )
+    else:
+        fig, ax = plt.subplots(figsize=(10, 4.5), dpi=120)
     cmap = plt.get_cmap("tab20")
     for i, label in enumerate(labels):
         x, y = series(recs, f"world/{label}/goal_rate", smooth)
@@ -265,7 +273,16 @@ def plot_worlds(run: str | Path, out: str | Path, smooth: int = 1) -> list[str]:
         ax.plot(x, y, color="black", linewidth=2.2, label="mean over worlds")
     if cfg.get("success_target"):
         ax.axhline(cfg["success_target"], color="black", linestyle="--", linewidth=0.8)
-    ax.set_xlabel("agent-steps")
+    if shares:
+        for i, label in enumerate(labels):
+            x, y = series(recs, f"world/{label}/share", smooth)
+            ax_share.plot(x, y, color=cmap(i % 20), linewidth=1.2)
+        ax_share.set_ylabel("share of live agent-steps")
+        ax_share.set_xlabel("agent-steps (every agent slot of the batch)")
+        ax_share.set_ylim(bottom=0.0)
+        ax_share.grid(alpha=0.3)
+    else:
+        ax.set_xlabel("agent-steps")
     ax.set_ylabel("success rate")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)

@@ -96,7 +96,7 @@ class TrainConfig:
       warmup_steps: steps the worlds run with the starting policy, learned from and counted by
         nothing, before the first update of a run that starts from trained weights (a resume or
         ``init_from``): the robots' episodes are then spread over their phases as in the run,
-        instead of all starting together. ``None``: ``max_steps // 2``; 0: none.
+        instead of all starting together. ``None``: ``max_steps`` (one timeout: the cohort that started together has ended once); 0: none.
       unroll_sgd: write the SGD epochs and minibatches out instead of looping over them in the
         compiled update: the same arithmetic, several times faster on a CPU (XLA:CPU runs loop
         bodies slowly), for a longer compile; on a GPU the loops cost little.

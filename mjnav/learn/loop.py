@@ -729,7 +729,7 @@ def _run_updates(
 
 
 def _warm_up(cfg: TrainConfig, update: Any, state: TrainState, env_state: Any, inc: _Increment):
-    """Step the worlds ``cfg.warmup_steps`` (default ``max_steps // 2``) with the starting policy
+    """Step the worlds ``cfg.warmup_steps`` (default ``max_steps``) with the starting policy
     before the first update of a run from trained weights, learning and counting nothing.
 
     A reset starts every robot at once; a trained policy then meets the others head-on together,
@@ -739,7 +739,7 @@ def _warm_up(cfg: TrainConfig, update: Any, state: TrainState, env_state: Any, i
     """
     from mjnav.learn.ppo import update_warmup
 
-    steps = cfg.max_steps // 2 if cfg.warmup_steps is None else cfg.warmup_steps
+    steps = cfg.max_steps if cfg.warmup_steps is None else cfg.warmup_steps
     if steps <= 0:
         return env_state
     key = jax.random.fold_in(state.rng, 11)
