@@ -253,3 +253,32 @@ def test_the_liveness_thread_stops_before_the_process_leaves():
     distributed.stop_pulse()
     assert not thread.is_alive() and time.time() - t0 < 2.0  # woken at once, not after its sleep
     assert calls == ["mjnav/alive/1"] * len(calls) and distributed._PULSE.thread is None
+
+
+def test_processes_of_other_counts_are_refused_at_start_up(tmp_path):
+    """``--num-processes 2`` on process 0 and ``3`` on process 1: JAX lets both join (the id is
+    below process 0's count), then they would hang in the first collective. Both refuse in one
+    line, before building anything, from the counts each posted in the coordinator's store."""
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu")
+    base = [sys.executable, "-m", "mjnav", "train", "--out", str(tmp_path / "r"), "--no-eval"]
+    procs = []
+    for i, n in enumerate((2, 3)):
+        logs = [(tmp_path / f"count.{i}.{k}").open("w+") for k in ("out", "err")]
+        dist = ["--distributed", "--coordinator", f"127.0.0.1:{port}", "--num-processes", str(n)]
+        cmd = [*base, *dist, "--process-id", str(i), "--preset", "smoke"]
+        procs.append(subprocess.Popen(cmd, env=env, stdout=logs[0], stderr=logs[1]))
+        procs[-1].logs = logs
+    t0 = time.time()
+    results = finish(procs, timeout=120)
+    assert time.time() - t0 < 60
+    for i, (rc, _, err) in enumerate(results):
+        assert rc == 2, err[-2000:]
+        last = err.strip().splitlines()[-1]
+        assert last.startswith("mjnav train: error: process "), last
+        mine, theirs = (2, 3)[i], (3, 2)[i]
+        said = f"process {i} was started with --num-processes {mine}, process {1 - i} (pid "
+        assert said in last and last.endswith(
+            f"with {theirs}; start every process with the same count"
+        )
+    assert not (tmp_path / "r").exists()

@@ -199,10 +199,74 @@ def initialize(
             f"coordinator at {where} within {init_timeout_s} s ({_first_line(str(e), 120)})"
         ) from None
     client = _client()
+    _TIMEOUT.s = max(300, heartbeat_timeout_s)
+    _introduce(client, cluster, init_timeout_s)  # before any backend: a wrong count would hang it
     _PULSE.stop.clear()
     _PULSE.thread = threading.Thread(target=_pulse, args=(client, cluster.process_id), daemon=True)
     _PULSE.thread.start()
     atexit.register(stop_pulse)
+
+
+@dataclasses.dataclass
+class _Timeout:
+    """How long a process waits for the others at an agreement (set by :func:`initialize`)."""
+
+    s: int = 300
+
+
+_TIMEOUT = _Timeout()
+
+
+def _introduce(client: Any, cluster: Cluster, timeout_s: int) -> None:
+    """Post this process's count and id (``mjnav/hello/ID``) and check them against process 0's
+    (process 0: against every other's), before anything else talks to the cluster.
+
+    JAX itself only checks that an id is below process 0's count, so a process started with
+    another ``--num-processes`` joins, then hangs in the first collective. A refusal is one line
+    on every process that finds it, exit status 2 (see :func:`_refuse`). Two processes of one id
+    never get here: JAX's service aborts every process once the second registers ("tried to
+    connect with a different incarnation")."""
+    me, n = int(cluster.process_id or 0), int(cluster.num_processes or 1)
+    mine = {"num_processes": n, "pid": os.getpid(), "host": socket.gethostname()}
+    client.key_value_set(f"mjnav/hello/{me}", json.dumps(mine))
+    for p in range(n) if me == 0 else (0,):
+        if p == me:
+            continue
+        theirs = _hello(client, p, timeout_s)
+        if theirs.get("num_processes") != n:
+            _refuse(
+                client,
+                me,
+                n,
+                f"process {me} was started with --num-processes {n}, process {p} (pid "
+                f"{theirs.get('pid', '?')} on {theirs.get('host', '?')}) with "
+                f"{theirs.get('num_processes')}; start every process with the same count",
+            )
+
+
+def _hello(client: Any, p: int, timeout_s: int) -> dict[str, Any]:
+    """Process ``p``'s introduction (waits up to ``timeout_s`` for it)."""
+    try:
+        got = json.loads(client.blocking_key_value_get(f"mjnav/hello/{p}", timeout_s * 1000))
+    except Exception as e:
+        raise MjnavError(
+            f"process {p} did not join within {timeout_s} s ({_first_line(str(e), 120)})"
+        ) from None
+    return got if isinstance(got, dict) else {}
+
+
+def _refuse(client: Any, me: int, n: int, message: str) -> None:
+    """End a process that must not start: post ``message`` for the others, let process 0 (which
+    hosts the coordination service) wait a little for theirs, print one line, exit 2."""
+    with contextlib.suppress(Exception):
+        client.key_value_set(f"mjnav/failed/{me}", message)
+    deadline = time.monotonic() + (10.0 if me == 0 else 0.0)
+    while time.monotonic() < deadline:
+        with contextlib.suppress(Exception):
+            if len(client.key_value_dir_get("mjnav/failed/")) >= n:
+                break
+        time.sleep(0.2)
+    _exit_with(f"mjnav train: error: {message}", 2)
 
 
 def stop_pulse() -> None:
