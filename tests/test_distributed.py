@@ -36,11 +36,13 @@ def train_args(out: Path, updates: int, *extra: str) -> list[str]:
     ]  # fmt: skip
 
 
-def launch(out: Path, updates: int, *extra: str, n: int = 2) -> list[subprocess.Popen]:
+def launch(
+    out: Path, updates: int, *extra: str, n: int = 2, env_extra: dict[str, str] | None = None
+) -> list[subprocess.Popen]:
     """``n`` processes of one distributed run; their output goes to files beside ``out`` (a pipe
     that nobody reads while another process is awaited would fill and block its writer)."""
     port = free_port()
-    env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu")
+    env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu", **(env_extra or {}))
     procs = []
     for i in range(n):
         dist = ["--distributed", "--coordinator", f"127.0.0.1:{port}", "--num-processes", str(n)]
@@ -87,7 +89,8 @@ def curve_updates(out: Path) -> list[int]:
 
 
 def last_checkpoint(out: Path) -> int:
-    return max(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
+    names = (p.name for p in (out / "checkpoints").iterdir())
+    return max((int(x) for x in names if x.isdigit()), default=0)
 
 
 @pytest.mark.slow
@@ -282,3 +285,55 @@ def test_processes_of_other_counts_are_refused_at_start_up(tmp_path):
             f"with {theirs}; start every process with the same count"
         )
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.slow
+def test_sigterm_to_one_process_stops_all_after_the_same_update_and_resumes(tmp_path):
+    """One stop for all: SIGTERM to process 1 only is agreed at the next update boundary, so both
+    processes stop after the same update, process 0 writes its checkpoint and both end as an
+    interrupted run does (143) within a bounded time. Process 1 names the run folder, not its
+    scratch copy, and leaves no scratch folder behind; the run resumes with no update repeated
+    or missing."""
+    from mjnav.learn.loop import train
+
+    two, tmp = tmp_path / "two", tmp_path / "tmp"
+    tmp.mkdir()
+    procs = launch(two, 400, env_extra={"TMPDIR": str(tmp)})
+    deadline = time.time() + 600
+    while not ((two / "checkpoints").is_dir() and last_checkpoint(two) >= 2):
+        assert time.time() < deadline and procs[0].poll() is None, procs[0].communicate()
+        time.sleep(0.2)
+    assert list(tmp.glob("mjnav-process1-pid*")), "process 1 trains in a scratch folder"
+    procs[1].send_signal(signal.SIGTERM)
+    signalled = time.time()
+    results = finish(procs, timeout=60)
+    assert time.time() - signalled < 60
+    assert [r[0] for r in results] == [143, 143], [r[2][-2000:] for r in results]
+    saved = last_checkpoint(two)
+    assert curve_updates(two) == list(range(1, saved + 1))  # the checkpoint is the last update
+    resume = f"resume with: mjnav train --out {two} --resume"
+    for _, _, err in results:
+        last = err.strip().splitlines()[-1]
+        assert last.startswith(f"mjnav train: SIGTERM: saved update {saved} ("), last
+        assert last.endswith(resume) and "mjnav-process" not in last, last
+    assert not list(tmp.glob("mjnav-process*")) and not (two / "train.lock").exists()
+    quiet = dict(progress_bar=False, log=lambda s: None, checkpoint_every=2)
+    _, _, rec = train(cfg(two, saved + 2), resume=True, **quiet)
+    assert [r["update"] for r in rec] == [saved + 1, saved + 2]
+    assert curve_updates(two) == list(range(1, saved + 3))
+
+
+def test_scratch_folders_of_gone_followers_are_swept(tmp_path):
+    """What a follower ended from outside Python (SIGKILL, JAX's abort) leaves in /tmp is removed
+    by the next follower; a live process's folder is kept."""
+    from mjnav.learn.distributed import sweep_scratch
+
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    dead = tmp_path / f"mjnav-process1-pid{gone.pid}-abc"
+    live = tmp_path / f"mjnav-process1-pid{os.getpid()}-def"
+    other = tmp_path / "mjnav-process1-xyz"  # not named by a pid: not ours to judge
+    for d in (dead, live, other):
+        (d / "checkpoints").mkdir(parents=True)
+    assert sweep_scratch(tmp_path) == [dead]
+    assert not dead.exists() and live.is_dir() and other.is_dir()

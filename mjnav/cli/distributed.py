@@ -13,6 +13,7 @@ import contextlib
 import dataclasses
 import os
 import shutil
+import signal
 import sys
 import traceback
 from collections.abc import Iterator
@@ -62,6 +63,14 @@ class Session:
     primary: bool = True
     lock: Any = None
     scratch: Path | None = None
+    out: str | None = None  # the run folder (a follower's ``cfg.out`` is its scratch copy)
+
+    def public(self, text: str) -> str:
+        """``text`` with this process's scratch folder named as the run folder it copies: what a
+        follower says (a resume command, a checkpoint) is about the run, not about its /tmp."""
+        if self.scratch is None or self.out is None:
+            return text
+        return text.replace(str(self.scratch), self.out)
 
     def lock_out(self, out: Path) -> None:
         """Take ``out``'s run lock on process 0; every process learns whether that worked."""
@@ -84,6 +93,7 @@ class Session:
         if self.primary:
             distributed.agree("copied", None)
             return cfg
+        self.out = str(cfg.out)
         self.scratch = distributed.follower_dir(cfg.out, resume)
         distributed.agree("copied", None)  # process 0 changes nothing before every copy is made
         return dataclasses.replace(cfg, out=str(self.scratch))
@@ -125,8 +135,16 @@ def session(args: argparse.Namespace) -> Iterator[Session]:
     s = Session(True, primary=distributed.process_index() == 0)
     if not s.primary:
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (one log: process 0's)
+        # Until training takes SIGTERM over (a checkpoint, then the stop): end through the
+        # cleanup below, so no scratch folder is left in /tmp.
+        signal.signal(signal.SIGTERM, _terminated)
     try:
         yield s
+    except _Terminated as e:
+        _cleanup(s)
+        said = "SIGTERM outside training (nothing of this process kept)"
+        distributed.report_error(said)
+        distributed.exit_after_error(f"mjnav {args.command}: {said}", int(e.code or 143))
     except MjnavError as e:
         _cleanup(s)
         distributed.exit_after_error(f"mjnav {args.command}: error: {e}")
@@ -138,6 +156,15 @@ def session(args: argparse.Namespace) -> Iterator[Session]:
         distributed.exit_after_error(f"mjnav {args.command}: error: {type(e).__name__}: {e}", 1)
     finally:
         _cleanup(s)
+
+
+class _Terminated(SystemExit):
+    """SIGTERM to a follower outside training (its start-up): it ends at once, as the signal
+    would, through the cleanup."""
+
+
+def _terminated(signum: int, frame: Any) -> None:
+    raise _Terminated(128 + signum)
 
 
 def _cleanup(s: Session) -> None:

@@ -268,7 +268,7 @@ def _train(args: argparse.Namespace, session: Any) -> None:
                 progress_bar=session.primary,
             )
         except TrainingInterrupted as e:  # saved what it had: say so, exit as the signal does
-            print(f"mjnav train: {e}", file=sys.stderr, flush=True)
+            print(f"mjnav train: {session.public(str(e))}", file=sys.stderr, flush=True)
             raise SystemExit(e.exit_code) from None
     session.trained()
     if args.no_eval or not session.primary:

@@ -324,6 +324,34 @@ def agree(stage: str, error: str | None, timeout_s: int = 300) -> None:
             raise MjnavError(got if p == me else f"process {p}: {got}")
 
 
+def agree_stop(key: str, reason: str | None, signum: int | None) -> tuple[str | None, int | None]:
+    """One stop for all: every process posts why it would stop now (``reason``, None: it goes
+    on) and the signal it received, under ``key`` (one per update boundary), and reads the others'.
+    Returns the first reason over the processes (another process's named: ``... on process 1``)
+    and the first signal, the same on every process, so all stop after the same update. Without
+    ``jax.distributed``: ``(reason, signum)``.
+
+    Raises:
+      JaxRuntimeError: a process did not post within the agreement timeout (DEADLINE_EXCEEDED,
+        a collective failure: the session names the lost process).
+    """
+    import jax
+
+    if jax.process_count() == 1:
+        return reason, signum
+    client, me = _client(), jax.process_index()
+    client.key_value_set(f"mjnav/stop/{key}/{me}", json.dumps([reason, signum]))
+    agreed, sig = None, None
+    for p in range(jax.process_count()):
+        got = client.blocking_key_value_get(f"mjnav/stop/{key}/{p}", _TIMEOUT.s * 1000)
+        theirs, their_sig = json.loads(got)
+        if agreed is None and theirs is not None:
+            agreed = theirs if p == me else f"{theirs} on process {p}"
+        if sig is None and their_sig is not None:
+            sig = int(their_sig)
+    return agreed, sig
+
+
 def report_error(message: str) -> None:
     """Post this process's fatal error where the others look when they find it gone."""
     import jax
@@ -443,7 +471,9 @@ def follower_dir(out: str | Path, resume: bool) -> Path:
     ``out`` to resume like process 0 (settings, curve, best record, checkpoints), or empty."""
     import jax
 
-    scratch = Path(tempfile.mkdtemp(prefix=f"mjnav-process{jax.process_index()}-"))
+    sweep_scratch()
+    me = jax.process_index()
+    scratch = Path(tempfile.mkdtemp(prefix=f"mjnav-process{me}-pid{os.getpid()}-"))
     out = Path(out)
     if resume:
         for name in _FOLLOWER_FILES:
@@ -453,6 +483,27 @@ def follower_dir(out: str | Path, resume: bool) -> Path:
             if (out / name).is_dir():
                 shutil.copytree(out / name, scratch / name)
     return scratch
+
+
+def sweep_scratch(tmp: str | Path | None = None) -> list[Path]:
+    """Remove the scratch folders (``mjnav-processI-pidP-*`` in the temporary folder) of
+    followers that are gone: what a process ended from outside Python (SIGKILL, JAX's abort when
+    process 0 is lost) could not remove itself. Returns those removed."""
+    removed = []
+    for d in Path(tmp or tempfile.gettempdir()).glob("mjnav-process*-pid*-*"):
+        m = re.fullmatch(r"mjnav-process\d+-pid(\d+)-.*", d.name)
+        if not (m and d.is_dir()):
+            continue
+        try:
+            os.kill(int(m.group(1)), 0)
+            continue  # its process still runs
+        except ProcessLookupError:
+            pass
+        except (PermissionError, OverflowError):
+            continue  # another user's live process
+        shutil.rmtree(d, ignore_errors=True)
+        removed.append(d)
+    return removed
 
 
 def host_local(tree: Any) -> Any:
@@ -586,6 +637,7 @@ __all__ = [
     "LocalCheckpointManager",
     "RunLock",
     "agree",
+    "agree_stop",
     "check_divides",
     "exit_after_error",
     "follower_dir",
@@ -596,4 +648,5 @@ __all__ = [
     "process_index",
     "report_error",
     "resolve_cluster",
+    "sweep_scratch",
 ]

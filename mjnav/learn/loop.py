@@ -594,15 +594,31 @@ def _stop_reason(
     timing: _Timing,
     time_limit_s: float | None,
     signals: StopSignals | None,
+    update: int,
 ) -> str | None:
-    """Why the loop stops after this update (None: it goes on to the budget)."""
+    """Why the loop stops after this update (None: it goes on to the budget), agreed by every
+    process (:func:`_agreed_stop`)."""
+    reason = None
     if signals is not None and signals.received is not None:
-        return f"interrupted by {signals.name}"
-    if cfg.success_target is not None and tracker.reached(cfg.success_target):
-        return f"success target {cfg.success_target} reached"
-    if time_limit_s is not None and timing.trained_s() >= time_limit_s:
-        return f"time limit of {time_limit_s:.0f} s of training reached"
-    return None
+        reason = f"interrupted by {signals.name}"
+    elif cfg.success_target is not None and tracker.reached(cfg.success_target):
+        reason = f"success target {cfg.success_target} reached"
+    elif time_limit_s is not None and timing.trained_s() >= time_limit_s:
+        reason = f"time limit of {time_limit_s:.0f} s of training reached"
+    return _agreed_stop(str(update), reason, signals)
+
+
+def _agreed_stop(key: str, reason: str | None, signals: StopSignals | None) -> str | None:
+    """``reason`` to stop, made one for all processes (a signal or a time limit reaches one of
+    them): all stop after the same update. Another process's signal counts as this one's, so every
+    process ends as an interrupted run does (the checkpoint, the line, the exit status)."""
+    from mjnav.learn import distributed
+
+    own = None if signals is None else signals.received
+    agreed, signum = distributed.agree_stop(key, reason, own)
+    if signals is not None and signals.received is None and signum is not None:
+        signals.received = signum
+    return agreed
 
 
 def _checkpoint(
@@ -700,8 +716,12 @@ def _run_updates(
     try:
         for u in range(done_updates, total_updates):
             if u == done_updates:
-                if signals is not None and signals.received is not None:
-                    stop_reason = f"interrupted by {signals.name}"  # before any update: no save
+                early = signals is not None and signals.received is not None
+                why = _agreed_stop(
+                    f"start{u}", f"interrupted by {signals.name}" if early else None, signals
+                )
+                if why:
+                    stop_reason = why  # before any update: no save
                     break
                 fault_point("compile", u + 1)  # tests: a kill inside the first (compiling) update
             state, env_state, metrics = update(state, env_state)
@@ -716,7 +736,7 @@ def _run_updates(
             if metrics["success/mean_over_worlds"] > best_success:
                 best_success = metrics["success/mean_over_worlds"]
                 _save_best(out, best_manager, ocp, state, u + 1, best_success)
-            stop = _stop_reason(cfg, tracker, timing, time_limit_s, signals)
+            stop = _stop_reason(cfg, tracker, timing, time_limit_s, signals, u + 1)
             if stop or (u + 1) % checkpoint_every == 0 or u + 1 == total_updates:
                 _checkpoint(out, manager, ocp, state, u + 1, inc)
                 saved_any = True
