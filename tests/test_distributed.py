@@ -337,3 +337,36 @@ def test_scratch_folders_of_gone_followers_are_swept(tmp_path):
         (d / "checkpoints").mkdir(parents=True)
     assert sweep_scratch(tmp_path) == [dead]
     assert not dead.exists() and live.is_dir() and other.is_dir()
+
+
+def test_the_stop_is_agreed_from_every_process_and_its_keys_dropped(monkeypatch):
+    """``agree_stop`` (a fake store of two processes, seen from process 0): another process's
+    signal and reason become this one's, named; each boundary drops this process's previous key."""
+    import jax
+
+    from mjnav.learn import distributed
+
+    class Store(dict):
+        def key_value_set(self, k: str, v: str) -> None:
+            assert k not in self
+            self[k] = v
+
+        def blocking_key_value_get(self, k: str, timeout_ms: int) -> str:
+            return self[k]
+
+        def key_value_delete(self, k: str) -> None:
+            del self[k]
+
+    store = Store()
+    monkeypatch.setattr(jax, "process_count", lambda: 2)
+    monkeypatch.setattr(jax, "process_index", lambda: 0)
+    monkeypatch.setattr(distributed, "_client", lambda: store)
+    monkeypatch.setattr(distributed._TIMEOUT, "last_stop_key", None)
+    store["mjnav/stop/7/1"] = json.dumps([None, None])
+    assert distributed.agree_stop("7", None, None) == (None, None)
+    store["mjnav/stop/8/1"] = json.dumps(["interrupted by SIGTERM", 15])
+    got = distributed.agree_stop("8", None, None)
+    assert got == ("interrupted by SIGTERM on process 1", 15)
+    assert "mjnav/stop/7/0" not in store and "mjnav/stop/8/0" in store
+    store["mjnav/stop/9/1"] = json.dumps(["time limit of 60 s of training reached", None])
+    assert distributed.agree_stop("9", "interrupted by SIGINT", 2) == ("interrupted by SIGINT", 2)

@@ -143,7 +143,6 @@ def session(args: argparse.Namespace) -> Iterator[Session]:
     except _Terminated as e:
         _cleanup(s)
         said = "SIGTERM outside training (nothing of this process kept)"
-        distributed.report_error(said)
         distributed.exit_after_error(f"mjnav {args.command}: {said}", int(e.code or 143))
     except MjnavError as e:
         _cleanup(s)

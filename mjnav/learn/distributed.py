@@ -209,9 +209,11 @@ def initialize(
 
 @dataclasses.dataclass
 class _Timeout:
-    """How long a process waits for the others at an agreement (set by :func:`initialize`)."""
+    """How long a process waits for the others at an agreement (set by :func:`initialize`), and
+    the key this process posted at the last update boundary (:func:`agree_stop`)."""
 
     s: int = 300
+    last_stop_key: str | None = None
 
 
 _TIMEOUT = _Timeout()
@@ -349,6 +351,12 @@ def agree_stop(key: str, reason: str | None, signum: int | None) -> tuple[str | 
             agreed = theirs if p == me else f"{theirs} on process {p}"
         if sig is None and their_sig is not None:
             sig = int(their_sig)
+    # Every process has read the previous boundary's keys (it posted this one after): this
+    # process's is dropped, so a long run does not fill the coordinator's store.
+    if _TIMEOUT.last_stop_key is not None:
+        with contextlib.suppress(Exception):
+            client.key_value_delete(_TIMEOUT.last_stop_key)
+    _TIMEOUT.last_stop_key = f"mjnav/stop/{key}/{me}"
     return agreed, sig
 
 
