@@ -303,7 +303,7 @@ def test_sigterm_to_one_process_stops_all_after_the_same_update_and_resumes(tmp_
     while not ((two / "checkpoints").is_dir() and last_checkpoint(two) >= 2):
         assert time.time() < deadline and procs[0].poll() is None, procs[0].communicate()
         time.sleep(0.2)
-    assert list(tmp.glob("mjnav-process1-pid*")), "process 1 trains in a scratch folder"
+    assert list(tmp.glob("mjnav-process1-*")), "process 1 trains in a scratch folder"
     procs[1].send_signal(signal.SIGTERM)
     signalled = time.time()
     results = finish(procs, timeout=60)
