@@ -357,6 +357,9 @@ def test_the_stop_is_agreed_from_every_process_and_its_keys_dropped(monkeypatch)
         def key_value_delete(self, k: str) -> None:
             del self[k]
 
+        def key_value_dir_get(self, d: str) -> list[tuple[str, str]]:
+            return [("mjnav/alive/1", "3")]  # process 1's liveness count stands still
+
     store = Store()
     monkeypatch.setattr(jax, "process_count", lambda: 2)
     monkeypatch.setattr(jax, "process_index", lambda: 0)
@@ -370,3 +373,14 @@ def test_the_stop_is_agreed_from_every_process_and_its_keys_dropped(monkeypatch)
     assert "mjnav/stop/7/0" not in store and "mjnav/stop/8/0" in store
     store["mjnav/stop/9/1"] = json.dumps(["time limit of 60 s of training reached", None])
     assert distributed.agree_stop("9", "interrupted by SIGINT", 2) == ("interrupted by SIGINT", 2)
+
+    # Process 1 is gone before it posted: named within two waits, as a collective failure.
+    def timed_out(k: str, timeout_ms: int) -> str:
+        if k in store:
+            return store[k]
+        raise RuntimeError(f"DEADLINE_EXCEEDED: GetKeyValue() timed out with key: {k}")
+
+    monkeypatch.setattr(store, "blocking_key_value_get", timed_out, raising=False)
+    with pytest.raises(RuntimeError, match="process 1: no heartbeat") as e:
+        distributed._await(store, "mjnav/stop/10/1", 1, slice_s=0.01)
+    assert distributed.is_collective_failure(e.value)

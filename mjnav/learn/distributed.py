@@ -345,8 +345,7 @@ def agree_stop(key: str, reason: str | None, signum: int | None) -> tuple[str | 
     client.key_value_set(f"mjnav/stop/{key}/{me}", json.dumps([reason, signum]))
     agreed, sig = None, None
     for p in range(jax.process_count()):
-        got = client.blocking_key_value_get(f"mjnav/stop/{key}/{p}", _TIMEOUT.s * 1000)
-        theirs, their_sig = json.loads(got)
+        theirs, their_sig = json.loads(_await(client, f"mjnav/stop/{key}/{p}", p))
         if agreed is None and theirs is not None:
             agreed = theirs if p == me else f"{theirs} on process {p}"
         if sig is None and their_sig is not None:
@@ -358,6 +357,28 @@ def agree_stop(key: str, reason: str | None, signum: int | None) -> tuple[str | 
             client.key_value_delete(_TIMEOUT.last_stop_key)
     _TIMEOUT.last_stop_key = f"mjnav/stop/{key}/{me}"
     return agreed, sig
+
+
+def _await(client: Any, key: str, p: int, slice_s: float = 5.0) -> str:
+    """The value of ``key``, posted by process ``p``: waited for in slices, between which ``p``'s
+    liveness count must have moved (a process killed before it posted is named within seconds,
+    not after the agreement timeout).
+
+    Raises:
+      RuntimeError: ``p``'s count stood still over a slice (a collective failure, "heartbeat").
+      JaxRuntimeError: nothing came within the agreement timeout (DEADLINE_EXCEEDED).
+    """
+    deadline, seen = time.monotonic() + _TIMEOUT.s, None
+    while True:
+        try:
+            return client.blocking_key_value_get(key, int(slice_s * 1000))
+        except Exception as e:
+            if "DEADLINE_EXCEEDED" not in str(e) or time.monotonic() >= deadline:
+                raise
+        count = _pulses(client).get(str(p), 0)
+        if count == seen:
+            raise RuntimeError(f"process {p}: no heartbeat for {slice_s:.0f} s")
+        seen = count
 
 
 def report_error(message: str) -> None:
