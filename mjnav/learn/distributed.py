@@ -199,10 +199,76 @@ def initialize(
             f"coordinator at {where} within {init_timeout_s} s ({_first_line(str(e), 120)})"
         ) from None
     client = _client()
+    _TIMEOUT.s = max(300, heartbeat_timeout_s)
+    _introduce(client, cluster, init_timeout_s)  # before any backend: a wrong count would hang it
     _PULSE.stop.clear()
     _PULSE.thread = threading.Thread(target=_pulse, args=(client, cluster.process_id), daemon=True)
     _PULSE.thread.start()
     atexit.register(stop_pulse)
+
+
+@dataclasses.dataclass
+class _Timeout:
+    """How long a process waits for the others at an agreement (set by :func:`initialize`), and
+    the key this process posted at the last update boundary (:func:`agree_stop`)."""
+
+    s: int = 300
+    last_stop_key: str | None = None
+
+
+_TIMEOUT = _Timeout()
+
+
+def _introduce(client: Any, cluster: Cluster, timeout_s: int) -> None:
+    """Post this process's count and id (``mjnav/hello/ID``) and check them against process 0's
+    (process 0: against every other's), before anything else talks to the cluster.
+
+    JAX itself only checks that an id is below process 0's count, so a process started with
+    another ``--num-processes`` joins, then hangs in the first collective. A refusal is one line
+    on every process that finds it, exit status 2 (see :func:`_refuse`). Two processes of one id
+    never get here: JAX's service aborts every process once the second registers ("tried to
+    connect with a different incarnation")."""
+    me, n = int(cluster.process_id or 0), int(cluster.num_processes or 1)
+    mine = {"num_processes": n, "pid": os.getpid(), "host": socket.gethostname()}
+    client.key_value_set(f"mjnav/hello/{me}", json.dumps(mine))
+    for p in range(n) if me == 0 else (0,):
+        if p == me:
+            continue
+        theirs = _hello(client, p, timeout_s)
+        if theirs.get("num_processes") != n:
+            _refuse(
+                client,
+                me,
+                n,
+                f"process {me} was started with --num-processes {n}, process {p} (pid "
+                f"{theirs.get('pid', '?')} on {theirs.get('host', '?')}) with "
+                f"{theirs.get('num_processes')}; start every process with the same count",
+            )
+
+
+def _hello(client: Any, p: int, timeout_s: int) -> dict[str, Any]:
+    """Process ``p``'s introduction (waits up to ``timeout_s`` for it)."""
+    try:
+        got = json.loads(client.blocking_key_value_get(f"mjnav/hello/{p}", timeout_s * 1000))
+    except Exception as e:
+        raise MjnavError(
+            f"process {p} did not join within {timeout_s} s ({_first_line(str(e), 120)})"
+        ) from None
+    return got if isinstance(got, dict) else {}
+
+
+def _refuse(client: Any, me: int, n: int, message: str) -> None:
+    """End a process that must not start: post ``message`` for the others, let process 0 (which
+    hosts the coordination service) wait a little for theirs, print one line, exit 2."""
+    with contextlib.suppress(Exception):
+        client.key_value_set(f"mjnav/failed/{me}", message)
+    deadline = time.monotonic() + (10.0 if me == 0 else 0.0)
+    while time.monotonic() < deadline:
+        with contextlib.suppress(Exception):
+            if len(client.key_value_dir_get("mjnav/failed/")) >= n:
+                break
+        time.sleep(0.2)
+    _exit_with(f"mjnav train: error: {message}", 2)
 
 
 def stop_pulse() -> None:
@@ -258,6 +324,61 @@ def agree(stage: str, error: str | None, timeout_s: int = 300) -> None:
         got = json.loads(client.blocking_key_value_get(f"mjnav/{stage}/{p}", timeout_s * 1000))
         if got:
             raise MjnavError(got if p == me else f"process {p}: {got}")
+
+
+def agree_stop(key: str, reason: str | None, signum: int | None) -> tuple[str | None, int | None]:
+    """One stop for all: every process posts why it would stop now (``reason``, None: it goes
+    on) and the signal it received, under ``key`` (one per update boundary), and reads the others'.
+    Returns the first reason over the processes (another process's named: ``... on process 1``)
+    and the first signal, the same on every process, so all stop after the same update. Without
+    ``jax.distributed``: ``(reason, signum)``.
+
+    Raises:
+      JaxRuntimeError: a process did not post within the agreement timeout (DEADLINE_EXCEEDED,
+        a collective failure: the session names the lost process).
+    """
+    import jax
+
+    if jax.process_count() == 1:
+        return reason, signum
+    client, me = _client(), jax.process_index()
+    client.key_value_set(f"mjnav/stop/{key}/{me}", json.dumps([reason, signum]))
+    agreed, sig = None, None
+    for p in range(jax.process_count()):
+        theirs, their_sig = json.loads(_await(client, f"mjnav/stop/{key}/{p}", p))
+        if agreed is None and theirs is not None:
+            agreed = theirs if p == me else f"{theirs} on process {p}"
+        if sig is None and their_sig is not None:
+            sig = int(their_sig)
+    # Every process has read the previous boundary's keys (it posted this one after): this
+    # process's is dropped, so a long run does not fill the coordinator's store.
+    if _TIMEOUT.last_stop_key is not None:
+        with contextlib.suppress(Exception):
+            client.key_value_delete(_TIMEOUT.last_stop_key)
+    _TIMEOUT.last_stop_key = f"mjnav/stop/{key}/{me}"
+    return agreed, sig
+
+
+def _await(client: Any, key: str, p: int, slice_s: float = 5.0) -> str:
+    """The value of ``key``, posted by process ``p``: waited for in slices, between which ``p``'s
+    liveness count must have moved (a process killed before it posted is named within seconds,
+    not after the agreement timeout).
+
+    Raises:
+      RuntimeError: ``p``'s count stood still over a slice (a collective failure, "heartbeat").
+      JaxRuntimeError: nothing came within the agreement timeout (DEADLINE_EXCEEDED).
+    """
+    deadline, seen = time.monotonic() + _TIMEOUT.s, None
+    while True:
+        try:
+            return client.blocking_key_value_get(key, int(slice_s * 1000))
+        except Exception as e:
+            if "DEADLINE_EXCEEDED" not in str(e) or time.monotonic() >= deadline:
+                raise
+        count = _pulses(client).get(str(p), 0)
+        if count == seen:
+            raise RuntimeError(f"process {p}: no heartbeat for {slice_s:.0f} s")
+        seen = count
 
 
 def report_error(message: str) -> None:
@@ -379,7 +500,9 @@ def follower_dir(out: str | Path, resume: bool) -> Path:
     ``out`` to resume like process 0 (settings, curve, best record, checkpoints), or empty."""
     import jax
 
-    scratch = Path(tempfile.mkdtemp(prefix=f"mjnav-process{jax.process_index()}-"))
+    sweep_scratch()
+    me = jax.process_index()
+    scratch = Path(tempfile.mkdtemp(prefix=f"mjnav-process{me}-pid{os.getpid()}-"))
     out = Path(out)
     if resume:
         for name in _FOLLOWER_FILES:
@@ -389,6 +512,27 @@ def follower_dir(out: str | Path, resume: bool) -> Path:
             if (out / name).is_dir():
                 shutil.copytree(out / name, scratch / name)
     return scratch
+
+
+def sweep_scratch(tmp: str | Path | None = None) -> list[Path]:
+    """Remove the scratch folders (``mjnav-processI-pidP-*`` in the temporary folder) of
+    followers that are gone: what a process ended from outside Python (SIGKILL, JAX's abort when
+    process 0 is lost) could not remove itself. Returns those removed."""
+    removed = []
+    for d in Path(tmp or tempfile.gettempdir()).glob("mjnav-process*-pid*-*"):
+        m = re.fullmatch(r"mjnav-process\d+-pid(\d+)-.*", d.name)
+        if not (m and d.is_dir()):
+            continue
+        try:
+            os.kill(int(m.group(1)), 0)
+            continue  # its process still runs
+        except ProcessLookupError:
+            pass
+        except (PermissionError, OverflowError):
+            continue  # another user's live process
+        shutil.rmtree(d, ignore_errors=True)
+        removed.append(d)
+    return removed
 
 
 def host_local(tree: Any) -> Any:
@@ -522,6 +666,7 @@ __all__ = [
     "LocalCheckpointManager",
     "RunLock",
     "agree",
+    "agree_stop",
     "check_divides",
     "exit_after_error",
     "follower_dir",
@@ -532,4 +677,5 @@ __all__ = [
     "process_index",
     "report_error",
     "resolve_cluster",
+    "sweep_scratch",
 ]
