@@ -182,6 +182,13 @@ def test_train_bench_times_the_update_with_learning():
     assert r["agent_steps_per_s"] == pytest.approx(r["agent_steps_per_update"] / r["time_s"])
     assert r["compile_s"] > r["time_s"] > 0  # the first call compiles; it is not in the rate
     text = format_train_report(r)
-    assert "agent-steps/s with learning" in text and json.loads(text.splitlines()[-1]) == r
+    assert "agent-steps/s with learning" in text
+    line = json.loads(text.splitlines()[-1])  # the JSON line: the result, rounded for people
+    assert set(r) <= set(line)
+    for k, v in r.items():
+        if isinstance(v, float):
+            assert line[k] == pytest.approx(v, rel=1e-3), k
+        elif not isinstance(v, dict | list):
+            assert line[k] == v, k
     with pytest.raises(ConfigError, match="updates"):
         run_train_bench(cfg, updates=0)

@@ -73,7 +73,7 @@ def register(sub: Any) -> None:
         description=cmd_drive_bag.__doc__,
     )
     s.add_argument("bag", metavar="BAG", help="ROS 1 .bag, ROS 2 bag folder, .mcap or .db3")
-    s.add_argument("--policy", required=True, help="the .npz of `mjnav export-policy`")
+    s.add_argument("--policy", required=True, help="the .npz that mjnav export-policy writes")
     s.add_argument("--scan-topic", default="/scan", help="sensor_msgs/LaserScan topic")
     s.add_argument("--odom-topic", default="/odom", help="nav_msgs/Odometry topic")
     s.add_argument(

@@ -151,7 +151,9 @@ def make_learner(cfg: TrainConfig, env: AgentBatchEnv):
     optimizer = optax.adam(cfg.learning_rate)
     _, _, _, clip = _sizes(cfg, env.num_envs)
     loss_fn = functools.partial(
-        weighted_ppo_loss if env.mix == "adaptive" else ppo_losses.compute_ppo_loss,
+        weighted_ppo_loss
+        if getattr(env, "mix", "fixed") == "adaptive"
+        else ppo_losses.compute_ppo_loss,
         ppo_network=nets,
         entropy_cost=cfg.entropy_cost,
         discounting=cfg.discounting,
@@ -258,7 +260,7 @@ def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
     # ``unroll_sgd`` writes the epochs and minibatches out, for a longer compile.
     sgd_unroll = (n_mb, epochs) if cfg.unroll_sgd else (1, 1)
     make_policy = ppo_networks.make_inference_fn(nets, compute_value=True)
-    adaptive = env.mix == "adaptive"
+    adaptive = getattr(env, "mix", "fixed") == "adaptive"
     extra_fields = ("truncation", "time_out", "outcome", "terms")
     if adaptive:  # each element's weight (0: a padded agent slot) and world
         extra_fields += ("weight", "world")
@@ -389,7 +391,7 @@ def _update_metrics(env: AgentBatchEnv, data, loss_metrics) -> dict[str, jax.Arr
     for code, name in OUTCOME_NAMES.items():
         metrics[f"episode/{name}_rate"] = (outcome == code).sum() / ended
     metrics["episode/ended"] = (outcome > 0).sum().astype(jnp.float32)
-    if env.mix == "adaptive":
+    if getattr(env, "mix", "fixed") == "adaptive":
         metrics.update(_adaptive_world_metrics(env, data))
     else:
         # Per trained world: goals and ended agent-episodes (the loop pools them for the criterion).
@@ -399,7 +401,7 @@ def _update_metrics(env: AgentBatchEnv, data, loss_metrics) -> dict[str, jax.Arr
             start += slot.num_agents
             metrics[f"world/{slot.label}/goals"] = (o == 1).sum().astype(jnp.float32)
             metrics[f"world/{slot.label}/ended"] = (o > 0).sum().astype(jnp.float32)
-    if env.mix == "adaptive":  # means over live agent slots
+    if getattr(env, "mix", "fixed") == "adaptive":  # means over live agent slots
         weight = extras["weight"]
         for k in REWARD_TERMS:
             metrics[f"reward/{k}"] = _wmean(extras["terms"][k], weight)
