@@ -252,6 +252,24 @@ def _unroll(env, env_state, policy, key, length: int, extra_fields: tuple[str, .
     return final, data._replace(next_observation=final.obs[None])
 
 
+def _warmup_fn(env, policy_of):
+    """``warmup(state, env_state, key, steps) -> env_state``: the worlds run ``steps`` steps with
+    the state's policy, learning nothing and counting nothing, so the robots' episodes spread over
+    their phases (see ``TrainConfig.warmup_steps``)."""
+
+    def warmup(state: TrainState, env_state, key: jax.Array, steps: int):
+        step = _agent_step(env, policy_of(state), ())
+
+        def body(carry, k):
+            nstate, _ = step(carry, k)
+            return nstate, ()
+
+        env_state, _ = jax.lax.scan(body, env_state, jax.random.split(key, steps))
+        return env_state
+
+    return warmup
+
+
 def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
     spec, nets, optimizer, _, grad_step = make_learner(cfg, env)
     n_mb, epochs, per_mb, _ = _sizes(cfg, env.num_envs)
@@ -350,23 +368,11 @@ def _build_trainer(cfg: TrainConfig, env: AgentBatchEnv):
         new_state, metrics = learn(state, keys, data)
         return new_state, env_state, metrics
 
-    def warmup(state: TrainState, env_state, key: jax.Array, steps: int):
-        """Run the worlds ``steps`` steps with the state's policy, learning nothing and counting
-        nothing: the robots' episodes spread over their phases (see ``TrainConfig.warmup_steps``)."""
-        step = _agent_step(env, policy_of(state), ())
-
-        def body(carry, k):
-            nstate, _ = step(carry, k)
-            return nstate, ()
-
-        env_state, _ = jax.lax.scan(body, env_state, jax.random.split(key, steps))
-        return env_state
-
     # init is jitted too: its outputs are then arrays of the types update returns (the normaliser's
     # python-float std_eps would otherwise become an array after the first update and recompile it).
     jitted = jax.jit(update, donate_argnums=(1,))
     _PARTS[jitted] = (collect, learn)
-    _WARMUPS[jitted] = jax.jit(warmup, static_argnums=(3,), donate_argnums=(1,))
+    _WARMUPS[jitted] = jax.jit(_warmup_fn(env, policy_of), static_argnums=(3,), donate_argnums=(1,))
     _PIECES[jitted] = UpdatePieces(
         actor_step=actor_step,
         postprocess=postprocess,
