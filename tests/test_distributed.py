@@ -16,7 +16,9 @@ import pytest
 
 # The smoke preset (32 instances of a 2-robot tube, 64 beams): its one-process update is the one
 # most tests train with, compiled first in the suite (conftest.FIRST), so the one-process runs here
-# load it from the suite's compile cache instead of compiling their own.
+# load it from the suite's compile cache instead of compiling their own. No run warms its worlds
+# up on resume (warmup_steps=0): what these tests check (steps, curves, stops) does not need it,
+# and tests/test_world_mix.py tests the warm-up.
 PER_UPDATE = 64 * 16  # agents x unroll_length
 HEARTBEAT_S = 30  # generous: this 2-core machine is shared, and a compile may starve a heartbeat
 REPO = Path(__file__).resolve().parents[1]
@@ -32,7 +34,7 @@ def train_args(out: Path, updates: int, *extra: str) -> list[str]:
     return [
         sys.executable, "-m", "mjnav", "train", "--preset", "smoke",
         "--timesteps", str(updates * PER_UPDATE), "--out", str(out), "--no-eval",
-        "--checkpoint-every", "2", *extra,
+        "--checkpoint-every", "2", "--set", "warmup_steps=0", *extra,
     ]  # fmt: skip
 
 
@@ -80,7 +82,7 @@ def finish(procs: list[subprocess.Popen], timeout: float = 1200) -> list[tuple[i
 def cfg(out: Path, updates: int):
     from mjnav.learn.config import make_config
 
-    return make_config("smoke", out=str(out), num_timesteps=updates * PER_UPDATE)
+    return make_config("smoke", out=str(out), num_timesteps=updates * PER_UPDATE, warmup_steps=0)
 
 
 def curve_updates(out: Path) -> list[int]:
@@ -88,16 +90,53 @@ def curve_updates(out: Path) -> list[int]:
     return [json.loads(x)["update"] for x in lines]
 
 
+def wait_for_checkpoint(out: Path, update: int, lead: subprocess.Popen) -> None:
+    """Until ``out`` holds checkpoint ``update`` (or a later one) while ``lead`` runs."""
+    deadline = time.time() + 600
+    while not ((out / "checkpoints").is_dir() and last_checkpoint(out) >= update):
+        assert time.time() < deadline and lead.poll() is None, lead.communicate()
+        time.sleep(0.2)
+
+
 def last_checkpoint(out: Path) -> int:
     names = (p.name for p in (out / "checkpoints").iterdir())
     return max((int(x) for x in names if x.isdigit()), default=0)
 
 
+def sigterm_one(
+    out: Path, procs: list[subprocess.Popen], target: int, tmp: Path, after: int = 2
+) -> int:
+    """SIGTERM to process ``target`` only, once ``out`` holds a checkpoint ``after`` updates past
+    its newest one at the start: both processes stop after the same update, within 60 s, as an interrupted
+    run (143), process 0 having checkpointed that update; both name the run folder (not process
+    1's scratch copy, which is gone). Returns that update."""
+    before = last_checkpoint(out) if (out / "checkpoints").is_dir() else 0
+    wait_for_checkpoint(out, before + after, procs[0])
+    assert list(tmp.glob("mjnav-process1-*")), "process 1 trains in a scratch folder"
+    procs[target].send_signal(signal.SIGTERM)
+    signalled = time.time()
+    results = finish(procs, timeout=60)
+    assert time.time() - signalled < 60
+    assert [r[0] for r in results] == [143, 143], [r[2][-2000:] for r in results]
+    saved = last_checkpoint(out)
+    assert curve_updates(out) == list(range(1, saved + 1))  # the checkpoint is the last update
+    resume = f"resume with: mjnav train --out {out} --resume"
+    for _, _, err in results:
+        last = err.strip().splitlines()[-1]
+        assert last.startswith(f"mjnav train: SIGTERM: saved update {saved} ("), last
+        assert last.endswith(resume) and "mjnav-process" not in last, last
+    assert not list(tmp.glob("mjnav-process*")) and not (out / "train.lock").exists()
+    # One log, process 0's (gloo's own line about its peers is all process 1 prints).
+    assert "interrupted by SIGTERM" in results[0][1] and "agent-steps" not in results[1][1]
+    return saved
+
+
 @pytest.mark.slow
-def test_two_processes_train_what_one_does_resume_across_counts_and_survive_a_kill(tmp_path):
-    """Two processes compute the one-process update over the same global batch and write the run
-    once; the run resumes in one process, a one-process run resumes in two, and a killed process
-    makes the other stop with one line naming it, leaving a checkpoint that resumes."""
+def test_two_processes_train_what_one_does_stop_together_resume_and_survive_a_kill(tmp_path):
+    """Two processes compute the update of one process over the same global batch and write the
+    run once; SIGTERM to any one process stops both after the same update; the run resumes in one
+    process and from one in two; a killed process makes the other stop with one line naming it,
+    leaving a checkpoint that resumes."""
     import jax
     import numpy as np
 
@@ -106,51 +145,65 @@ def test_two_processes_train_what_one_does_resume_across_counts_and_survive_a_ki
     from mjnav.learn.runs import load_run
 
     quiet = dict(progress_bar=False, log=lambda s: None, checkpoint_every=2)
-    two, one = tmp_path / "two", tmp_path / "one"
-    results = finish(launch(two, 4))
-    assert [r[0] for r in results] == [0, 0], [r[2][-2000:] for r in results]
-    # Written once, by process 0: one curve line per update, nothing left behind.
-    assert curve_updates(two) == [1, 2, 3, 4]
+    two, one, dev2, tmp = (tmp_path / x for x in ("two", "one", "dev2", "tmp"))
+    tmp.mkdir()
+    scratch = {"TMPDIR": str(tmp)}
+    # SIGTERM to process 1 once update 4 is checkpointed: the stop is agreed at an update boundary.
+    saved = sigterm_one(two, launch(two, 400, env_extra=scratch), 1, tmp, after=4)
+    assert saved >= 4 and (two / "checkpoints" / "4").is_dir()
     split = json.loads((two / "devices.jsonl").read_text().splitlines()[0])
     assert split["devices"] == 2 and split["agents_per_device"] == 32
-    assert not (two / "train.lock").exists()
-    # One log, process 0's (gloo's own line about its peers is all process 1 prints).
-    assert (
-        f"stopped after {4 * PER_UPDATE:,} agent-steps" in results[0][1]
-        and "agent-steps" not in results[1][1]
-    )
 
-    train(cfg(one, 4), **quiet)
-    a, b = load_run(two)[2], load_run(one)[2]
-    # As tests/test_multidevice.py: reductions run in another order over two processes.
-    for x, y in zip(jax.tree_util.tree_leaves(a[0]), jax.tree_util.tree_leaves(b[0]), strict=True):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-2, atol=5e-4)
-    init = make_trainer(cfg(one, 4))[3](jax.random.PRNGKey(0)).params
+    # Two processes of one device each run the program of one process with two devices (forced
+    # host devices): the same partitioned update, so the same weights (measured: bit for bit).
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    p = subprocess.run(
+        train_args(dev2, 4), env=env, capture_output=True, text=True, timeout=900, check=False
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert json.loads((dev2 / "devices.jsonl").read_text().splitlines()[0])["devices"] == 2
 
     def flat(tree) -> np.ndarray:
         return np.concatenate([np.ravel(np.asarray(x)) for x in jax.tree_util.tree_leaves(tree)])
 
-    w2, w1, w0 = flat(a[1:]), flat(b[1:]), flat((init.policy, init.value))
-    assert np.linalg.norm(w2 - w1) < 0.1 * np.linalg.norm(w1 - w0)
+    a, d = load_run(f"{two}@4", note=lambda s: None)[2], load_run(dev2)[2]
+    assert np.linalg.norm(flat(a) - flat(d)) <= 1e-5 * np.linalg.norm(flat(d))
 
-    # The one-process run resumes in two; process 1 is killed once a later checkpoint is written.
-    procs = launch(one, 400, "--resume")
-    deadline = time.time() + 900
-    while not ((one / "checkpoints").is_dir() and last_checkpoint(one) >= 8):
-        assert time.time() < deadline and procs[0].poll() is None, procs[0].communicate()
-        time.sleep(0.2)
+    # Against one device the weights differ, and the cause is not the split: XLA:CPU's kernels
+    # order a row's sums by the operand's shape, so a policy row computed among 32 rows differs
+    # from the same row among 64 in its last bits (measured: 3e-8 of logits of 0.08), and the
+    # rollouts amplify that (the smoke preset, two forced devices against one: relative weight
+    # difference 7.9e-6 of the update after update 1, 3.6e-3 after update 4). Hence only a loose
+    # check here: a wrong minibatch order or key split would differ by the update itself.
+    train(cfg(one, 4), **quiet)
+    b = load_run(one)[2]
+    for x, y in zip(jax.tree_util.tree_leaves(a[0]), jax.tree_util.tree_leaves(b[0]), strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-2, atol=5e-4)
+    init = make_trainer(cfg(one, 4))[3](jax.random.PRNGKey(0)).params
+    w1, w0 = flat(b[1:]), flat((init.policy, init.value))
+    assert np.linalg.norm(flat(a[1:]) - w1) < 0.1 * np.linalg.norm(w1 - w0)
+
+    # The two-process run resumes in one process, and from there in two, where SIGTERM to
+    # process 0 alone stops both after the same update.
+    _, _, rec = train(cfg(two, saved + 2), resume=True, **quiet)
+    assert [r["update"] for r in rec] == [saved + 1, saved + 2]
+    saved = sigterm_one(two, launch(two, 400, "--resume", env_extra=scratch), 0, tmp)
+
+    # Process 1 is killed once a later checkpoint is written: process 0 stops with one line
+    # naming it, and the last good checkpoint, written by the two processes, resumes in one.
+    procs = launch(two, 400, "--resume")
+    wait_for_checkpoint(two, saved + 2, procs[0])
     procs[1].send_signal(signal.SIGKILL)
     killed = time.time()
     rc, _, err = finish(procs[:1], timeout=HEARTBEAT_S + 90)[0]
     assert time.time() - killed < HEARTBEAT_S + 60
     assert rc == 75, err[-2000:]
     assert err.strip().splitlines()[-1].startswith("mjnav train: error: process 1 lost"), err[-800:]
-    saved = last_checkpoint(one)
-    assert saved >= 8 and not (one / "train.lock").exists()
-    # The last good checkpoint, written by the two processes, resumes in one.
-    state, _, rec = train(cfg(one, saved + 2), resume=True, **quiet)
+    saved = last_checkpoint(two)
+    assert not (two / "train.lock").exists()
+    _, _, rec = train(cfg(two, saved + 2), resume=True, **quiet)
     assert [r["update"] for r in rec] == [saved + 1, saved + 2]
-    assert curve_updates(one) == list(range(1, saved + 3))
+    assert curve_updates(two) == list(range(1, saved + 3))
 
 
 def test_bad_distributed_input_is_refused_in_one_line(tmp_path):
@@ -209,10 +262,29 @@ def test_two_runs_on_one_folder_are_refused_and_a_stale_lock_is_taken_over(tmp_p
     taken = RunLock(out).acquire(log=lambda s: None)
     assert json.loads(taken.path.read_text())["pid"] == os.getpid()
     taken.release()
-    # Another host's lock cannot be checked from here: refused, naming the host.
+    # Another host's lock without a lease cannot be checked from here: refused, naming the host.
     held.path.write_text(json.dumps({"pid": 1, "host": "elsewhere", "since": 0}))
     with pytest.raises(ConfigError, match="pid 1 on elsewhere"):
         RunLock(out).acquire()
+    # Another host's live lease is never taken over; an expired one is, with a note (a job
+    # resubmitted to another node after its first node died).
+    lease = {"pid": 1, "host": "elsewhere", "since": 0, "lease_s": 60}
+    held.path.write_text(json.dumps(dict(lease, renewed=time.time() - 30)))
+    with pytest.raises(ConfigError, match=r"pid 1 on elsewhere, .*lease renewed 3\d s ago"):
+        RunLock(out).acquire()
+    held.path.write_text(json.dumps(dict(lease, renewed=time.time() - 90)))
+    notes: list[str] = []
+    taken = RunLock(out).acquire(log=notes.append)
+    assert len(notes) == 1 and "stale lock of pid 1 on elsewhere: its lease expired 3" in notes[0]
+    taken.release()
+    # A held lock's lease is renewed while its run lives, and no longer once it is released.
+    held = RunLock(out, lease_s=0.2).acquire()
+    first = json.loads(held.path.read_text())["renewed"]
+    time.sleep(0.5)
+    assert json.loads(held.path.read_text())["renewed"] > first
+    assert RunLock(out)._stale(json.loads(held.path.read_text())) is None
+    held.release()
+    assert not held.path.exists() and not held._thread.is_alive()
 
 
 def test_cluster_comes_from_options_jax_or_slurm_variables():
@@ -285,42 +357,6 @@ def test_processes_of_other_counts_are_refused_at_start_up(tmp_path):
             f"with {theirs}; start every process with the same count"
         )
     assert not (tmp_path / "r").exists()
-
-
-@pytest.mark.slow
-def test_sigterm_to_one_process_stops_all_after_the_same_update_and_resumes(tmp_path):
-    """One stop for all: SIGTERM to process 1 only is agreed at the next update boundary, so both
-    processes stop after the same update, process 0 writes its checkpoint and both end as an
-    interrupted run does (143) within a bounded time. Process 1 names the run folder, not its
-    scratch copy, and leaves no scratch folder behind; the run resumes with no update repeated
-    or missing."""
-    from mjnav.learn.loop import train
-
-    two, tmp = tmp_path / "two", tmp_path / "tmp"
-    tmp.mkdir()
-    procs = launch(two, 400, env_extra={"TMPDIR": str(tmp)})
-    deadline = time.time() + 600
-    while not ((two / "checkpoints").is_dir() and last_checkpoint(two) >= 2):
-        assert time.time() < deadline and procs[0].poll() is None, procs[0].communicate()
-        time.sleep(0.2)
-    assert list(tmp.glob("mjnav-process1-*")), "process 1 trains in a scratch folder"
-    procs[1].send_signal(signal.SIGTERM)
-    signalled = time.time()
-    results = finish(procs, timeout=60)
-    assert time.time() - signalled < 60
-    assert [r[0] for r in results] == [143, 143], [r[2][-2000:] for r in results]
-    saved = last_checkpoint(two)
-    assert curve_updates(two) == list(range(1, saved + 1))  # the checkpoint is the last update
-    resume = f"resume with: mjnav train --out {two} --resume"
-    for _, _, err in results:
-        last = err.strip().splitlines()[-1]
-        assert last.startswith(f"mjnav train: SIGTERM: saved update {saved} ("), last
-        assert last.endswith(resume) and "mjnav-process" not in last, last
-    assert not list(tmp.glob("mjnav-process*")) and not (two / "train.lock").exists()
-    quiet = dict(progress_bar=False, log=lambda s: None, checkpoint_every=2)
-    _, _, rec = train(cfg(two, saved + 2), resume=True, **quiet)
-    assert [r["update"] for r in rec] == [saved + 1, saved + 2]
-    assert curve_updates(two) == list(range(1, saved + 3))
 
 
 def test_scratch_folders_of_gone_followers_are_swept(tmp_path):

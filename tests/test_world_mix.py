@@ -151,10 +151,9 @@ def test_a_run_from_trained_weights_starts_with_spread_episodes(tmp_path):
     from mjnav.learn.loop import train
 
     def first_update(warmup: int | None, name: str) -> dict:
-        cfg = make_config(
+        cfg = make_config(  # the smoke preset's worlds (tube:2:32): its update is compiled
             "smoke",
-            worlds=("tube:2:16",),
-            num_timesteps=16 * 32,
+            num_timesteps=16 * 64,
             init_from=SHIPPED_64,
             warmup_steps=warmup,
             out=str(tmp_path / name),

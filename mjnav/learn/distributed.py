@@ -15,7 +15,8 @@ must therefore be readable by every process (a shared file system, as on a clust
 Failures: a process that dies makes the others stop within the heartbeat timeout with one line
 naming it (:func:`lost_process_exit`, and a heartbeat callback for a process that hangs); an
 unreachable coordinator is reported after ``init_timeout_s``. :class:`RunLock` refuses a second
-run on one folder. Nothing here opens a socket of its own: all traffic is JAX's.
+run on one folder while its lease is renewed, and lets a resubmitted job on any host take over a
+lock whose lease expired. Nothing here opens a socket of its own: all traffic is JAX's.
 """
 
 from __future__ import annotations
@@ -180,6 +181,9 @@ def initialize(
 
     # Several CPU processes need a collectives backend; GPUs use NCCL whatever this says.
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    # Not jax_share_binary_between_hosts (process 0 compiles, the others load its binary): tried
+    # on 2 CPU processes, the first update's collective then failed (Gloo context initialization,
+    # DEADLINE_EXCEEDED, one process never posting its key); the cause was not found.
     where = cluster.coordinator or "the SLURM job's coordinator"
     if cluster.process_id and cluster.coordinator:
         # JAX's client aborts the process (a C++ stack trace, no Python error) when it cannot
@@ -586,49 +590,87 @@ class LocalCheckpointManager:
 
 @dataclasses.dataclass
 class RunLock:
-    """``out/train.lock``: one training run per run folder. Holds the owner's pid, host and start
-    time; a lock whose process is gone (same host, pid not running) is stale and taken over."""
+    """``out/train.lock``: one training run per run folder, held under a lease.
+
+    The lock holds the owner's pid, host, start time and a lease: a thread renews ``renewed``
+    every quarter of ``lease_s`` while the run lives. Another run may take the lock over when its
+    lease has expired (on any host: a job resubmitted to another node after a crash) or, on the
+    owner's host, when the owner's pid is gone; a live lease is never taken over. A lock without
+    a lease (written before leases existed) is judged by its pid on its own host only.
+    """
 
     out: Path
     held: bool = False
     made_out: bool = False  # the folder did not exist before: removed again if left empty
+    lease_s: float = 120.0
+    _stop: threading.Event | None = dataclasses.field(default=None, init=False, repr=False)
+    _thread: threading.Thread | None = dataclasses.field(default=None, init=False, repr=False)
 
     @property
     def path(self) -> Path:
         return Path(self.out) / LOCK_NAME
 
     def acquire(self, log: Any = print) -> RunLock:
-        """Take the lock, or refuse with one line naming its owner.
+        """Take the lock (taking over a stale one with a note), and start renewing its lease.
 
         Raises:
           ConfigError: another live run holds it.
         """
         self.made_out = not Path(self.out).exists()
         Path(self.out).mkdir(parents=True, exist_ok=True)
-        mine = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.time()}
+        now = time.time()
+        mine = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "since": now,
+            "renewed": now,
+            "lease_s": self.lease_s,
+        }
         for _ in range(2):
             try:
                 fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
             except FileExistsError:
                 owner = self._owner()
-                if not self._stale(owner):
+                why = self._stale(owner)
+                if why is None:
                     raise ConfigError("out", self._refusal(owner)) from None
-                log(f"{self.path}: stale lock of pid {owner.get('pid')} (not running); taken over")
+                log(f"{self.path}: {why}; taken over")
                 self.path.unlink(missing_ok=True)
                 continue
             with os.fdopen(fd, "w") as f:
                 json.dump(mine, f)
             self.held = True
+            self._renew_in_background(mine)
             return self
         raise ConfigError("out", f"{self.path}: could not be taken (another run raced for it)")
 
     def release(self) -> None:
-        """Remove the lock if this process holds it."""
+        """Stop renewing, and remove the lock if this process holds it."""
+        if self._stop is not None:
+            self._stop.set()
+            if self._thread is not None and self._thread is not threading.current_thread():
+                self._thread.join(timeout=5)
         if self.held and self._owner().get("pid") == os.getpid():
             self.path.unlink(missing_ok=True)
             if self.made_out and not any(Path(self.out).iterdir()):
                 Path(self.out).rmdir()  # a run refused at once leaves no empty folder behind
         self.held = False
+
+    def _renew_in_background(self, mine: dict[str, Any]) -> None:
+        """A daemon thread rewrites ``renewed`` (atomically) while the lock is ours."""
+        stop = self._stop = threading.Event()
+
+        def renew() -> None:
+            while not stop.wait(self.lease_s / 4):
+                if self._owner().get("pid") != mine["pid"]:
+                    return  # no longer ours (deleted by hand): never write another's lock
+                tmp = self.path.with_name(f".{LOCK_NAME}.{mine['pid']}")
+                with contextlib.suppress(OSError):
+                    tmp.write_text(json.dumps(dict(mine, renewed=time.time())))
+                    os.replace(tmp, self.path)
+
+        self._thread = threading.Thread(target=renew, name="mjnav-lock-lease", daemon=True)
+        self._thread.start()
 
     def _owner(self) -> dict[str, Any]:
         try:
@@ -637,25 +679,36 @@ class RunLock:
         except (OSError, json.JSONDecodeError):
             return {}  # half-written or unreadable: judged by its age below
 
-    def _stale(self, owner: dict[str, Any]) -> bool:
+    def _stale(self, owner: dict[str, Any]) -> str | None:
+        """Why the lock of ``owner`` may be taken over, or None while its run may be alive."""
+        who = f"pid {owner.get('pid', '?')} on {owner.get('host', '?')}"
         if not owner:  # unreadable: stale once it is clearly not being written
-            return time.time() - self.path.stat().st_mtime > 60
+            age = time.time() - self.path.stat().st_mtime
+            return f"unreadable lock, unchanged for {age:.0f} s" if age > 60 else None
+        renewed, lease = owner.get("renewed"), owner.get("lease_s")
+        if isinstance(renewed, int | float) and isinstance(lease, int | float):
+            late = time.time() - (renewed + lease)
+            if late > 0:
+                return f"stale lock of {who}: its lease expired {late:.0f} s ago"
         if owner.get("host") != socket.gethostname():
-            return False  # another host's process cannot be checked from here
+            return None  # another host's process cannot be checked from here: its lease decides
         try:
             os.kill(int(owner["pid"]), 0)
         except ProcessLookupError:
-            return True
+            return f"stale lock of {who} (not running)"
         except (PermissionError, KeyError, ValueError, TypeError):
-            return False
-        return False
+            return None
+        return None
 
     def _refusal(self, owner: dict[str, Any]) -> str:
-        since = owner.get("since")
+        since, renewed = owner.get("since"), owner.get("renewed")
         when = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(since)) if since else "?"
+        lease = ""
+        if isinstance(renewed, int | float):
+            lease = f", lease renewed {max(0.0, time.time() - renewed):.0f} s ago"
         return (
             f"{self.out}: in use by another training run (pid {owner.get('pid', '?')} on "
-            f"{owner.get('host', '?')}, since {when} UTC); wait for it to end, or delete "
+            f"{owner.get('host', '?')}, since {when} UTC{lease}); wait for it to end, or delete "
             f"{self.path} if that run is gone"
         )
 

@@ -176,6 +176,9 @@ _NOT_COMPILED = (
     "success_target",
     "success_window",
     "init_from",
+    "warmup_steps",  # the loop's warm-up length: the warm-up program takes it as an argument
+    "mix_floor",  # the adaptive mix's rule runs in the loop, between updates
+    "mix_rate",
 )
 _TRAINERS: collections.OrderedDict[str, tuple] = collections.OrderedDict()
 _TRAINER_CACHE_SIZE = 4
