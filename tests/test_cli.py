@@ -106,7 +106,7 @@ def test_demo_small(tmp_path, capsys):
         "--worlds",
         "2",
         "--episodes",
-        "8",
+        "4",  # one chunk of steps: 2 worlds x 2 robots end 4 episodes in the first 100 steps
         "--video-steps",
         "4",
         "--out",
@@ -116,6 +116,6 @@ def test_demo_small(tmp_path, capsys):
     assert "| tube (trained) | 2 |" in out and "| tube (scripted) | 2 |" in out
     # --episodes is the number of agent-episodes per row (it was once passed as the step count).
     rows = [line.split("|") for line in out.splitlines() if line.startswith("| tube (")]
-    assert len(rows) == 2 and all(int(cells[3]) >= 8 for cells in rows), out
+    assert len(rows) == 2 and all(int(cells[3]) >= 4 for cells in rows), out
     assert (tmp_path / "tube.png").stat().st_size > 0
     assert "video:" in out or "no video:" in out

@@ -24,7 +24,10 @@ from mjnav.learn.loop import FAULT_ENV, StopSignals, TrainingInterrupted, _budge
 # The small A2C run of test_learn_runs, test_increment and test_ppo (8 agents, unroll 8: 64
 # agent-steps per update); its compiled update comes from the suite's compile cache, which the
 # subprocesses share through $JAX_COMPILATION_CACHE_DIR (tests/conftest.py).
+# No warm-up on resume (warmup_steps=0; tests/test_world_mix.py tests it): what is checked here
+# is which checkpoint each session goes on from.
 TINY = ["--algo", "a2c", "--worlds", "tube:2:4", "--set", "unroll_length=8", "--no-eval"]
+TINY += ["--set", "warmup_steps=0"]
 PER_UPDATE = 64
 MJNAV = [sys.executable, "-m", "mjnav"]
 

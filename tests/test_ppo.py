@@ -19,7 +19,9 @@ from mjnav.learn.runs import load_run, make_policy
 
 
 def tiny(out, updates: int, **kw):
-    # smoke preset: 64 agents x 16 steps = 1024 agent-steps per update
+    # smoke preset: 64 agents x 16 steps = 1024 agent-steps per update; no warm-up on resume or
+    # from trained weights (tests/test_world_mix.py tests it)
+    kw.setdefault("warmup_steps", 0)
     return make_config("smoke", out=str(out), num_timesteps=1024 * updates, **kw)
 
 
