@@ -420,3 +420,72 @@ def test_the_stop_is_agreed_from_every_process_and_its_keys_dropped(monkeypatch)
     with pytest.raises(RuntimeError, match="process 1: no heartbeat") as e:
         distributed._await(store, "mjnav/stop/10/1", 1, slice_s=0.01)
     assert distributed.is_collective_failure(e.value)
+
+
+def _fake_server(reply: bytes | None) -> tuple[socket.socket, int]:
+    """A TCP server on 127.0.0.1 that accepts, sends ``reply`` (None: nothing) and holds on."""
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen()
+    held: list[socket.socket] = []
+
+    def serve() -> None:
+        while True:
+            try:
+                conn, _ = srv.accept()
+            except OSError:
+                return
+            held.append(conn)
+            if reply is not None:
+                conn.sendall(reply)
+
+    threading.Thread(target=serve, daemon=True).start()
+    return srv, srv.getsockname()[1]
+
+
+def test_a_port_that_is_not_jaxs_coordinator_is_named_before_jax_aborts(tmp_path):
+    """A coordinator address whose port accepts connections but is not JAX's service (a proxy,
+    another program) made JAX's client abort with a stack trace (status 134 after 24 s). The
+    follower now asks for the HTTP/2 reply a gRPC server gives, and refuses in one line; JAX's
+    own service passes."""
+    from jax._src.lib import _jax
+
+    from mjnav.errors import MjnavError
+    from mjnav.learn.distributed import Cluster, _wait_for_port
+
+    http1, port1 = _fake_server(b"HTTP/1.1 400 Bad Request\r\n\r\n")
+    silent, port2 = _fake_server(None)
+    try:
+        for port, said in (
+            (port1, "it answered b'HTTP/1.1 '"),
+            (port2, "said nothing"),
+        ):
+            t0 = time.time()
+            with pytest.raises(MjnavError, match="is not JAX's coordinator") as e:
+                _wait_for_port(Cluster(f"127.0.0.1:{port}", 2, 1), 3)
+            assert said in str(e.value) and time.time() - t0 < 10
+        service_port = free_port()
+        service = _jax.get_distributed_runtime_service(f"127.0.0.1:{service_port}", 2)
+        try:
+            _wait_for_port(Cluster(f"127.0.0.1:{service_port}", 2, 1), 3)  # passes
+        finally:
+            service.shutdown()
+        # The command: one line, status 2, nothing built.
+        p = subprocess.run(
+            [
+                sys.executable, "-m", "mjnav", "train", "--out", str(tmp_path / "r"), "--no-eval",
+                "--distributed", "--coordinator", f"127.0.0.1:{port1}", "--num-processes", "2",
+                "--process-id", "1", "--init-timeout", "5",
+            ],
+            env=dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu"),
+            capture_output=True, text=True, timeout=120, check=False,
+        )  # fmt: skip
+        assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr[-2000:]
+        last = p.stderr.strip().splitlines()[-1]
+        assert f"127.0.0.1:{port1} is not JAX's coordinator" in last, last
+        assert not (tmp_path / "r" / "config.json").exists()
+    finally:
+        http1.close()
+        silent.close()

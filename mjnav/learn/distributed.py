@@ -133,27 +133,63 @@ def _first_line(text: str, limit: int = 160) -> str:
     return line if len(line) <= limit else line[: limit - 3] + "..."
 
 
+# HTTP/2's client connection preface and an empty SETTINGS frame (RFC 9113, 3.4 and 6.5): what a
+# gRPC client sends first. A gRPC server (JAX's coordination service) answers with its own SETTINGS
+# frame: 9 header bytes whose fourth, the frame type, is 4.
+_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+_H2_SETTINGS = 4
+
+
 def _wait_for_port(cluster: Cluster, timeout_s: int) -> None:
-    """Return once the coordinator's port accepts a connection (closed at once: JAX's service
-    does all the talking), or raise after ``timeout_s``.
+    """Return once the coordinator's port accepts a connection and answers as a gRPC server
+    does (JAX's coordination service), or raise after ``timeout_s``.
+
+    JAX's client aborts the process (a C++ stack trace) when the port is held by something else,
+    a proxy or another program, so that is checked first: the HTTP/2 preface gets a SETTINGS frame
+    from a gRPC server and from nothing else that may listen there.
 
     Raises:
-      MjnavError: nothing answers within ``timeout_s`` (one line naming the address).
+      MjnavError: nothing answers within ``timeout_s``, or what answers is not a gRPC server (one
+        line naming the address).
     """
     host, port = str(cluster.coordinator).rsplit(":", 1)
+    who = f"process {cluster.process_id} of {cluster.num_processes}"
     deadline = time.monotonic() + timeout_s
     while True:
         try:
-            with socket.create_connection((host.strip("[]"), int(port)), timeout=2):
-                return
+            with socket.create_connection((host.strip("[]"), int(port)), timeout=2) as conn:
+                reply = _h2_reply(conn, max(1.0, min(5.0, deadline - time.monotonic())))
+            break
         except OSError as e:
             if time.monotonic() >= deadline:
                 raise MjnavError(
-                    f"process {cluster.process_id} of {cluster.num_processes}: cannot reach the "
-                    f"coordinator at {cluster.coordinator} within {timeout_s} s ({e}); is process 0 "
-                    "running, and the address and port right?"
+                    f"{who}: cannot reach the coordinator at {cluster.coordinator} within "
+                    f"{timeout_s} s ({e}); is process 0 running, and the address and port right?"
                 ) from None
             time.sleep(0.5)
+    if len(reply) < 9 or reply[3] != _H2_SETTINGS:
+        said = f"it answered {reply[:24]!r}" if reply else "it accepted and said nothing"
+        raise MjnavError(
+            f"{who}: {cluster.coordinator} is not JAX's coordinator ({said}, not as a gRPC "
+            "server); is the port right, and is process 0 the program listening there (not a "
+            "proxy or another program)?"
+        )
+
+
+def _h2_reply(conn: socket.socket, timeout_s: float) -> bytes:
+    """The first bytes the server at ``conn`` sends after the HTTP/2 preface (b"" if none)."""
+    conn.settimeout(timeout_s)
+    got = b""
+    try:
+        conn.sendall(_H2_PREFACE)
+        while len(got) < 9:
+            chunk = conn.recv(9 - len(got))
+            if not chunk:
+                break
+            got += chunk
+    except OSError:  # a timeout, or the connection closed or reset: what came so far
+        pass
+    return got
 
 
 @dataclasses.dataclass
