@@ -236,6 +236,20 @@ def test_bad_distributed_input_is_refused_in_one_line(tmp_path):
     assert p.returncode == 2 and time.time() - t0 < 120
     last = p.stderr.strip().splitlines()[-1]
     assert f"cannot reach the coordinator at 127.0.0.1:{port} within 3 s" in last, last
+    # A SLURM step without task 0 (JAX derives the address from the step's first node): JAX's
+    # client aborted after 12.7 s; now the same bounded wait and line, at the derived address.
+    slurm = dict(SLURM_JOB_ID="7", SLURM_NTASKS="2", SLURM_PROCID="1", SLURM_LOCALID="0")
+    slurm.update(SLURM_STEP_NODELIST="127.0.0.1", SLURM_NODELIST="127.0.0.1")
+    p = subprocess.run(
+        [*base, "--distributed", "--init-timeout", "3"],
+        env=dict(env, **slurm, JAX_COORDINATOR_PORT=str(port)),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr[-2000:]
+    last = p.stderr.strip().splitlines()[-1]
+    assert f"process 1 of 2: cannot reach the coordinator at 127.0.0.1:{port} within 3 s" in last
 
 
 def test_two_runs_on_one_folder_are_refused_and_a_stale_lock_is_taken_over(tmp_path, capsys):

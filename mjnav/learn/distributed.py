@@ -115,6 +115,19 @@ def resolve_cluster(
 _exiting = threading.Lock()
 
 
+def _slurm_address() -> str | None:
+    """The coordinator address JAX derives in a SLURM job step (the step's first node, a port of
+    the job or ``$JAX_COORDINATOR_PORT``), or None outside SLURM or where it cannot be derived."""
+    try:
+        from jax._src.clusters.slurm_cluster import SlurmCluster
+
+        if not SlurmCluster.is_env_present():
+            return None
+        return SlurmCluster.get_coordinator_address(None, os.environ.get("JAX_COORDINATOR_PORT"))
+    except Exception:  # JAX's private module moved, or the step's variables are incomplete
+        return None
+
+
 def _exit_with(line: str, code: int) -> None:
     """Print ``line`` once and end the process now: JAX's exit-time shutdown would wait for the
     lost process (and then abort with a stack trace), so it is skipped."""
@@ -220,11 +233,13 @@ def initialize(
     # Not jax_share_binary_between_hosts (process 0 compiles, the others load its binary): tried
     # on 2 CPU processes, the first update's collective then failed (Gloo context initialization,
     # DEADLINE_EXCEEDED, one process never posting its key); the cause was not found.
-    where = cluster.coordinator or "the SLURM job's coordinator"
-    if cluster.process_id and cluster.coordinator:
+    address = cluster.coordinator or _slurm_address()
+    where = address or "the SLURM job's coordinator"
+    if cluster.process_id and address:
         # JAX's client aborts the process (a C++ stack trace, no Python error) when it cannot
-        # register in time: wait for the coordinator's port to answer first, within the same bound.
-        _wait_for_port(cluster, init_timeout_s)
+        # register in time: wait for the coordinator's port to answer first, within the same bound
+        # (under SLURM too, at the address JAX will derive: a step without task 0 is said so).
+        _wait_for_port(dataclasses.replace(cluster, coordinator=address), init_timeout_s)
     try:
         jax.distributed.initialize(
             cluster.coordinator,
