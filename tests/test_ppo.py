@@ -168,10 +168,13 @@ def test_success_tracker_pools_a_window_per_world():
         SuccessTracker(["a"], window=0)
 
 
-def test_init_from_policy_loads_its_weights_and_refuses_another_network():
-    """Fine-tuning starts from the shipped policy's normaliser and policy; other beams are refused."""
+def test_init_from_policy_loads_its_weights_and_refuses_another_network(tmp_path):
+    """Fine-tuning starts from the shipped policy's normaliser and policy; other beams are refused.
+    Whether a source holds the value network (a run does, a shipped policy does not) is known, so
+    the loop can say that a shipped policy's critic starts untrained."""
     from mjnav.learn.loop import start_from_policy
     from mjnav.learn.ppo import make_trainer
+    from mjnav.learn.runs import holds_value, save_run
 
     source = Path(__file__).resolve().parents[1] / "assets" / "policies" / "cpu_known64"
     _, _, loaded = load_run(source)
@@ -195,6 +198,9 @@ def test_init_from_policy_loads_its_weights_and_refuses_another_network():
     ):
         np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
     assert jax.tree.map(lambda x: x.dtype, state) == jax.tree.map(lambda x: x.dtype, fresh)
+    assert not holds_value(source)
+    params = (state.normalizer_params, state.params.policy, state.params.value)
+    assert holds_value(save_run(tmp_path / "run", cfg, params, spec, []))
 
     other = make_config("smoke", worlds=("tube:2:2",), num_beams=beams + 8, unroll_length=4)
     _, other_spec, _, other_init, _ = make_trainer(other)

@@ -398,7 +398,17 @@ def _starting_state(
         _drop_stale_best(out, resumed_step, log)
     elif cfg.init_from:
         state = start_from_policy(state, spec, cfg.init_from)
-        log(f"policy and normaliser start from {cfg.init_from}")
+        if runs.holds_value(cfg.init_from):
+            log(f"policy, value and normaliser start from {cfg.init_from}")
+        else:
+            # Measured (docs/results.md): fine-tuning the shipped policy with a fresh critic lost
+            # success in most worlds even at a learning rate of 3e-5.
+            log(
+                f"policy and normaliser start from {cfg.init_from}; it holds no value network (a "
+                "shipped policy), so the critic starts untrained and its first advantages are "
+                "noise that degrades the policy: fine-tune from the training run's folder "
+                "(params.msgpack holds the value) where you have it"
+            )
     return state, resumed_step
 
 

@@ -422,6 +422,13 @@ def _latest(path: Path, arg: str, explicit: bool, note: Callable[[str], None]) -
     )  # fmt: skip
 
 
+def holds_value(arg: str | Path) -> bool:
+    """Whether the weights ``arg`` names (as :func:`resolve_run` reads it) include PPO's value
+    network: a training run's params and checkpoints do, a shipped policy (``policy.msgpack``)
+    does not."""
+    return resolve_run(arg, note=lambda s: None).source != "policy.msgpack"
+
+
 def resolve_run(arg: str | Path, note: Callable[[str], None] | None = None) -> RunWeights:
     """A policy argument naming a run or shipped-policy folder (``RUN``, ``RUN@best``,
     ``RUN@latest``, ``RUN@143``) as :class:`RunWeights`: folder, settings and spec read, the weights
@@ -884,6 +891,7 @@ __all__ = [
     "ddqn_config_from_spec",
     "ddqn_network_spec",
     "has_checkpoint",
+    "holds_value",
     "is_half_made",
     "is_ddqn_spec",
     "load_config",
