@@ -232,7 +232,9 @@ def initialize(
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     # Not jax_share_binary_between_hosts (process 0 compiles, the others load its binary): tried
     # on 2 CPU processes, the first update's collective then failed (Gloo context initialization,
-    # DEADLINE_EXCEEDED, one process never posting its key); the cause was not found.
+    # DEADLINE_EXCEEDED). The processes' compile-cache keys of one program differ (measured:
+    # jit_update-ae63... on process 0, -482c... on process 1), and JAX shares the binary under
+    # that key, so a follower likely waits for a key process 0 never posts.
     address = cluster.coordinator or _slurm_address()
     where = address or "the SLURM job's coordinator"
     if cluster.process_id and address:
