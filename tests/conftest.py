@@ -24,6 +24,12 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 import pytest  # noqa: E402
 
+from mjnav.cli import compile_log  # noqa: E402
+
+# MJNAV_COMPILE_LOG=FILE: every compilation of the suite, with the test that caused it (the CLI
+# processes tests start log theirs too); docs/benchmarks.md reads it.
+compile_log.install_from_env()
+
 from mjnav.worlds.schema import World, world_from_dict  # noqa: E402
 
 SMALL_BEAMS = 32

@@ -73,14 +73,16 @@ def test_update_cost_counts_every_minibatch_and_epoch():
     assert "MFLOP" in report and report.splitlines()[-1].startswith("{")
 
 
-def test_unroll_equals_brax_generate_unroll():
-    """The update's rollout is Brax's, step for step, without the stack of next observations."""
+def both_unrolls(cfg):
+    """``(env, nets, state, ((final, data), (final_b, data_b)))``: the trainer of ``cfg`` at its
+    initial weights, and one batch of its worlds from the update's rollout and from Brax's
+    ``generate_unroll``, in one jitted program (test_ppo's A2C test learns on Brax's batch: for
+    the smoke preset's worlds the two tests share the program through the compile cache)."""
     from brax.training import acting
     from brax.training.agents.ppo import networks as ppo_networks
 
     from mjnav.learn.ppo import _unroll, make_trainer
 
-    cfg = make_config("smoke", **TINY)
     env, _, nets, init, _ = make_trainer(cfg)
     state = init(jax.random.PRNGKey(0))
     policy = ppo_networks.make_inference_fn(nets, compute_value=True)(
@@ -95,7 +97,12 @@ def test_unroll_equals_brax_generate_unroll():
         theirs = acting.generate_unroll(env, env_state, policy, k, cfg.unroll_length, fields)
         return ours, theirs
 
-    (final, data), (final_b, data_b) = jax.jit(both)(jax.random.PRNGKey(1))
+    return env, nets, state, jax.jit(both)(jax.random.PRNGKey(1))
+
+
+def test_unroll_equals_brax_generate_unroll():
+    """The update's rollout is Brax's, step for step, without the stack of next observations."""
+    _, _, _, ((final, data), (final_b, data_b)) = both_unrolls(make_config("smoke", out=""))
     np.testing.assert_array_equal(data.observation, data_b.observation)
     np.testing.assert_array_equal(data.reward, data_b.reward)
     np.testing.assert_array_equal(data.action, data_b.action)

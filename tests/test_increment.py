@@ -157,8 +157,10 @@ def test_phase_clock_lines():
     assert "worlds built" in clock.phases and clock.elapsed() >= 0
 
 
-# The small A2C run of test_learn_runs and test_ppo (one compiled update for the three).
-TINY = ["--worlds", "tube:2:4", "--set", "unroll_length=8"]
+# The small A2C run of test_learn_runs and test_ppo (one compiled update for the three). No
+# warm-up on resume (warmup_steps=0: its program alone took 36 s to compile in the suite, and
+# tests/test_world_mix.py tests it); what is checked here is what the state carries.
+TINY = ["--worlds", "tube:2:4", "--set", "unroll_length=8", "--set", "warmup_steps=0"]
 
 
 @pytest.fixture

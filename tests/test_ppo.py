@@ -98,25 +98,16 @@ def test_resume_with_another_network_is_refused(tmp_path):
 @pytest.mark.slow
 def test_a2c_loss_decreases_on_a_fixed_batch(tmp_path):
     """A2C (PPO machinery, one whole-batch step, no clipping) descends its loss on one fixed batch."""
-    from brax.training import acting
     from brax.training.acme import running_statistics
-    from brax.training.agents.ppo import networks as ppo_networks
+    from test_cost import both_unrolls
 
-    from mjnav.learn.ppo import make_learner, make_trainer
+    from mjnav.learn.ppo import make_learner
 
+    # The smoke preset's batch (64 agents x 16 steps) of test_cost's rollout test: one program
+    # for the two, through the compile cache.
     cfg = tiny(tmp_path / "a2c", 1, algo="a2c")
-    env, _, nets, init, _ = make_trainer(cfg)
+    env, _, state, (_, (_, data)) = both_unrolls(cfg)
     _, _, _, _, grad_step = make_learner(cfg, env)
-    state = init(jax.random.PRNGKey(0))
-    env_state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(1), env.num_envs))
-    policy = ppo_networks.make_inference_fn(nets, compute_value=True)(
-        (state.normalizer_params, state.params.policy, state.params.value)
-    )
-    _, data = jax.jit(
-        lambda s, k: acting.generate_unroll(
-            env, s, policy, k, cfg.unroll_length, extra_fields=("truncation", "time_out")
-        )
-    )(env_state, jax.random.PRNGKey(2))
     data = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), data)
     norm = running_statistics.update(state.normalizer_params, data.observation)
     key = jax.random.PRNGKey(3)  # one loss key: the batch and its sampling stay fixed

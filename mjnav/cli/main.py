@@ -8,6 +8,7 @@ import os
 import sys
 from typing import Any
 
+from mjnav.cli import compile_log
 from mjnav.errors import MjnavError
 
 
@@ -153,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mjnav: error: {bad_gl}", file=sys.stderr)
         return 2
     _quiet_imports()
+    compile_log.install_from_env()
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     if extra:

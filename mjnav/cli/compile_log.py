@@ -1,0 +1,53 @@
+"""Where compile time goes: every XLA compilation of this process, one JSON line each, when the
+environment variable ``MJNAV_COMPILE_LOG`` names a file.
+
+A diagnostic for developers (docs/benchmarks.md, "The test suite's time"): ``pytest`` sets
+``PYTEST_CURRENT_TEST`` while a test runs and the CLI processes a test starts inherit it, so each
+line names the test that caused the compilation, in-process or not. The durations are JAX's own
+(``/jax/core/compile/backend_compile_duration``): a program loaded from the persistent compile cache
+shows its retrieval time, and ``cached`` says so.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from typing import Any
+
+ENV = "MJNAV_COMPILE_LOG"
+_BACKEND_COMPILE = "/jax/core/compile/backend_compile_duration"
+_CACHE_HIT = "/jax/compilation_cache/cache_retrieval_time_sec"
+_installed = False
+
+
+def install_from_env() -> bool:
+    """Register the listener when ``MJNAV_COMPILE_LOG`` is set (once per process); True if it is."""
+    global _installed
+    path = os.environ.get(ENV)
+    if not path or _installed:
+        return _installed
+    from jax import monitoring
+
+    hits: list[float] = []
+
+    def listen(event: str, duration: float, **kw: Any) -> None:
+        if event == _CACHE_HIT:
+            hits.append(duration)
+        elif event == _BACKEND_COMPILE:
+            line = {
+                "test": os.environ.get("PYTEST_CURRENT_TEST", "").rsplit(" (", 1)[0],
+                "pid": os.getpid(),
+                "fun": kw.get("fun_name", "?"),
+                "s": round(duration, 3),
+                "cached": bool(hits),
+                "t": round(time.time(), 1),
+            }
+            hits.clear()
+            # One write per line (O_APPEND): processes that share the file do not interleave.
+            with open(path, "a", encoding="utf-8") as f:
+                f.write(json.dumps(line) + "\n")
+
+    monitoring.register_event_duration_secs_listener(listen)
+    _installed = True
+    return True
