@@ -1,0 +1,38 @@
+"""``MJNAV_COMPILE_LOG``: one JSON line per XLA compilation, naming the test that caused it."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+SCRIPT = """
+from mjnav.cli import compile_log
+assert compile_log.install_from_env() and compile_log.install_from_env()  # once, then a no-op
+import jax
+jax.jit(lambda x: x * 2.0 + 1.0)(3.0).block_until_ready()
+jax.jit(lambda x: x * 2.0 + 1.0)(3.0).block_until_ready()  # a second trace of the same program
+"""
+
+
+def test_every_compilation_is_a_line_with_its_test(tmp_path):
+    log = tmp_path / "compiles.jsonl"
+    env = dict(os.environ, MJNAV_COMPILE_LOG=str(log), PYTEST_CURRENT_TEST="t.py::test_x (call)")
+    env["JAX_COMPILATION_CACHE_DIR"] = str(tmp_path / "cache")
+    env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+    subprocess.run([sys.executable, "-c", SCRIPT], env=env, check=True, timeout=120)
+    lines = [json.loads(x) for x in log.read_text().splitlines()]
+    mine = [x for x in lines if x["fun"] == "jit(<lambda>)"]
+    assert len(mine) == 2, lines
+    assert all(x["test"] == "t.py::test_x" and x["pid"] > 0 and x["s"] >= 0 for x in mine)
+    # The second program is the first one again: the persistent cache serves it, and says so.
+    assert [x["cached"] for x in mine] == [False, True]
+
+
+def test_nothing_is_registered_without_the_variable(monkeypatch):
+    from mjnav.cli import compile_log
+
+    monkeypatch.delenv(compile_log.ENV, raising=False)
+    monkeypatch.setattr(compile_log, "_installed", False)
+    assert compile_log.install_from_env() is False
