@@ -431,9 +431,19 @@ def test_the_stop_is_agreed_from_every_process_and_its_keys_dropped(monkeypatch)
         raise RuntimeError(f"DEADLINE_EXCEEDED: GetKeyValue() timed out with key: {k}")
 
     monkeypatch.setattr(store, "blocking_key_value_get", timed_out, raising=False)
-    with pytest.raises(RuntimeError, match="process 1: no heartbeat") as e:
+    with pytest.raises(RuntimeError, match="process 1: no heartbeat"):
         distributed._await(store, "mjnav/stop/10/1", 1, slice_s=0.01)
-    assert distributed.is_collective_failure(e.value)
+    # The store, not the error's text, says who is gone: process 1's count stands still, then
+    # moves (every other process alive: the failure is this process's own).
+    monkeypatch.setattr(distributed, "_PULSE_WINDOW_S", 0.01)
+    store["mjnav/failed/1"] = "out of memory"
+    monkeypatch.setattr(store, "key_value_try_get", store.get, raising=False)
+    assert distributed.lost_processes() == "process 1 lost (process 1: out of memory)"
+    counts = iter(["3", "4"])
+    monkeypatch.setattr(
+        store, "key_value_dir_get", lambda d: [("mjnav/alive/1", next(counts))], raising=False
+    )
+    assert distributed.lost_processes() is None
 
 
 def _fake_server(reply: bytes | None) -> tuple[socket.socket, int]:

@@ -149,8 +149,8 @@ def session(args: argparse.Namespace) -> Iterator[Session]:
         distributed.exit_after_error(f"mjnav {args.command}: error: {e}")
     except Exception as e:
         _cleanup(s)
-        if distributed.is_collective_failure(e):
-            distributed.lost_process_exit(e)
+        if (lost := distributed.lost_processes()) is not None:  # JAX's store decides, not the text
+            distributed.lost_process_exit(lost)
         traceback.print_exc()
         distributed.exit_after_error(f"mjnav {args.command}: error: {type(e).__name__}: {e}", 1)
     finally:

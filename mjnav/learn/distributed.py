@@ -12,8 +12,10 @@ it as their ``out`` (made by :func:`follower_dir`, removed at the end): what the
 there and nowhere else, and a resume reads the same checkpoint and curve as process 0. The folder
 must therefore be readable by every process (a shared file system, as on a cluster).
 
-Failures: a process that dies makes the others stop within the heartbeat timeout with one line
-naming it (:func:`lost_process_exit`, and a heartbeat callback for a process that hangs); an
+Failures: a process that dies makes the others stop with one line naming it: their collective or
+agreement fails, and every process's liveness count in JAX's key-value store says which one
+stopped (:func:`lost_processes`; JAX 0.10.2's own ``missed_heartbeat_callback`` aborts the
+process with ``std::bad_cast`` when set from Python, so it is not used); an
 unreachable coordinator is reported after ``init_timeout_s``. :class:`RunLock` refuses a second
 run on one folder while its lease is renewed, and lets a resubmitted job on any host take over a
 lock whose lease expired. Nothing here opens a socket of its own: all traffic is JAX's.
@@ -463,21 +465,26 @@ def _pulses(client: Any) -> dict[str, int]:
     return {k.rsplit("/", 1)[-1]: int(v) for k, v in client.key_value_dir_get("mjnav/alive/")}
 
 
-def _lost_processes(timeout_note: str) -> str:
-    """Which processes are gone (their liveness counts stop within a few seconds) and what they
-    posted before going."""
+def lost_processes() -> str | None:
+    """Which other processes are gone, read from JAX's key-value store: a process whose liveness
+    count (:func:`_pulse`) does not move within ``_PULSE_WINDOW_S`` is lost, with what it posted
+    before going; the store itself unreachable means process 0, which hosts it, is gone. None
+    while every other process lives (then a failure is this process's own, not a lost peer's).
+
+    No error text is read: whatever JAX raised, the store decides.
+    """
     import jax
 
-    n, client = jax.process_count(), _client()
+    n, me, client = jax.process_count(), jax.process_index(), _client()
     try:
         before = _pulses(client)
         time.sleep(_PULSE_WINDOW_S)
         after = _pulses(client)
     except Exception:  # the coordinator itself is gone
         return "the coordinator (process 0) lost"
-    lost = [p for p in range(n) if after.get(str(p), 0) <= before.get(str(p), 0)]
+    lost = [p for p in range(n) if p != me and after.get(str(p), 0) <= before.get(str(p), 0)]
     if not lost:
-        return f"a collective failed while every process is alive ({timeout_note})"
+        return None
     said = []
     for p in lost:
         with contextlib.suppress(Exception):
@@ -487,21 +494,10 @@ def _lost_processes(timeout_note: str) -> str:
     return f"process {names} lost" + (f" ({'; '.join(said)})" if said else "")
 
 
-def is_collective_failure(e: BaseException) -> bool:
-    """Whether ``e`` is a collective or coordination failure (a peer gone), not a program error."""
-    text = f"{type(e).__name__} {e}"
-    return bool(
-        re.search(
-            r"Gloo|NCCL|Connection (closed|reset)|UNAVAILABLE|DEADLINE_EXCEEDED|heartbeat", text
-        )
-    )
-
-
-def lost_process_exit(e: BaseException) -> None:
-    """End this process with one line naming the lost process (waits at most the heartbeat
-    timeout for the coordination service to declare it dead)."""
-    detail = _first_line(str(e), 120)
-    _exit_with(f"mjnav train: error: {_lost_processes(detail)}; resume the run", EXIT_LOST)
+def lost_process_exit(lost: str) -> None:
+    """End this process with one line naming the lost process (``lost``, from
+    :func:`lost_processes`), status :data:`EXIT_LOST`."""
+    _exit_with(f"mjnav train: error: {lost}; resume the run", EXIT_LOST)
 
 
 def exit_after_error(message: str, code: int = 2) -> None:
@@ -778,8 +774,8 @@ __all__ = [
     "follower_dir",
     "host_local",
     "initialize",
-    "is_collective_failure",
     "lost_process_exit",
+    "lost_processes",
     "process_index",
     "report_error",
     "resolve_cluster",
