@@ -29,21 +29,22 @@ def install_from_env() -> bool:
         return _installed
     from jax import monitoring
 
-    hits: list[float] = []
+    # JAX reports a cache hit just before the backend-compile event of the same program.
+    hit = [False]
 
     def listen(event: str, duration: float, **kw: Any) -> None:
         if event == _CACHE_HIT:
-            hits.append(duration)
+            hit[0] = True
         elif event == _BACKEND_COMPILE:
             line = {
                 "test": os.environ.get("PYTEST_CURRENT_TEST", "").rsplit(" (", 1)[0],
                 "pid": os.getpid(),
                 "fun": kw.get("fun_name", "?"),
                 "s": round(duration, 3),
-                "cached": bool(hits),
+                "cached": hit[0],
                 "t": round(time.time(), 1),
             }
-            hits.clear()
+            hit[0] = False
             # One write per line (O_APPEND): processes that share the file do not interleave.
             with open(path, "a", encoding="utf-8") as f:
                 f.write(json.dumps(line) + "\n")
