@@ -187,7 +187,14 @@ def test_two_processes_train_what_one_does_stop_together_resume_and_survive_a_ki
     # process 0 alone stops both after the same update.
     _, _, rec = train(cfg(two, saved + 2), resume=True, **quiet)
     assert [r["update"] for r in rec] == [saved + 1, saved + 2]
-    saved = sigterm_one(two, launch(two, 400, "--resume", env_extra=scratch), 0, tmp)
+    # Each process loads the programs it compiled at the first launch from the compile cache
+    # (JAX alone writes process 0's entries only, and on the CPU process 1's keys differ).
+    log = tmp_path / "compiles.jsonl"
+    procs = launch(two, 400, "--resume", env_extra={**scratch, "MJNAV_COMPILE_LOG": str(log)})
+    saved = sigterm_one(two, procs, 0, tmp)
+    updates = [json.loads(x) for x in log.read_text().splitlines()]
+    updates = {r["pid"]: r["cached"] for r in updates if r["fun"] == "jit(update)"}
+    assert updates == {procs[0].pid: True, procs[1].pid: True}, updates
 
     # Process 1 is killed once a later checkpoint is written: process 0 stops with one line
     # naming it, and the last good checkpoint, written by the two processes, resumes in one.

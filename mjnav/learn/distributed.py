@@ -143,6 +143,44 @@ def _exit_with(line: str, code: int) -> None:
         os._exit(code)
 
 
+def _cpu_followers_write_the_compile_cache() -> None:
+    """Let every process of a CPU run write its own persistent compile-cache entries.
+
+    JAX writes the cache from process 0 only (on a shared file system many processes would write
+    one entry at once). On the CPU that protects nothing: a program's key holds the topology of
+    the process's own devices, so process 1's key of the same update differs from process 0's
+    (measured, jax 0.10.2: every key of a 2-process run differs), so with a persistent cache
+    (``JAX_COMPILATION_CACHE_DIR``) a follower still compiled every program at every launch: a
+    resume after a preemption paid its whole compile again (the smoke preset: about 80 s on the
+    2-core machine of docs/benchmarks.md). With this, each process writes
+    the entries only it reads. GPU keys are the same on every process (JAX strips the device
+    assignment there), so there process 0 alone still writes. A JAX without these internals
+    leaves the rule as it is.
+    """
+    try:
+        from jax._src import compiler
+        from jax._src import distributed as jax_distributed
+    except ImportError:
+        return
+    write = getattr(compiler, "_cache_write", None)
+    state = getattr(jax_distributed, "global_state", None)
+    if write is None or state is None or getattr(write, "_mjnav_own", False):
+        return
+
+    def write_own(cache_key: str, compile_time_secs: float, module_name: str, backend: Any,
+                  *rest: Any, **kw: Any) -> Any:  # fmt: skip
+        if getattr(backend, "platform", None) != "cpu" or not state.process_id:
+            return write(cache_key, compile_time_secs, module_name, backend, *rest, **kw)
+        me, state.process_id = state.process_id, 0  # JAX's rule reads this id; restored below
+        try:
+            return write(cache_key, compile_time_secs, module_name, backend, *rest, **kw)
+        finally:
+            state.process_id = me
+
+    write_own._mjnav_own = True  # type: ignore[attr-defined]
+    compiler._cache_write = write_own
+
+
 def _first_line(text: str, limit: int = 160) -> str:
     line = text.strip().splitlines()[0] if text.strip() else "no detail"
     return line if len(line) <= limit else line[: limit - 3] + "..."
@@ -258,6 +296,7 @@ def initialize(
             f"coordinator at {where} within {init_timeout_s} s ({_first_line(str(e), 120)})"
         ) from None
     client = _client()
+    _cpu_followers_write_the_compile_cache()
     _TIMEOUT.s = max(300, heartbeat_timeout_s)
     _introduce(client, cluster, init_timeout_s)  # before any backend: a wrong count would hang it
     _PULSE.stop.clear()
