@@ -28,6 +28,9 @@ def test_every_compilation_is_a_line_with_its_test(tmp_path):
     assert all(x["test"] == "t.py::test_x" and x["pid"] > 0 and x["s"] >= 0 for x in mine)
     # The second program is the first one again: the persistent cache serves it, and says so.
     assert [x["cached"] for x in mine] == [False, True]
+    # One program, one key (the end of JAX's cache key); another program has another.
+    assert mine[0]["key"] and mine[0]["key"] == mine[1]["key"]
+    assert all(x["key"] != mine[0]["key"] for x in lines if x["fun"] != "jit(<lambda>)")
 
 
 def test_nothing_is_registered_without_the_variable(monkeypatch):

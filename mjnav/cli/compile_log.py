@@ -5,7 +5,9 @@ A diagnostic for developers (docs/benchmarks.md, "The test suite's time"): ``pyt
 ``PYTEST_CURRENT_TEST`` while a test runs and the CLI processes a test starts inherit it, so each
 line names the test that caused the compilation, in-process or not. The durations are JAX's own
 (``/jax/core/compile/backend_compile_duration``): a program loaded from the persistent compile cache
-shows its retrieval time, and ``cached`` says so.
+shows its retrieval time, and ``cached`` says so. ``key`` is the end of the program's persistent
+cache key where JAX computed one (a cache is set): two lines of one key compiled the same program
+twice (a sharing the suite missed), two keys of one ``fun`` are different programs.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ def install_from_env() -> bool:
 
     # JAX reports a cache hit just before the backend-compile event of the same program.
     hit = [False]
+    key = _watch_cache_keys()
 
     def listen(event: str, duration: float, **kw: Any) -> None:
         if event == _CACHE_HIT:
@@ -42,9 +45,10 @@ def install_from_env() -> bool:
                 "fun": kw.get("fun_name", "?"),
                 "s": round(duration, 3),
                 "cached": hit[0],
+                "key": key[0],
                 "t": round(time.time(), 1),
             }
-            hit[0] = False
+            hit[0], key[0] = False, None
             # One write per line (O_APPEND): processes that share the file do not interleave.
             with open(path, "a", encoding="utf-8") as f:
                 f.write(json.dumps(line) + "\n")
@@ -52,3 +56,25 @@ def install_from_env() -> bool:
     monitoring.register_event_duration_secs_listener(listen)
     _installed = True
     return True
+
+
+def _watch_cache_keys() -> list[str | None]:
+    """A one-item list that holds the persistent-cache key of the program being compiled (its
+    last 16 characters), from JAX's own hit and miss loggers (wrapped; a JAX without them leaves
+    it None)."""
+    key: list[str | None] = [None]
+    try:
+        from jax._src import compiler
+    except ImportError:
+        return key
+    for name in ("log_persistent_cache_hit", "log_persistent_cache_miss"):
+        original = getattr(compiler, name, None)
+        if original is None:
+            continue
+
+        def logged(module_name: str, cache_key: str, _original: Any = original) -> None:
+            key[0] = str(cache_key)[-16:]
+            _original(module_name, cache_key)
+
+        setattr(compiler, name, logged)
+    return key
