@@ -3,6 +3,7 @@ one device each on 127.0.0.1, exactly as across hosts: JAX's distributed runtime
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -77,6 +78,20 @@ def finish(procs: list[subprocess.Popen], timeout: float = 1200) -> list[tuple[i
             f.close()
         results.append((p.returncode, *texts))
     return results
+
+
+def trainer_of(proc: subprocess.Popen) -> int:
+    """The pid of the trainer that ``mjnav train --distributed`` (a supervising parent) runs:
+    its child with ``MJNAV_SUPERVISED`` set (not a short-lived helper it may start first)."""
+    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+    deadline = time.time() + 60
+    while True:
+        for pid in children.read_text().split():
+            with contextlib.suppress(OSError):
+                if b"MJNAV_SUPERVISED=" in Path(f"/proc/{pid}/environ").read_bytes():
+                    return int(pid)
+        assert time.time() < deadline and proc.poll() is None, "no trainer child"
+        time.sleep(0.1)
 
 
 def cfg(out: Path, updates: int):
@@ -191,16 +206,18 @@ def test_two_processes_train_what_one_does_stop_together_resume_and_survive_a_ki
     # (JAX alone writes process 0's entries only, and on the CPU process 1's keys differ).
     log = tmp_path / "compiles.jsonl"
     procs = launch(two, 400, "--resume", env_extra={**scratch, "MJNAV_COMPILE_LOG": str(log)})
+    trainers = [trainer_of(p) for p in procs]
     saved = sigterm_one(two, procs, 0, tmp)
     updates = [json.loads(x) for x in log.read_text().splitlines()]
     updates = {r["pid"]: r["cached"] for r in updates if r["fun"] == "jit(update)"}
-    assert updates == {procs[0].pid: True, procs[1].pid: True}, updates
+    assert updates == dict.fromkeys(trainers, True), updates
 
     # Process 1 is killed once a later checkpoint is written: process 0 stops with one line
     # naming it, and the last good checkpoint, written by the two processes, resumes in one.
     procs = launch(two, 400, "--resume")
     wait_for_checkpoint(two, saved + 2, procs[0])
-    procs[1].send_signal(signal.SIGKILL)
+    os.kill(trainer_of(procs[1]), signal.SIGKILL)  # the host of process 1 is gone: its
+    procs[1].send_signal(signal.SIGKILL)  # trainer and the parent that supervises it
     killed = time.time()
     rc, _, err = finish(procs[:1], timeout=HEARTBEAT_S + 90)[0]
     assert time.time() - killed < HEARTBEAT_S + 60
@@ -211,6 +228,32 @@ def test_two_processes_train_what_one_does_stop_together_resume_and_survive_a_ki
     _, _, rec = train(cfg(two, saved + 2), resume=True, **quiet)
     assert [r["update"] for r in rec] == [saved + 1, saved + 2]
     assert curve_updates(two) == list(range(1, saved + 3))
+
+    # Process 0 (the coordinator) is lost the same way: JAX aborts process 1's trainer, and its
+    # supervising parent says so in one line (75, resumable). The lock process 0 left is taken
+    # over by the resubmitted job, two processes at another coordinator address, which ends the
+    # budget with no update repeated or missing (its process 1 sweeps the scratch folder the
+    # aborted one left).
+    saved = last_checkpoint(two)
+    procs = launch(two, 400, "--resume", env_extra=scratch)
+    wait_for_checkpoint(two, saved + 2, procs[0])
+    os.kill(trainer_of(procs[0]), signal.SIGKILL)
+    procs[0].send_signal(signal.SIGKILL)
+    killed = time.time()
+    rc, _, err = finish(procs[1:], timeout=HEARTBEAT_S + 120)[0]
+    assert time.time() - killed < HEARTBEAT_S + 90
+    assert rc == 75, err[-2000:]
+    assert "@     0x" not in err, err[-2000:]  # no C++ stack trace
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("mjnav train: error: process 0 (the coordinator at 127.0.0.1:"), last
+    assert ") lost; resume the run" in last, last
+    saved = last_checkpoint(two)
+    assert (two / "train.lock").exists()  # left by the killed process 0
+    results = finish(launch(two, saved + 2, "--resume", env_extra=scratch), timeout=600)
+    assert [r[0] for r in results] == [0, 0], [r[2][-2000:] for r in results]
+    assert "taken over" in results[0][2] or "taken over" in results[0][1], results[0][2][-2000:]
+    assert curve_updates(two) == list(range(1, saved + 3))
+    assert not (two / "train.lock").exists() and not list(tmp.glob("mjnav-process*"))
 
 
 def test_bad_distributed_input_is_refused_in_one_line(tmp_path):
@@ -378,6 +421,44 @@ def test_processes_of_other_counts_are_refused_at_start_up(tmp_path):
             f"with {theirs}; start every process with the same count"
         )
     assert not (tmp_path / "r").exists()
+
+
+def test_a_duplicate_id_and_a_peer_that_never_joins_end_in_one_line(tmp_path):
+    """Two processes with one ``--process-id``: JAX's coordination service aborts every process
+    (status 134 and a C++ stack trace, nothing Python can catch), so ``mjnav train
+    --distributed`` runs its trainer under a parent that turns the abort into one line: the
+    process that could not join says so (exit 2), process 0 quotes the service's error, and no
+    stack trace is shown. A process 0 whose peer never comes says so after ``--init-timeout``."""
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu")
+    base = [sys.executable, "-m", "mjnav", "train", "--preset", "smoke", "--no-eval"]
+    dist = ["--distributed", "--num-processes", "2", "--init-timeout", "20"]
+
+    def start(name: str, process_id: int, at: int = port) -> subprocess.Popen:
+        logs = [(tmp_path / f"{name}.{k}").open("w+") for k in ("out", "err")]
+        cmd = [*base, "--out", str(tmp_path / name), *dist, "--coordinator", f"127.0.0.1:{at}"]
+        p = subprocess.Popen([*cmd, "--process-id", str(process_id)], env=env, stdout=logs[0],
+                             stderr=logs[1])  # fmt: skip
+        p.logs = logs
+        return p
+
+    t0 = time.time()
+    procs = [start("zero", 0), start("one", 1), start("again", 1)]
+    alone = start("alone", 0, free_port())  # its process 1 never starts
+    results = finish([*procs, alone], timeout=240)
+    assert time.time() - t0 < 180
+    lines = []
+    for rc, _, err in results:
+        assert rc in (2, 75), err[-2000:]
+        assert "@     0x" not in err and "Check failure stack trace" not in err, err[-2000:]
+        lines.append(err.strip().splitlines()[-1])
+        assert lines[-1].startswith("mjnav train: error: process "), lines[-1]
+    assert "different incarnation" in lines[0], lines[0]  # the service's own words, quoted
+    assert any("could not join the cluster" in x for x in lines[1:3]), lines
+    assert results[3][0] == 2
+    assert lines[3].startswith("mjnav train: error: process 0: the other processes did not all "
+                               "join the cluster at 127.0.0.1:"), lines[3]  # fmt: skip
+    assert "within --init-timeout" in lines[3]
 
 
 def test_scratch_folders_of_gone_followers_are_swept(tmp_path):

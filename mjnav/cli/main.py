@@ -159,6 +159,14 @@ def main(argv: list[str] | None = None) -> int:
     args, extra = parser.parse_known_args(argv)
     if extra:
         _refuse_unknown(parser, args.command, extra)
+    if getattr(args, "distributed", False):
+        # JAX aborts a process whose cluster fails below Python: a parent says how it ended.
+        from mjnav.cli import supervise
+
+        if not supervise.is_supervised():
+            argv = list(sys.argv[1:] if argv is None else argv)
+            return supervise.supervise(argv, *supervise.cluster_of(args))
+        supervise.die_with_parent()
     try:
         args.func(args)
     except MjnavError as e:

@@ -49,6 +49,10 @@ _PULSE_WINDOW_S = 4.0
 # What a follower copies from the run folder to resume exactly as process 0 does (not tb/).
 _FOLLOWER_FILES = ("config.json", "network.json", "progress.jsonl", "best.json", "devices.jsonl")
 _FOLLOWER_DIRS = ("checkpoints", "best")
+# Set in a trainer run by ``mjnav train --distributed``'s supervising parent
+# (:mod:`mjnav.cli.supervise`): the file descriptor of the pipe that tells it the process joined.
+SUPERVISED_ENV = "MJNAV_SUPERVISED"
+JOINED = b"joined\n"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,7 +121,7 @@ def resolve_cluster(
 _exiting = threading.Lock()
 
 
-def _slurm_address() -> str | None:
+def slurm_address() -> str | None:
     """The coordinator address JAX derives in a SLURM job step (the step's first node, a port of
     the job or ``$JAX_COORDINATOR_PORT``), or None outside SLURM or where it cannot be derived."""
     try:
@@ -141,6 +145,16 @@ def _exit_with(line: str, code: int) -> None:
         # On a line of its own: a progress bar may have left the cursor mid-line.
         print(f"\n{line}", file=sys.stderr, flush=True)
         os._exit(code)
+
+
+def _tell_supervisor_joined() -> None:
+    """Tell a supervising parent (:data:`SUPERVISED_ENV`) that this process joined: an abort from
+    here on is not a start-up mistake."""
+    fd = os.environ.get(SUPERVISED_ENV, "")
+    if fd.isdigit():
+        with contextlib.suppress(OSError):  # the parent is gone: nothing to tell
+            os.write(int(fd), JOINED)
+            os.close(int(fd))
 
 
 def _cpu_followers_write_the_compile_cache() -> None:
@@ -275,7 +289,7 @@ def initialize(
     # DEADLINE_EXCEEDED). The processes' compile-cache keys of one program differ (measured:
     # jit_update-ae63... on process 0, -482c... on process 1), and JAX shares the binary under
     # that key, so a follower likely waits for a key process 0 never posts.
-    address = cluster.coordinator or _slurm_address()
+    address = cluster.coordinator or slurm_address()
     where = address or "the SLURM job's coordinator"
     if cluster.process_id and address:
         # JAX's client aborts the process (a C++ stack trace, no Python error) when it cannot
@@ -299,6 +313,7 @@ def initialize(
     _cpu_followers_write_the_compile_cache()
     _TIMEOUT.s = max(300, heartbeat_timeout_s)
     _introduce(client, cluster, init_timeout_s)  # before any backend: a wrong count would hang it
+    _tell_supervisor_joined()
     _PULSE.stop.clear()
     _PULSE.thread = threading.Thread(target=_pulse, args=(client, cluster.process_id), daemon=True)
     _PULSE.thread.start()
@@ -816,6 +831,7 @@ __all__ = [
     "lost_process_exit",
     "lost_processes",
     "process_index",
+    "slurm_address",
     "report_error",
     "resolve_cluster",
     "sweep_scratch",

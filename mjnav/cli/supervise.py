@@ -1,0 +1,208 @@
+"""``mjnav train --distributed`` under a supervising parent: JAX's aborts become one line.
+
+JAX ends a process with ``abort()`` (status 134, a C++ stack trace, no Python error to catch) when
+its distributed runtime fails below Python: the coordinator (process 0) disappears, a peer never
+joins, or two processes register under one id. A process cannot report its own abort, so the
+``mjnav train --distributed`` a user starts is a small parent that runs the trainer as its child
+(the same command line, ``MJNAV_SUPERVISED`` set) and says how the child ended:
+
+- the child exits: its status is the parent's, nothing is added;
+- the child aborts before it joined the cluster: one line naming the cluster it could not join
+  and JAX's status code, exit 2 (a start-up mistake: nothing was trained);
+- the child aborts after joining, and the coordinator's port no longer answers: process 0 is
+  lost, said in one line, exit 75 (resumable, as for any lost process);
+- any other abort or signal: one line with JAX's status code, exit 75 (abort) or 128 + signal.
+
+The child tells the parent that it joined through a pipe (the file descriptor in
+``MJNAV_SUPERVISED``), so the parent decides from the child's state, not from its messages;
+JAX's fatal line is only quoted. Signals to the parent (SIGTERM from SLURM, Ctrl-C) are passed on
+to the child, which runs in a process group of its own so that a terminal's Ctrl-C reaches it once.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+from collections.abc import Sequence
+from typing import Any
+
+from mjnav.learn.distributed import EXIT_LOST, JOINED, SUPERVISED_ENV
+
+ENV = SUPERVISED_ENV
+# Signals a cluster or a user sends to a training: passed on to the child.
+FORWARDED = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGUSR1, signal.SIGUSR2)
+# The codes of absl::Status, as JAX's fatal messages spell them.
+_STATUS = re.compile(
+    r"\b(CANCELLED|UNKNOWN|INVALID_ARGUMENT|DEADLINE_EXCEEDED|NOT_FOUND|ALREADY_EXISTS|"
+    r"PERMISSION_DENIED|RESOURCE_EXHAUSTED|FAILED_PRECONDITION|ABORTED|OUT_OF_RANGE|"
+    r"UNIMPLEMENTED|INTERNAL|UNAVAILABLE|DATA_LOSS|UNAUTHENTICATED)\b"
+)
+
+
+def is_supervised() -> bool:
+    """Whether this process is the trainer child of a supervising parent."""
+    return ENV in os.environ
+
+
+def die_with_parent() -> None:
+    """In the child: get SIGTERM when the parent dies (Linux), so a killed parent never leaves
+    a trainer running on its own (SIGTERM: a checkpoint, then the stop)."""
+    import ctypes
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return  # not Linux: the parent's signals still reach the child
+    if os.getppid() == 1:  # the parent died before the request took effect
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def cluster_of(args: Any) -> tuple[int | None, str | None]:
+    """This process's id and the coordinator's address as the trainer will resolve them (None
+    where the options do not say: the child then refuses them in its own words)."""
+    from mjnav.errors import ConfigError
+    from mjnav.learn import distributed
+
+    try:
+        c = distributed.resolve_cluster(args.coordinator, args.num_processes, args.process_id)
+    except ConfigError:
+        return args.process_id, args.coordinator
+    return c.process_id, c.coordinator or distributed.slurm_address()
+
+
+def supervise(argv: Sequence[str], process_id: int | None, coordinator: str | None) -> int:
+    """Run ``mjnav`` with ``argv`` as a child and return the status this parent ends with."""
+    read, write = os.pipe()
+    env = dict(os.environ, **{ENV: str(write)})
+    child = subprocess.Popen(
+        [sys.executable, "-m", "mjnav", *argv],
+        env=env,
+        stderr=subprocess.PIPE,
+        pass_fds=(write,),
+        process_group=0,
+    )
+    os.close(write)
+    joined = threading.Event()
+    threading.Thread(target=_await_joined, args=(read, joined), daemon=True).start()
+    tail = bytearray()
+    relay = threading.Thread(target=_relay, args=(child.stderr, tail), daemon=True)
+    relay.start()
+    previous = {s: signal.signal(s, _forward_to(child)) for s in FORWARDED}
+    try:
+        code = child.wait()
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    relay.join(timeout=5)
+    if code >= 0:
+        return code
+    lines = bytes(tail).decode("utf-8", "replace").splitlines()
+    line, status = _ending(-code, joined.is_set(), lines, process_id, coordinator)
+    print(f"mjnav train: error: {line}", file=sys.stderr, flush=True)
+    return status
+
+
+def _ending(
+    signum: int, joined: bool, tail: list[str], process_id: int | None, coordinator: str | None
+) -> tuple[str, int]:
+    """The line and exit status for a child ended by signal ``signum``."""
+    who = f"process {process_id}" if process_id is not None else "this process"
+    if signum != signal.SIGABRT:
+        return f"{who} ended by {signal.Signals(signum).name}", 128 + signum
+    fatal = _fatal_line(tail)
+    m = _STATUS.search(fatal)
+    code = f"{m.group(1)}: " if m and not fatal.startswith(m.group(1)) else ""
+    said = f" (JAX: {code}{_shorten(fatal)})" if fatal else ""
+    where = coordinator or "the coordinator"
+    if not joined:
+        start = "the other processes did not all join" if process_id == 0 else "could not join"
+        return (
+            f"{who}: {start} the cluster at {where}: start every process within --init-timeout "
+            f"with the same --num-processes and --coordinator and an --process-id of its own{said}",
+            2,
+        )
+    if process_id and coordinator and not _answers(coordinator):
+        return f"process 0 (the coordinator at {coordinator}) lost; resume the run{said}", EXIT_LOST
+    return f"{who} was ended by JAX's distributed runtime; resume the run{said}", EXIT_LOST
+
+
+def _fatal_line(tail: list[str]) -> str:
+    """What JAX said of the abort's cause: the first error its coordination service sent to every
+    task (in process 0's log), else the fatal (glog ``F``) line, else ''."""
+    shared = "propagate the following error to all tasks: "
+    for text in tail:  # the first: later ones follow from it
+        if shared in text:
+            return text.split(shared, 1)[1].split(" [type.googleapis", 1)[0].strip()
+    for text in reversed(tail):
+        if re.match(r"F\d{4} ", text):
+            return text.split("] ", 1)[-1].strip()
+    return ""
+
+
+def _shorten(text: str, limit: int = 200) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _answers(address: str, timeout_s: float = 3.0) -> bool:
+    """Whether ``HOST:PORT`` accepts a TCP connection."""
+    host, _, port = address.rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            return True
+    except (OSError, ValueError):
+        return False
+
+
+def _await_joined(fd: int, joined: threading.Event) -> None:
+    with os.fdopen(fd, "rb") as f:
+        if f.readline() == JOINED:
+            joined.set()
+
+
+def _relay(stream: Any, tail: bytearray, keep: int = 1 << 16) -> None:
+    """Copy the child's stderr to ours as it comes (a progress bar's redraw too), keeping its
+    last ``keep`` bytes. From a fatal line (glog's ``F``) on, nothing more is shown: what follows
+    is the abort's stack trace, and the parent's own line says what happened."""
+    out = getattr(sys.stderr, "buffer", None)
+    pending, fatal, start = b"", False, True
+    while chunk := os.read(stream.fileno(), 1 << 16):
+        tail.extend(chunk)
+        del tail[:-keep]
+        pieces = [x for x in re.split(rb"(?<=[\r\n])", pending + chunk) if x]
+        pending = b""
+        for i, piece in enumerate(pieces):  # each ends a line or a redraw, but maybe the last
+            ended = piece.endswith((b"\n", b"\r"))
+            if start and not ended and len(piece) < 6 and i == len(pieces) - 1:
+                pending = piece  # too short to tell a fatal line yet
+                break
+            if start:
+                fatal = fatal or re.match(rb"F\d{4} ", piece) is not None
+            if not fatal:
+                _write(out, piece)
+            start = ended
+    if pending and not fatal:
+        _write(out, pending)
+
+
+def _write(out: Any, piece: bytes) -> None:
+    if out is not None:
+        out.write(piece)
+        out.flush()
+    else:  # a text-only stderr (pytest's capture)
+        sys.stderr.write(piece.decode("utf-8", "replace"))
+
+
+def _forward_to(child: subprocess.Popen) -> Any:
+    def forward(signum: int, frame: Any) -> None:
+        if child.poll() is None:
+            os.kill(child.pid, signum)
+
+    return forward
+
+
+__all__ = ["ENV", "die_with_parent", "is_supervised", "supervise"]
