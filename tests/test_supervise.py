@@ -25,21 +25,33 @@ detected fatal errors.
 """
 
 
-def _relayed(data: bytes, pieces: int) -> tuple[str, bytes]:
+def _relayed(data: bytes, pieces: int, fail: bool = False) -> tuple[str, bytes]:
     """What :func:`supervise._relay` shows of ``data`` written in ``pieces`` chunks, and its tail."""
     read, write = os.pipe()
     size = max(1, len(data) // pieces)
-    for i in range(0, len(data), size):
-        os.write(write, data[i : i + size])
-    os.close(write)
+
+    def child() -> None:  # a pipe holds 64 KiB: the writer is another thread, as a child would be
+        for i in range(0, len(data), size):
+            os.write(write, data[i : i + size])
+        os.close(write)
+
+    writer = threading.Thread(target=child)
+    writer.start()
     shown, tail = [], bytearray()
     real = sys.stderr
-    sys.stderr = type("Text", (), {"write": lambda self, s: shown.append(s), "flush": id})()
+
+    def show(self, text: str) -> None:
+        if fail:
+            raise BrokenPipeError(32, "Broken pipe")
+        shown.append(text)
+
+    sys.stderr = type("Text", (), {"write": show, "flush": id})()
     try:
         with os.fdopen(read, "rb") as stream:
             supervise._relay(stream, tail)
     finally:
         sys.stderr = real
+    writer.join()
     return "".join(shown), bytes(tail)
 
 
@@ -51,9 +63,24 @@ def test_the_relay_shows_everything_before_the_fatal_line_and_nothing_after():
         assert tail == ABORT_ERR  # the parent still reads all of it
 
 
-def test_an_unfinished_redraw_is_shown_before_the_next_one_comes():
+def test_an_unfinished_redraw_is_shown_and_a_fatal_line_after_it_is_not():
     shown, _ = _relayed(b"\r 10%|#   | 1/10", 1)
     assert shown == "\r 10%|#   | 1/10"
+    # tqdm leaves the cursor after its bar: JAX's fatal line then starts mid-line.
+    bar = b"\r 50%|#####     | 5/10 [00:01<00:01]"
+    for pieces in (1, 5, 300):
+        shown, tail = _relayed(bar + ABORT_ERR[ABORT_ERR.index(b"F1221") :], pieces)
+        assert shown == bar.decode(), (pieces, shown)
+    lines = tail.decode().splitlines()
+    assert supervise._fatal_line(lines).startswith("Terminating process because the JAX")
+
+
+def test_a_failing_stderr_stops_the_showing_not_the_reading():
+    """A closed pipe or a hung-up terminal on the parent's stderr: the child's is still read to
+    its end (or the child would block on a full pipe and never end)."""
+    data = b"x" * 300_000 + b"\n"
+    shown, tail = _relayed(data, 40, fail=True)
+    assert shown == "" and tail == data[-(1 << 16) :]
 
 
 def test_the_ending_names_what_happened_from_the_childs_state():

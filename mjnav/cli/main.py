@@ -148,6 +148,10 @@ def user_message(parser: argparse.ArgumentParser, args: argparse.Namespace, e: E
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``mjnav`` console script."""
+    if os.environ.get("MJNAV_SUPERVISED"):  # the trainer of a supervising parent: first of all,
+        from mjnav.cli import supervise  # end with the parent (before the slow imports)
+
+        supervise.die_with_parent()
     from mjnav.eval.render import gl_env_error  # a bad MUJOCO_GL makes `import mujoco` raise
 
     if bad_gl := gl_env_error():
@@ -166,7 +170,6 @@ def main(argv: list[str] | None = None) -> int:
         if not supervise.is_supervised():
             argv = list(sys.argv[1:] if argv is None else argv)
             return supervise.supervise(argv, *supervise.cluster_of(args))
-        supervise.die_with_parent()
     try:
         args.func(args)
     except MjnavError as e:

@@ -21,6 +21,7 @@ to the child, which runs in a process group of its own so that a terminal's Ctrl
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
@@ -34,8 +35,12 @@ from typing import Any
 from mjnav.learn.distributed import EXIT_LOST, JOINED, SUPERVISED_ENV
 
 ENV = SUPERVISED_ENV
+PARENT_ENV = "MJNAV_SUPERVISOR_PID"
 # Signals a cluster or a user sends to a training: passed on to the child.
 FORWARDED = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGUSR1, signal.SIGUSR2)
+# glog's fatal line: F, month and day, time (the abort's stack trace follows it).
+_FATAL = re.compile(rb"F\d{4} \d\d:\d\d:\d\d")
+_FATAL_TEXT = re.compile(_FATAL.pattern.decode())
 # The codes of absl::Status, as JAX's fatal messages spell them.
 _STATUS = re.compile(
     r"\b(CANCELLED|UNKNOWN|INVALID_ARGUMENT|DEADLINE_EXCEEDED|NOT_FOUND|ALREADY_EXISTS|"
@@ -58,8 +63,8 @@ def die_with_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         return  # not Linux: the parent's signals still reach the child
-    if os.getppid() == 1:  # the parent died before the request took effect
-        os.kill(os.getpid(), signal.SIGTERM)
+    if os.environ.get(PARENT_ENV, str(os.getppid())) != str(os.getppid()):
+        os.kill(os.getpid(), signal.SIGTERM)  # the parent died before the request took effect
 
 
 def cluster_of(args: Any) -> tuple[int | None, str | None]:
@@ -77,34 +82,59 @@ def cluster_of(args: Any) -> tuple[int | None, str | None]:
 
 def supervise(argv: Sequence[str], process_id: int | None, coordinator: str | None) -> int:
     """Run ``mjnav`` with ``argv`` as a child and return the status this parent ends with."""
+    # Signals that come before the child exists are kept and passed on once it does.
+    box: dict[str, Any] = {"child": None, "early": []}
+    previous = {s: signal.signal(s, _forward_to(box)) for s in FORWARDED}
     read, write = os.pipe()
-    env = dict(os.environ, **{ENV: str(write)})
-    child = subprocess.Popen(
-        [sys.executable, "-m", "mjnav", *argv],
-        env=env,
-        stderr=subprocess.PIPE,
-        pass_fds=(write,),
-        process_group=0,
-    )
-    os.close(write)
+    env = dict(os.environ, **{ENV: str(write), PARENT_ENV: str(os.getpid())})
+    with contextlib.suppress(OSError, ValueError):  # the child's stderr is a pipe: keep the width
+        size = os.get_terminal_size(sys.__stderr__.fileno())
+        env.setdefault("COLUMNS", str(size.columns))
+    try:
+        child = subprocess.Popen(
+            [sys.executable, "-m", "mjnav", *argv],
+            env=env,
+            stderr=subprocess.PIPE,
+            pass_fds=(write,),
+            process_group=0,
+        )
+    except BaseException:
+        os.close(read)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        raise
+    finally:
+        os.close(write)
+    box["child"] = child
+    for signum in box["early"]:
+        os.kill(child.pid, signum)
     joined = threading.Event()
-    threading.Thread(target=_await_joined, args=(read, joined), daemon=True).start()
+    waiter = threading.Thread(target=_await_joined, args=(read, joined), daemon=True)
+    waiter.start()
     tail = bytearray()
     relay = threading.Thread(target=_relay, args=(child.stderr, tail), daemon=True)
     relay.start()
-    previous = {s: signal.signal(s, _forward_to(child)) for s in FORWARDED}
     try:
         code = child.wait()
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
     relay.join(timeout=5)
+    waiter.join(timeout=5)  # the pipe ends with the child: what it said is all read
+    with contextlib.suppress(OSError):
+        child.stderr.close()
     if code >= 0:
         return code
     lines = bytes(tail).decode("utf-8", "replace").splitlines()
     line, status = _ending(-code, joined.is_set(), lines, process_id, coordinator)
-    print(f"mjnav train: error: {line}", file=sys.stderr, flush=True)
+    _say(f"mjnav train: error: {line}\n")
     return status
+
+
+def _say(text: str) -> None:
+    with contextlib.suppress(OSError, ValueError, AttributeError):  # stderr closed or gone
+        sys.stderr.write(text)
+        sys.stderr.flush()
 
 
 def _ending(
@@ -113,7 +143,11 @@ def _ending(
     """The line and exit status for a child ended by signal ``signum``."""
     who = f"process {process_id}" if process_id is not None else "this process"
     if signum != signal.SIGABRT:
-        return f"{who} ended by {signal.Signals(signum).name}", 128 + signum
+        try:
+            name = signal.Signals(signum).name
+        except ValueError:  # a real-time signal has no name
+            name = f"signal {signum}"
+        return f"{who} ended by {name}", 128 + signum
     fatal = _fatal_line(tail)
     m = _STATUS.search(fatal)
     code = f"{m.group(1)}: " if m and not fatal.startswith(m.group(1)) else ""
@@ -139,8 +173,8 @@ def _fatal_line(tail: list[str]) -> str:
         if shared in text:
             return text.split(shared, 1)[1].split(" [type.googleapis", 1)[0].strip()
     for text in reversed(tail):
-        if re.match(r"F\d{4} ", text):
-            return text.split("] ", 1)[-1].strip()
+        if m := _FATAL_TEXT.search(text):
+            return text[m.start() :].split("] ", 1)[-1].strip()
     return ""
 
 
@@ -166,40 +200,50 @@ def _await_joined(fd: int, joined: threading.Event) -> None:
 
 def _relay(stream: Any, tail: bytearray, keep: int = 1 << 16) -> None:
     """Copy the child's stderr to ours as it comes (a progress bar's redraw too), keeping its
-    last ``keep`` bytes. From a fatal line (glog's ``F``) on, nothing more is shown: what follows
-    is the abort's stack trace, and the parent's own line says what happened."""
+    last ``keep`` bytes. From a fatal line (glog's ``F``, also right after a redraw that left the
+    cursor mid-line) on, nothing more is shown: what follows is the abort's stack trace, and the
+    parent's own line says what happened. If our stderr fails (a closed pipe, a hung-up
+    terminal), the child's is still read to its end, so the child never blocks on it."""
     out = getattr(sys.stderr, "buffer", None)
-    pending, fatal, start = b"", False, True
+    shown, pending = [True], b""
     while chunk := os.read(stream.fileno(), 1 << 16):
         tail.extend(chunk)
         del tail[:-keep]
-        pieces = [x for x in re.split(rb"(?<=[\r\n])", pending + chunk) if x]
-        pending = b""
-        for i, piece in enumerate(pieces):  # each ends a line or a redraw, but maybe the last
-            ended = piece.endswith((b"\n", b"\r"))
-            if start and not ended and len(piece) < 6 and i == len(pieces) - 1:
-                pending = piece  # too short to tell a fatal line yet
-                break
-            if start:
-                fatal = fatal or re.match(rb"F\d{4} ", piece) is not None
-            if not fatal:
-                _write(out, piece)
-            start = ended
-    if pending and not fatal:
-        _write(out, pending)
+        data = pending + chunk
+        # A fatal line's start may be cut by the chunk: hold back a last piece that could begin one.
+        cut = max(data.rfind(b"\n"), data.rfind(b"\r")) + 1
+        if len(data) - cut < 24:
+            data, pending = data[:cut], data[cut:]
+        else:
+            pending = b""
+        if shown[0] and (m := _FATAL.search(data)):
+            _write(out, data[: m.start()], shown)
+            shown[0] = False
+        if shown[0]:
+            _write(out, data, shown)
+    if pending and shown[0] and not _FATAL.search(pending):
+        _write(out, pending, shown)
 
 
-def _write(out: Any, piece: bytes) -> None:
-    if out is not None:
-        out.write(piece)
-        out.flush()
-    else:  # a text-only stderr (pytest's capture)
-        sys.stderr.write(piece.decode("utf-8", "replace"))
+def _write(out: Any, piece: bytes, shown: list[bool]) -> None:
+    if not piece:
+        return
+    try:
+        if out is not None:
+            out.write(piece)
+            out.flush()
+        else:  # a text-only stderr (pytest's capture)
+            sys.stderr.write(piece.decode("utf-8", "replace"))
+    except (OSError, ValueError, AttributeError):
+        shown[0] = False  # stop showing; keep reading
 
 
-def _forward_to(child: subprocess.Popen) -> Any:
+def _forward_to(box: dict[str, Any]) -> Any:
     def forward(signum: int, frame: Any) -> None:
-        if child.poll() is None:
+        child = box["child"]
+        if child is None:
+            box["early"].append(signum)
+        elif child.poll() is None:
             os.kill(child.pid, signum)
 
     return forward

@@ -150,7 +150,7 @@ def _exit_with(line: str, code: int) -> None:
 def _tell_supervisor_joined() -> None:
     """Tell a supervising parent (:data:`SUPERVISED_ENV`) that this process joined: an abort from
     here on is not a start-up mistake."""
-    fd = os.environ.get(SUPERVISED_ENV, "")
+    fd = os.environ.pop(SUPERVISED_ENV, "")  # told once: a later process must not write here
     if fd.isdigit():
         with contextlib.suppress(OSError):  # the parent is gone: nothing to tell
             os.write(int(fd), JOINED)
