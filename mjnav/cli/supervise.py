@@ -41,6 +41,7 @@ FORWARDED = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGUSR1, signa
 # glog's fatal line: F, month and day, time (the abort's stack trace follows it).
 _FATAL = re.compile(rb"F\d{4} \d\d:\d\d:\d\d")
 _FATAL_TEXT = re.compile(_FATAL.pattern.decode())
+_FATAL_START = re.compile(rb"F(\d{0,4}|\d{4} (\d{0,2}|\d\d:(\d{0,2}|\d\d:\d?)))")
 # The codes of absl::Status, as JAX's fatal messages spell them.
 _STATUS = re.compile(
     r"\b(CANCELLED|UNKNOWN|INVALID_ARGUMENT|DEADLINE_EXCEEDED|NOT_FOUND|ALREADY_EXISTS|"
@@ -209,20 +210,27 @@ def _relay(stream: Any, tail: bytearray, keep: int = 1 << 16) -> None:
     while chunk := os.read(stream.fileno(), 1 << 16):
         tail.extend(chunk)
         del tail[:-keep]
-        data = pending + chunk
-        # A fatal line's start may be cut by the chunk: hold back a last piece that could begin one.
-        cut = max(data.rfind(b"\n"), data.rfind(b"\r")) + 1
-        if len(data) - cut < 24:
-            data, pending = data[:cut], data[cut:]
-        else:
-            pending = b""
-        if shown[0] and (m := _FATAL.search(data)):
+        data, pending = pending + chunk, b""
+        if not shown[0]:
+            continue
+        if m := _FATAL.search(data):
             _write(out, data[: m.start()], shown)
             shown[0] = False
-        if shown[0]:
-            _write(out, data, shown)
-    if pending and shown[0] and not _FATAL.search(pending):
+            continue
+        data, pending = _split_unsure(data)  # a fatal line's start may be cut by the chunk
+        _write(out, data, shown)
+    if pending and shown[0]:
         _write(out, pending, shown)
+
+
+def _split_unsure(data: bytes) -> tuple[bytes, bytes]:
+    """``data`` as (what is surely no fatal line, a last part that may begin one)."""
+    i = data.find(b"F", max(len(data) - 24, 0))
+    while i != -1:
+        if _FATAL_START.fullmatch(data[i:]):
+            return data[:i], data[i:]
+        i = data.find(b"F", i + 1)
+    return data, b""
 
 
 def _write(out: Any, piece: bytes, shown: list[bool]) -> None:
