@@ -148,8 +148,10 @@ def user_message(parser: argparse.ArgumentParser, args: argparse.Namespace, e: E
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``mjnav`` console script."""
-    if os.environ.get("MJNAV_SUPERVISED"):  # the trainer of a supervising parent: first of all,
-        from mjnav.cli import supervise  # end with the parent (before the slow imports)
+    # The trainer of a supervising parent (mjnav.learn.distributed.SUPERVISED_ENV; its module
+    # would import JAX here): first of all, end with the parent, before the slow imports.
+    if os.environ.get("MJNAV_SUPERVISED"):
+        from mjnav.cli import supervise
 
         supervise.die_with_parent()
     from mjnav.eval.render import gl_env_error  # a bad MUJOCO_GL makes `import mujoco` raise

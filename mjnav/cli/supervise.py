@@ -92,30 +92,28 @@ def supervise(argv: Sequence[str], process_id: int | None, coordinator: str | No
         size = os.get_terminal_size(sys.__stderr__.fileno())
         env.setdefault("COLUMNS", str(size.columns))
     try:
-        child = subprocess.Popen(
-            [sys.executable, "-m", "mjnav", *argv],
-            env=env,
-            stderr=subprocess.PIPE,
-            pass_fds=(write,),
-            process_group=0,
-        )
-    except BaseException:
-        os.close(read)
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-        raise
-    finally:
-        os.close(write)
-    box["child"] = child
-    for signum in box["early"]:
-        os.kill(child.pid, signum)
-    joined = threading.Event()
-    waiter = threading.Thread(target=_await_joined, args=(read, joined), daemon=True)
-    waiter.start()
-    tail = bytearray()
-    relay = threading.Thread(target=_relay, args=(child.stderr, tail), daemon=True)
-    relay.start()
-    try:
+        try:
+            child = subprocess.Popen(
+                [sys.executable, "-m", "mjnav", *argv],
+                env=env,
+                stderr=subprocess.PIPE,
+                pass_fds=(write,),
+                process_group=0,
+            )
+        except BaseException:
+            os.close(read)
+            raise
+        finally:
+            os.close(write)
+        box["child"] = child
+        for signum in box["early"]:
+            os.kill(child.pid, signum)
+        joined = threading.Event()
+        waiter = threading.Thread(target=_await_joined, args=(read, joined), daemon=True)
+        waiter.start()
+        tail = bytearray()
+        relay = threading.Thread(target=_relay, args=(child.stderr, tail), daemon=True)
+        relay.start()
         code = child.wait()
     finally:
         for s, handler in previous.items():
