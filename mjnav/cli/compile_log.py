@@ -8,6 +8,10 @@ line names the test that caused the compilation, in-process or not. The duration
 shows its retrieval time, and ``cached`` says so. ``key`` is the end of the program's persistent
 cache key where JAX computed one (a cache is set): two lines of one key compiled the same program
 twice (a sharing the suite missed), two keys of one ``fun`` are different programs.
+
+Tracing a function to a jaxpr and lowering it to an MLIR module run in Python before every
+compilation, cached or not, and the compile cache cannot skip them: they are logged as lines of
+``"stage": "trace"`` and ``"stage": "lower"`` (the compilations carry ``"stage": "compile"``).
 """
 
 from __future__ import annotations
@@ -20,6 +24,10 @@ from typing import Any
 ENV = "MJNAV_COMPILE_LOG"
 _BACKEND_COMPILE = "/jax/core/compile/backend_compile_duration"
 _CACHE_HIT = "/jax/compilation_cache/cache_retrieval_time_sec"
+_STAGES = {
+    "/jax/core/compile/jaxpr_trace_duration": "trace",
+    "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
+}
 _installed = False
 
 
@@ -35,23 +43,28 @@ def install_from_env() -> bool:
     hit = [False]
     key = _watch_cache_keys()
 
+    def write(stage: str, duration: float, fun: str, **extra: Any) -> None:
+        line = {
+            "test": os.environ.get("PYTEST_CURRENT_TEST", "").rsplit(" (", 1)[0],
+            "pid": os.getpid(),
+            "stage": stage,
+            "fun": fun,
+            "s": round(duration, 3),
+            **extra,
+            "t": round(time.time(), 1),
+        }
+        # One write per line (O_APPEND): processes that share the file do not interleave.
+        with open(path, "a", encoding="utf-8") as f:
+            f.write(json.dumps(line) + "\n")
+
     def listen(event: str, duration: float, **kw: Any) -> None:
         if event == _CACHE_HIT:
             hit[0] = True
         elif event == _BACKEND_COMPILE:
-            line = {
-                "test": os.environ.get("PYTEST_CURRENT_TEST", "").rsplit(" (", 1)[0],
-                "pid": os.getpid(),
-                "fun": kw.get("fun_name", "?"),
-                "s": round(duration, 3),
-                "cached": hit[0],
-                "key": key[0],
-                "t": round(time.time(), 1),
-            }
+            write("compile", duration, kw.get("fun_name", "?"), cached=hit[0], key=key[0])
             hit[0], key[0] = False, None
-            # One write per line (O_APPEND): processes that share the file do not interleave.
-            with open(path, "a", encoding="utf-8") as f:
-                f.write(json.dumps(line) + "\n")
+        elif event in _STAGES and duration >= 0.01:  # the many tiny ones would swamp the file
+            write(_STAGES[event], duration, kw.get("fun_name", "?"))
 
     monitoring.register_event_duration_secs_listener(listen)
     _installed = True
