@@ -210,7 +210,9 @@ def test_two_processes_train_what_one_does_stop_together_resume_and_survive_a_ki
     saved = sigterm_one(two, procs, 0, tmp)
     updates = [json.loads(x) for x in log.read_text().splitlines()]
     updates = {
-        r["pid"]: r["cached"] for r in updates if r["fun"] == "jit(update)" and r["stage"] == "compile"
+        r["pid"]: r["cached"]
+        for r in updates
+        if r["fun"] == "jit(update)" and r["stage"] == "compile"
     }
     assert updates == dict.fromkeys(trainers, True), updates
 

@@ -516,7 +516,7 @@ def run_train_bench(
     SGD epochs), so the profile says where an update's time goes.
     """
     from mjnav.learn.increment import PhaseClock
-    from mjnav.learn.ppo import make_trainer, shard_over_devices
+    from mjnav.learn.ppo import make_trainer, reset_over_devices, shard_over_devices
 
     if updates < 1:
         raise ConfigError("updates", f"must be >= 1, got {updates}")
@@ -527,7 +527,9 @@ def run_train_bench(
     state = init(jax.random.PRNGKey(seed))
     jax.block_until_ready(state)
     clock.mark("weights initialised")
-    env_state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(seed + 1), env.num_envs))
+    env_state = reset_over_devices(
+        env, jax.random.split(jax.random.PRNGKey(seed + 1), env.num_envs)
+    )
     state, env_state, n_dev = shard_over_devices(state, env_state, env)
     jax.block_until_ready(env_state)
     clock.mark("worlds reset")

@@ -30,7 +30,7 @@ from mjnav.errors import ConfigError, MjnavError
 from mjnav.learn import increment, runs
 from mjnav.learn.config import TrainConfig, check_resume
 from mjnav.learn.networks import default_network_spec
-from mjnav.learn.ppo import TrainState, make_trainer, shard_over_devices
+from mjnav.learn.ppo import TrainState, make_trainer, reset_over_devices, shard_over_devices
 
 
 class SuccessTracker:
@@ -506,7 +506,8 @@ def _reset_and_shard(
     """Reset the worlds with a key of the (restored) RNG, spread the batch over the devices and
     record this session's split in ``devices.jsonl`` (a resumed run may use another count)."""
     rng_env = jax.random.fold_in(state.rng, 7)
-    env_state = jax.jit(env.reset)(jax.random.split(rng_env, env.num_envs))
+    # Each device (and process) resets only the worlds it will step.
+    env_state = reset_over_devices(env, jax.random.split(rng_env, env.num_envs))
     jax.block_until_ready(env_state)
     inc.clock.mark("worlds reset", f"{env.num_envs} agents")
     state, env_state, n_dev = shard_over_devices(state, env_state, env)

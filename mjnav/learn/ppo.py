@@ -478,38 +478,87 @@ def update_parts(update: Any) -> tuple[Any, Any]:
     return jax.jit(collect), jax.jit(learn)
 
 
-def shard_over_devices(state: TrainState, env_state: Any, env: AgentBatchEnv, devices=None):
-    """Spread the agent batch over every device (data parallel); replicate the train state.
+def _batch_devices(devices=None) -> list[Any]:
+    """The devices the batch spreads over: this process's, or under ``jax.distributed`` with
+    several processes ``jax.devices()`` of all of them."""
+    return list(devices or (jax.devices() if jax.process_count() > 1 else jax.local_devices()))
 
-    The devices are those of this process, or, under ``jax.distributed`` with several processes,
-    ``jax.devices()`` of all of them: each process then holds only its share of the agents (every
-    process computes the same reset and state; each keeps its own slices). The environment state
-    is sharded along its leading axis (agents, or world instances inside each world slot) and the
-    jitted update is partitioned by XLA accordingly, so one program runs on 1 or k devices and a
-    checkpoint (replicated state) resumes on any count. Returns ``(state, env_state, k)``.
 
-    Raises:
-      ConfigError: the agents, or some world's instance count, do not divide by the process or
-        device count.
-    """
+def _batch_shardings(devices: list[Any], tree: Any) -> tuple[Any, Any]:
+    """The sharding of each leaf of ``tree`` (arrays or shapes) over ``devices``: split along its
+    leading axis (agents, or world instances inside each world slot), and whole (replicated)
+    where that axis does not divide. Returns ``(shardings, whole)``."""
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-    processes = jax.process_count()
-    devices = list(devices or (jax.devices() if processes > 1 else jax.local_devices()))
     k = len(devices)
-    _check_split(env, processes, "processes")
-    _check_split(env, k, "devices")
-    if k == 1:
-        return state, env_state, 1
     mesh = Mesh(np.asarray(devices), ("batch",))
     split, whole = NamedSharding(mesh, PartitionSpec("batch")), NamedSharding(mesh, PartitionSpec())
     # Empty leaves (MJX's unused tensor, equality and constraint fields, [W, 0, ...]) stay whole:
     # the update returns them replicated, and a sharded input would make its second call compile
     # the whole update again for those input shardings.
+    rule = lambda x: split if x.size and x.shape[0] % k == 0 else whole  # noqa: E731
+    return jax.tree.map(rule, tree), whole
+
+
+def reset_over_devices(env: AgentBatchEnv, keys: jax.Array, devices=None) -> Any:
+    """``env.reset(keys)`` computed already spread over the devices :func:`shard_over_devices`
+    uses: each device (and so each process of a ``jax.distributed`` run) computes and holds only
+    its own share of the worlds, instead of every process resetting the whole global batch and
+    keeping a slice of it. On one device, the plain jitted reset.
+
+    Raises:
+      ConfigError: the batch does not divide over the processes or devices.
+    """
+    devices = _batch_devices(devices)
+    if len(devices) == 1:
+        return jax.jit(env.reset)(keys)
+    _check_split(env, jax.process_count(), "processes")
+    _check_split(env, len(devices), "devices")
+    reset, keys = _partitioned_reset(env, keys, devices)
+    return reset(keys)
+
+
+def _partitioned_reset(env: AgentBatchEnv, keys: jax.Array, devices: list[Any]) -> tuple[Any, Any]:
+    """The reset jitted with its output spread over ``devices`` (XLA then partitions the work
+    itself: each device computes its slice), and ``keys`` placed whole as its input."""
+    shardings, whole = _batch_shardings(devices, jax.eval_shape(env.reset, keys))
+    put = jax.device_put if jax.process_count() == 1 else _put_global
+    # The keys are small and the same in every process; the partitioned reset slices them.
+    return jax.jit(env.reset, out_shardings=shardings), put(keys, whole)
+
+
+def shard_over_devices(state: TrainState, env_state: Any, env: AgentBatchEnv, devices=None):
+    """Spread the agent batch over every device (data parallel); replicate the train state.
+
+    The devices are those of this process, or, under ``jax.distributed`` with several processes,
+    ``jax.devices()`` of all of them: each process then holds only its share of the agents. An
+    ``env_state`` from :func:`reset_over_devices` is already spread and stays where it is (each
+    process computed only its share); one computed whole is sliced (every process computes the
+    same reset and keeps its own slices). The environment state is sharded along its leading axis
+    (agents, or world instances inside each world slot) and the jitted update is partitioned by
+    XLA accordingly, so one program runs on 1 or k devices and a checkpoint (replicated state)
+    resumes on any count. Returns ``(state, env_state, k)``.
+
+    Raises:
+      ConfigError: the agents, or some world's instance count, do not divide by the process or
+        device count.
+    """
+    processes = jax.process_count()
+    devices = _batch_devices(devices)
+    k = len(devices)
+    _check_split(env, processes, "processes")
+    _check_split(env, k, "devices")
+    if k == 1:
+        return state, env_state, 1
+    shardings, whole = _batch_shardings(devices, env_state)
     put = jax.device_put if processes == 1 else _put_global
-    env_state = jax.tree.map(
-        lambda x: put(x, split if x.size and x.shape[0] % k == 0 else whole), env_state
-    )
+
+    def place(x: Any, sharding: Any) -> Any:
+        if isinstance(x, jax.Array) and x.sharding == sharding:
+            return x  # placed already (reset_over_devices)
+        return put(x, sharding)
+
+    env_state = jax.tree.map(place, env_state, shardings)
     state = jax.tree.map(lambda x: put(x, whole), state)
     if processes > 1:
         from jax.experimental import multihost_utils
@@ -551,6 +600,7 @@ __all__ = [
     "UpdatePieces",
     "make_learner",
     "make_trainer",
+    "reset_over_devices",
     "shard_over_devices",
     "update_parts",
     "update_pieces",
