@@ -9,6 +9,8 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # One persistent XLA cache for this pytest session (fresh each session, so every program still
 # compiles once per run): tests and the CLI subprocesses they start compile many identical programs
 # (the same small env's step, the smoke trainer), which then load instead of compiling again.
+# The process that made it removes it when the session ends (``pytest_sessionfinish``).
+_OWN_CACHE: str | None = None
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     import tempfile
 
@@ -18,7 +20,9 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
         os.makedirs(shared, exist_ok=True)
         os.environ["JAX_COMPILATION_CACHE_DIR"] = shared
     else:
-        os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="mjnav-xla-cache-")
+        # pytest -n's controller lands here: its workers inherit the variable, so share this one.
+        _OWN_CACHE = tempfile.mkdtemp(prefix="mjnav-xla-cache-")
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = _OWN_CACHE
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
@@ -130,6 +134,15 @@ FIRST = (
 
 def _first(item: pytest.Item) -> int:
     return next((i for i, name in enumerate(FIRST) if item.nodeid.endswith(name)), len(FIRST))
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """Remove the session's compile cache (tens of MiB), where this process made it: the
+    controller of ``pytest -n`` ends after its workers."""
+    if _OWN_CACHE is not None and "PYTEST_XDIST_WORKER" not in os.environ:
+        import shutil
+
+        shutil.rmtree(_OWN_CACHE, ignore_errors=True)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
