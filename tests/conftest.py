@@ -14,15 +14,10 @@ _OWN_CACHE: str | None = None
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     import tempfile
 
-    run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
-    if run:  # pytest -n: the workers of one run share one cache (entries are written atomically)
-        shared = os.path.join(tempfile.gettempdir(), f"mjnav-xla-cache-{run}")
-        os.makedirs(shared, exist_ok=True)
-        os.environ["JAX_COMPILATION_CACHE_DIR"] = shared
-    else:
-        # pytest -n's controller lands here: its workers inherit the variable, so share this one.
-        _OWN_CACHE = tempfile.mkdtemp(prefix="mjnav-xla-cache-")
-        os.environ["JAX_COMPILATION_CACHE_DIR"] = _OWN_CACHE
+    # pytest -n: the controller makes it, and its workers inherit the variable and share the
+    # folder (JAX writes each entry atomically).
+    _OWN_CACHE = tempfile.mkdtemp(prefix="mjnav-xla-cache-")
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _OWN_CACHE
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 

@@ -192,3 +192,26 @@ def test_train_bench_times_the_update_with_learning():
             assert line[k] == v, k
     with pytest.raises(ConfigError, match="updates"):
         run_train_bench(cfg, updates=0)
+
+
+def test_bench_processes_script_reports_each_process(tmp_path):
+    """train/bench_processes.py at a tiny budget: one process (the smoke trainer this file's
+    first test compiles), every field of its report; bad input is one line. The 2- and 4-process
+    runs are docs/benchmarks.md's (tests/test_distributed.py trains two processes)."""
+    import subprocess
+
+    script = Path(__file__).resolve().parents[1] / "train/bench_processes.py"
+    out = tmp_path / "bp.json"
+    argv = [sys.executable, str(script), "--processes", "1", "--updates", "1", "--repeats", "1"]
+    run = subprocess.run([*argv, "--json", str(out)], capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    (row,) = json.loads(out.read_text())
+    assert row["processes"] == 1 and row["agents_here"] == row["agents"] == 64
+    # The phases plus the launch (about 0 s here), each rounded to 10 ms.
+    assert row["startup_s"] >= sum(row["phases_s"].values()) - 0.05 > 0
+    assert row["agent_steps_per_s"] == pytest.approx(1024 / row["update_s"], rel=0.01)
+    assert row["allreduce_s"] == 0 and row["collectives_s_per_update"] == 0  # nothing to reduce
+    assert row["allreduces_per_update"] >= 1 and row["peak_rss_mib"] > 100
+    assert "| 1 | 0 | 64 |" in run.stdout
+    bad = subprocess.run([*argv, "--json", str(tmp_path / "x.txt")], capture_output=True, text=True)
+    assert bad.returncode == 2 and "--json" in bad.stderr and "Traceback" not in bad.stderr

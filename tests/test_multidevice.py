@@ -62,8 +62,10 @@ def test_each_device_resets_only_its_share_of_the_worlds(tmp_path):
     import sys
     from pathlib import Path
 
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
-    env["XLA_FLAGS"] += " " + os.environ.get("XLA_FLAGS", "")
+    # No compile cache: the cost analysis is of executables compiled here.
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    flags = os.environ.get("XLA_FLAGS", "")
+    env["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count=2".strip()
     script = RESET_SCRIPT.format(tests=str(Path(__file__).parent))
     run = subprocess.run(
         [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300
