@@ -150,6 +150,8 @@ def test_a_run_from_trained_weights_starts_with_spread_episodes(tmp_path):
     reached in the first update at all."""
     from mjnav.learn.loop import train
 
+    lines: list[str] = []
+
     def first_update(warmup: int | None, name: str) -> dict:
         cfg = make_config(  # the smoke preset's worlds (tube:2:32): its update is compiled
             "smoke",
@@ -158,9 +160,11 @@ def test_a_run_from_trained_weights_starts_with_spread_episodes(tmp_path):
             warmup_steps=warmup,
             out=str(tmp_path / name),
         )
-        return train(cfg, log=lambda s: None, progress_bar=False)[2][0]
+        return train(cfg, log=lines.append, progress_bar=False)[2][0]
 
     cold, warm = first_update(0, "cold"), first_update(None, "warm")
+    # A shipped policy holds no value network, and the run says what that means.
+    assert sum("it holds no value network (a shipped policy)" in x for x in lines) == 2, lines
     assert cold["world/tube_2/goals"] == 0.0  # the synchronised start: nobody is near a goal yet
     assert warm["world/tube_2/goals"] >= 3.0 and warm["episode/goal_rate"] >= 0.5
     rec = json.loads((tmp_path / "warm" / "config.json").read_text())

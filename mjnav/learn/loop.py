@@ -89,6 +89,14 @@ def start_from_policy(state: TrainState, spec: dict[str, Any], source: str | Pat
       ConfigError: ``source``'s network differs from ``spec`` (beams, frames, action space, ...).
       MjnavError: ``source`` is not a readable run or policy directory.
     """
+    return _start_from(state, spec, source)[0]
+
+
+def _start_from(
+    state: TrainState, spec: dict[str, Any], source: str | Path
+) -> tuple[TrainState, bool]:
+    """:func:`start_from_policy`, and whether ``source`` held a value network (read once, with
+    the weights: a shipped policy holds none)."""
     # The networks are compared before any weights are read: a policy of another beam count,
     # frame count or head is named as such, not reported as unreadable weights.
     source_spec = check_init_from(source)
@@ -117,7 +125,7 @@ def start_from_policy(state: TrainState, spec: dict[str, Any], source: str | Pat
         normalizer = like(state.normalizer_params, loaded[0])
     except (ValueError, TypeError) as e:  # same spec keys, other shapes (a hand-edited folder)
         raise ConfigError("init_from", f"{source}: weights do not fit this network: {e}") from None
-    return state.replace(params=params, normalizer_params=normalizer)
+    return state.replace(params=params, normalizer_params=normalizer), len(loaded) > 2
 
 
 def check_init_from(source: str | Path) -> dict[str, Any]:
@@ -397,8 +405,8 @@ def _starting_state(
         runs.truncate_curve(out / "progress.jsonl", resumed_step)
         _drop_stale_best(out, resumed_step, log)
     elif cfg.init_from:
-        state = start_from_policy(state, spec, cfg.init_from)
-        if runs.holds_value(cfg.init_from):
+        state, with_value = _start_from(state, spec, cfg.init_from)
+        if with_value:
             log(f"policy, value and normaliser start from {cfg.init_from}")
         else:
             # Measured (docs/results.md): fine-tuning the shipped policy with a fresh critic lost
