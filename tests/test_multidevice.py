@@ -62,8 +62,9 @@ def test_each_device_resets_only_its_share_of_the_worlds(tmp_path):
     import sys
     from pathlib import Path
 
-    # No compile cache: the cost analysis is of executables compiled here.
-    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    # An empty compile cache of its own: the cost analysis is of executables compiled here (and
+    # conftest, which the script imports, makes none to leave behind).
+    env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(tmp_path / "cache"))
     flags = os.environ.get("XLA_FLAGS", "")
     env["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count=2".strip()
     script = RESET_SCRIPT.format(tests=str(Path(__file__).parent))
