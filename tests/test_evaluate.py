@@ -176,6 +176,29 @@ def test_evaluate_scripted_small_world(tiny_env):
     assert "| tiny |" in r.markdown()
 
 
+def test_a_rollout_of_several_chunks_compiles_once(tiny_env, monkeypatch):
+    # The carry the first chunk starts from has the types every later chunk's carry has: the
+    # navigation accumulators were weakly typed at the reset, so every eval of more than one
+    # chunk traced and compiled its rollout twice. The program is the one above (120 steps).
+    from mjnav.eval import rollout
+
+    runners = []
+    make = rollout._make_runner
+
+    def spy(*args, **kw):
+        runners.append(make(*args, **kw))
+        return runners[-1]
+
+    monkeypatch.setattr(rollout, "_make_runner", spy)
+    pol = policy_from_arg("scripted", tiny_env)
+    r = rollout.evaluate_episodes(
+        tiny_env, pol, jax.random.PRNGKey(0), 2, None, 120, total_steps=360
+    )
+    assert r.steps == 360
+    ((init, run),) = runners
+    assert run._cache_size() == 1
+
+
 def _fake_run(path, beams: int):
     """A run directory with untrained params of the network (no training)."""
     from mjnav.learn.config import TrainConfig

@@ -47,8 +47,10 @@ NAV_COLUMNS: tuple[str, ...] = (
 
 def init_acc(shape: tuple[int, ...]) -> dict[str, jax.Array]:
     """The accumulators of episodes that have just begun (``shape``: [W, A] or [A])."""
-    z = jnp.zeros(shape)
-    inf = jnp.full(shape, jnp.inf)
+    # Strong float32 (jnp.full of a Python float would be weakly typed): the rollout's carry
+    # must keep one type across chunks, or the second chunk retraces and compiles again.
+    z = jnp.zeros(shape, jnp.float32)
+    inf = jnp.full(shape, jnp.inf, jnp.float32)
     return {
         "wall": inf,
         "robot": inf,
