@@ -541,13 +541,10 @@ def test_page_plays_and_jumps_in_headless_chromium(recorded, tmp_path: Path):
 
 
 @pytest.mark.slow
-def test_replay_and_eval_replay_commands(capsys, tmp_path, small_world, recorded):
+def test_replay_and_eval_replay_commands(capsys, tmp_path, small_world):
     # The commands end to end (a rollout each: compilation dominates, so marked slow). The replay
     # records what the `recorded` fixture does (small world, worlds, steps, robot 1's rays), so
-    # its program is compiled once for both. This test (slow, so among the first of one worker)
-    # asks for the fixture so that it records first; the other worker's tests of the fixture,
-    # later in its share, then load the program from the compile cache instead of compiling it
-    # at the same time (tests/test_replay.py alone on two workers: both compiled it, 27 s each).
+    # its program is compiled once for both.
     world = tmp_path / "small.yaml"
     small_world.save(world)
     args = ["--policy", "scripted", "--world", str(world), "--beams", str(SMALL_BEAMS)]
