@@ -163,13 +163,53 @@ def test_phase_clock_lines():
 TINY = ["--worlds", "tube:2:4", "--set", "unroll_length=8", "--set", "warmup_steps=0"]
 
 
+# What increment.enable_compile_cache sets (the CLI's --compile-cache): the suite's values come
+# back after a test that calls it, so the worker's later keys are those of the other worker.
+_CACHE_SETTINGS = (
+    "jax_compilation_cache_dir",
+    "jax_persistent_cache_min_compile_time_secs",
+    "jax_persistent_cache_min_entry_size_bytes",
+    "jax_persistent_cache_enable_xla_caches",
+)
+
+
 @pytest.fixture
 def restore_compile_cache():
-    """The CLI's --compile-cache changes the process's cache folder: put the suite's back."""
-    before = jax.config.jax_compilation_cache_dir
+    """The CLI's --compile-cache changes the process's cache settings: put the suite's back."""
+    before = {name: getattr(jax.config, name) for name in _CACHE_SETTINGS}
     yield
-    jax.config.update("jax_compilation_cache_dir", before)
+    for name, value in before.items():
+        jax.config.update(name, value)
     increment._reset_cache()  # noqa: SLF001
+
+
+def test_a_compile_cache_serves_from_the_folder_it_is_unpacked_to(tmp_path, restore_compile_cache):
+    """The increment's round trip: a cache packed on one machine and unpacked at another path
+    serves its programs. JAX writes the folder's path into every key while its XLA side caches
+    are on, and then a moved cache missed every program."""
+    import jax.numpy as jnp
+    from jax import monitoring
+
+    hits: list[str] = []
+
+    def listen(event: str, duration: float, **kw) -> None:
+        if event == "/jax/compilation_cache/cache_retrieval_time_sec":
+            hits.append(event)
+
+    x = jnp.arange(8.0)
+    monitoring.register_event_duration_secs_listener(listen)
+    try:
+        increment.enable_compile_cache(tmp_path / "there")
+        jax.jit(lambda v: jnp.sin(v) * 3.0 + 0.5)(x).block_until_ready()
+        assert increment.count_cache_entries(tmp_path / "there") >= 1 and not hits
+        arc = increment.pack_compile_cache(tmp_path / "there", tmp_path / "xla-cpu.tar.xz")
+        assert increment.unpack_compile_cache(arc, tmp_path / "here") >= 1
+        increment.enable_compile_cache(tmp_path / "here")
+        # Another function object of the same program: traced and lowered again, then looked up.
+        jax.jit(lambda v: jnp.sin(v) * 3.0 + 0.5)(x).block_until_ready()
+    finally:
+        monitoring.unregister_event_duration_listener(listen)
+    assert hits, "the unpacked cache served nothing"
 
 
 @pytest.mark.slow

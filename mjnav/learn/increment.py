@@ -108,6 +108,12 @@ def enable_compile_cache(directory: str | Path) -> Path:
     """Use JAX's persistent compilation cache in ``directory`` (every program, however fast it
     compiled: the known preset's many small start-up programs add up on a GPU).
 
+    The cache serves from any folder it is unpacked to: JAX would also keep XLA's GPU autotuning
+    results in the folder and write the folder's path into the compile options that every cache
+    key hashes, so a cache moved or unpacked elsewhere would miss every program (measured on the
+    CPU: 0 hits after a copy). The compiled programs themselves hold the autotuned choices, so
+    that side cache is switched off.
+
     Must run before the first compilation of the process; returns the folder.
     """
     path = Path(directory)
@@ -118,6 +124,7 @@ def enable_compile_cache(directory: str | Path) -> Path:
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    jax.config.update("jax_persistent_cache_enable_xla_caches", "none")
     _reset_cache()
     return path
 
