@@ -7,7 +7,9 @@ line names the test that caused the compilation, in-process or not. The duration
 (``/jax/core/compile/backend_compile_duration``): a program loaded from the persistent compile cache
 shows its retrieval time, and ``cached`` says so. ``key`` is the end of the program's persistent
 cache key where JAX computed one (a cache is set): two lines of one key compiled the same program
-twice (a sharing the suite missed), two keys of one ``fun`` are different programs.
+twice (a sharing the suite missed). ``ir`` hashes the program itself (its canonical IR, without
+source locations): two keys of one ``ir`` are one program under other compile options (another
+cache folder, say), two ``ir`` are different programs.
 
 Tracing a function to a jaxpr and lowering it to an MLIR module run in Python before every
 compilation, cached or not, and the compile cache cannot skip them: they are logged as lines of
@@ -16,6 +18,7 @@ compilation, cached or not, and the compile cache cannot skip them: they are log
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -42,6 +45,7 @@ def install_from_env() -> bool:
     # JAX reports a cache hit just before the backend-compile event of the same program.
     hit = [False]
     key = _watch_cache_keys()
+    ir = _watch_programs()
 
     def write(stage: str, duration: float, fun: str, **extra: Any) -> None:
         line = {
@@ -61,14 +65,41 @@ def install_from_env() -> bool:
         if event == _CACHE_HIT:
             hit[0] = True
         elif event == _BACKEND_COMPILE:
-            write("compile", duration, kw.get("fun_name", "?"), cached=hit[0], key=key[0])
-            hit[0], key[0] = False, None
+            write("compile", duration, kw.get("fun_name", "?"), cached=hit[0], key=key[0], ir=ir[0])
+            hit[0], key[0], ir[0] = False, None, None
         elif event in _STAGES and duration >= 0.01:  # the many tiny ones would swamp the file
             write(_STAGES[event], duration, kw.get("fun_name", "?"))
 
     monitoring.register_event_duration_secs_listener(listen)
     _installed = True
     return True
+
+
+def _watch_programs() -> list[str | None]:
+    """A one-item list that holds a hash of the canonical IR of the program whose cache key JAX
+    computes (JAX's own canonical form: debug information stripped), from a wrapped
+    ``cache_key.get``; None with a JAX that lacks it."""
+    ir: list[str | None] = [None]
+    try:
+        from jax._src import cache_key
+    except ImportError:
+        return ir
+    original = getattr(cache_key, "get", None)
+    canonical = getattr(cache_key, "_canonicalize_ir", None)
+    if original is None or canonical is None:
+        return ir
+
+    def get(module: Any, *args: Any, **kw: Any) -> str:
+        result = original(module, *args, **kw)
+        try:
+            text = canonical(module, cache_key.IgnoreCallbacks.NO)
+            ir[0] = hashlib.sha256(text).hexdigest()[:16]
+        except Exception:  # a diagnostic must never break a compilation
+            ir[0] = None
+        return result
+
+    cache_key.get = get
+    return ir
 
 
 def _watch_cache_keys() -> list[str | None]:
