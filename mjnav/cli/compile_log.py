@@ -44,8 +44,7 @@ def install_from_env() -> bool:
 
     # JAX reports a cache hit just before the backend-compile event of the same program.
     hit = [False]
-    key = _watch_cache_keys()
-    ir = _watch_programs()
+    key, ir = _watch_cache_keys()
 
     def write(stage: str, duration: float, fun: str, **extra: Any) -> None:
         line = {
@@ -75,22 +74,25 @@ def install_from_env() -> bool:
     return True
 
 
-def _watch_programs() -> list[str | None]:
-    """A one-item list that holds a hash of the canonical IR of the program whose cache key JAX
-    computes (JAX's own canonical form: debug information stripped), from a wrapped
-    ``cache_key.get``; None with a JAX that lacks it."""
+def _watch_cache_keys() -> tuple[list[str | None], list[str | None]]:
+    """Two one-item lists that hold, for the program whose persistent-cache key JAX computes
+    (from a wrapped ``cache_key.get``), the key's last 16 characters and a hash of the program's
+    canonical IR (JAX's own canonical form: debug information stripped); None with a JAX that
+    lacks them."""
+    key: list[str | None] = [None]
     ir: list[str | None] = [None]
     try:
         from jax._src import cache_key
     except ImportError:
-        return ir
+        return key, ir
     original = getattr(cache_key, "get", None)
     canonical = getattr(cache_key, "_canonicalize_ir", None)
-    if original is None or canonical is None:
-        return ir
+    if original is None:
+        return key, ir
 
     def get(module: Any, *args: Any, **kw: Any) -> str:
         result = original(module, *args, **kw)
+        key[0] = str(result)[-16:]
         try:
             text = canonical(module, cache_key.IgnoreCallbacks.NO)
             ir[0] = hashlib.sha256(text).hexdigest()[:16]
@@ -99,26 +101,4 @@ def _watch_programs() -> list[str | None]:
         return result
 
     cache_key.get = get
-    return ir
-
-
-def _watch_cache_keys() -> list[str | None]:
-    """A one-item list that holds the persistent-cache key of the program being compiled (its
-    last 16 characters), from JAX's own hit and miss loggers (wrapped; a JAX without them leaves
-    it None)."""
-    key: list[str | None] = [None]
-    try:
-        from jax._src import compiler
-    except ImportError:
-        return key
-    for name in ("log_persistent_cache_hit", "log_persistent_cache_miss"):
-        original = getattr(compiler, name, None)
-        if original is None:
-            continue
-
-        def logged(module_name: str, cache_key: str, _original: Any = original) -> None:
-            key[0] = str(cache_key)[-16:]
-            _original(module_name, cache_key)
-
-        setattr(compiler, name, logged)
-    return key
+    return key, ir
