@@ -616,10 +616,14 @@ def checkpoint_manager(directory: str | Path, max_to_keep: int = 3) -> Any:
     local = ocp.options.MultiprocessingOptions(
         primary_host=me, active_processes={me}, barrier_sync_key_prefix=f"mjnav-process{me}"
     )
+    # The folder is made here: a newer Orbax (the device's) refuses ``create=True`` together with
+    # ``active_processes`` (NotImplementedError on the device's Orbax), 0.12.13 accepts both.
+    root = Path(directory).resolve()
+    root.mkdir(parents=True, exist_ok=True)
     manager = ocp.CheckpointManager(
-        Path(directory).resolve(),
+        root,
         options=ocp.CheckpointManagerOptions(
-            max_to_keep=max_to_keep, create=True, multiprocessing_options=local
+            max_to_keep=max_to_keep, create=False, multiprocessing_options=local
         ),
     )
     if jax.process_count() == 1:
