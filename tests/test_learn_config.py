@@ -42,6 +42,8 @@ from mjnav.learn.config import (
         ("algo", "sac"),
         ("worlds", ()),
         ("unroll_length", True),
+        ("desired_kl", 0.0),
+        ("desired_kl", float("inf")),
     ],
 )
 def test_every_field_is_range_checked_by_name(field: str, value: object) -> None:
@@ -106,3 +108,12 @@ def test_config_round_trips_through_json() -> None:
     cfg = make_config("known", env_overrides={"randomize.latency_steps": [0, 2]})
     again = TrainConfig(**json.loads(cfg.to_json()))
     assert again == dataclasses.replace(cfg) and isinstance(again.worlds, tuple)
+
+
+def test_desired_kl_is_set_by_name_and_not_for_ddqn() -> None:
+    assert parse_config_override("desired_kl=0.01") == ("desired_kl", 0.01)
+    assert parse_config_override("desired_kl=none") == ("desired_kl", None)
+    assert make_config("smoke").desired_kl is None  # the paper's fixed learning rate
+    with pytest.raises(ConfigError, match="DDQN") as e:
+        make_config("smoke", algo="ddqn", desired_kl=0.01)
+    assert e.value.key == "desired_kl"

@@ -301,3 +301,45 @@ def test_best_checkpoint_ships_and_a_packed_run_resumes_elsewhere(tmp_path):
         json.loads(line)["update"] for line in (moved / "progress.jsonl").read_text().splitlines()
     ]
     assert again == [1, 2, 3, 4, 5]
+
+
+def test_adaptive_learning_rate_follows_rsl_rls_rule():
+    """Divided by 1.5 above twice the target, times 1.5 below half of it (KL > 0), within
+    [1e-5, 1e-2]: the same sequence as rsl_rl's plain loop."""
+    from mjnav.learn.ppo import adapt_learning_rate
+
+    desired = 0.01
+    kls = [0.05, 0.03, 0.021, 0.02, 0.012, 0.004, 0.0, 0.001, float("nan"), 1.0, 1e-4]
+    lr_plain = lr = 3e-4
+    for kl in kls * 20:  # long enough to reach both bounds
+        if kl > 2 * desired:
+            lr_plain = max(1e-5, lr_plain / 1.5)
+        elif desired / 2 > kl > 0:
+            lr_plain = min(1e-2, lr_plain * 1.5)
+        lr = adapt_learning_rate(jnp.float32(lr), jnp.float32(kl), desired)
+        np.testing.assert_allclose(float(lr), lr_plain, rtol=1e-5)
+    big = adapt_learning_rate(jnp.float32(1e-2), jnp.float32(0.0001), desired)
+    small = adapt_learning_rate(jnp.float32(1e-5), jnp.float32(5.0), desired)
+    assert float(big) == pytest.approx(1e-2) and float(small) == pytest.approx(1e-5)
+
+
+def test_kl_adaptive_step_adapts_the_rate_before_its_adam_step():
+    """The minibatch's KL (from the loss at the current weights) sets the rate of the same step:
+    Adam's first step moves each weight by the rate, here the adapted one, and the state keeps it."""
+    import optax
+
+    from mjnav.learn.ppo import kl_adaptive_update_fn
+
+    def loss(params, kl):
+        return jnp.sum((params["w"] - 1.0) ** 2), {"kl_mean": kl}
+
+    opt = optax.inject_hyperparams(optax.adam)(learning_rate=3e-4)
+    step = jax.jit(kl_adaptive_update_fn(loss, opt, desired_kl=0.01))
+    params = {"w": jnp.zeros(3)}
+    state = opt.init(params)
+    (_, metrics), new, state = step(params, jnp.float32(0.5), optimizer_state=state)
+    np.testing.assert_allclose(np.asarray(new["w"]), 2e-4, rtol=1e-3)  # 3e-4 / 1.5
+    assert float(state.hyperparams["learning_rate"]) == pytest.approx(2e-4)
+    assert float(metrics["learning_rate"]) == pytest.approx(2e-4)
+    (_, metrics), _, state = step(new, jnp.float32(0.01), optimizer_state=state)  # on target
+    assert float(state.hyperparams["learning_rate"]) == pytest.approx(2e-4)

@@ -75,6 +75,13 @@ class TrainConfig:
       learning_rate, discounting, gae_lambda, clipping_epsilon, unroll_length, minibatch_size: Table 1.
       num_updates_per_batch: PPO epochs over each batch.
       entropy_cost: entropy bonus.
+      desired_kl: ``None`` (the paper): Adam at the fixed ``learning_rate``. A number: the
+        learning rate starts at ``learning_rate`` and adapts after every minibatch step to keep
+        that step's KL divergence between the collecting and the current policy near this value
+        (rsl_rl's ``adaptive`` schedule: divided by 1.5 above twice the target, multiplied by 1.5
+        below half of it, kept in [1e-5, 1e-2]; see :func:`mjnav.learn.ppo.adapt_learning_rate`).
+        A fine-tune whose policy's spread shrinks keeps its steps small this way: at the fixed
+        3e-4 the known preset's fine-tune diverged (docs/training.md).
       compute_dtype: arithmetic of the networks' torsos, ``float32`` (the paper) or ``bfloat16``
         (parameters, heads and losses stay float32; about half the SGD time on a GPU).
       lidar_pool: the network's lidar front end: every beam is cast and observed, the torso sees
@@ -125,6 +132,7 @@ class TrainConfig:
     minibatch_size: int = 4096
     num_updates_per_batch: int = 4
     entropy_cost: float = 1e-3
+    desired_kl: float | None = None
     compute_dtype: str = "float32"
     lidar_pool: int = 1
     num_evals: int = 10
@@ -193,6 +201,15 @@ class TrainConfig:
             raise ConfigError("clipping_epsilon", f"must be > 0, got {self.clipping_epsilon}")
         if number("entropy_cost") < 0:
             raise ConfigError("entropy_cost", f"must be >= 0, got {self.entropy_cost}")
+        if self.desired_kl is not None:
+            if not 0 < number("desired_kl") <= 1:
+                raise ConfigError(
+                    "desired_kl", f"must be in (0, 1] (or none), got {self.desired_kl}"
+                )
+            if self.algo == "ddqn":
+                raise ConfigError(
+                    "desired_kl", "adapts PPO/A2C's learning rate; DDQN has no policy KL"
+                )
         if self.compute_dtype not in COMPUTE_DTYPES:
             raise ConfigError(
                 "compute_dtype",
@@ -437,6 +454,7 @@ SETTABLE = (
     "minibatch_size",
     "num_updates_per_batch",
     "entropy_cost",
+    "desired_kl",
     "lidar_pool",
     "success_target",
     "success_window",
@@ -473,7 +491,10 @@ def parse_config_override(text: str) -> tuple[str, Any]:
         return key, flags[value.lower()]
     default = getattr(TrainConfig(), key)
     want = int if isinstance(default, int) or key == "warmup_steps" else float
-    if key in ("success_target", "warmup_steps") and value.lower() in ("none", "null"):
+    if key in ("success_target", "warmup_steps", "desired_kl") and value.lower() in (
+        "none",
+        "null",
+    ):
         return key, None
     try:
         number = float(value.replace("_", ""))

@@ -148,7 +148,6 @@ def make_learner(cfg: TrainConfig, env: AgentBatchEnv):
         env.action_size,
         preprocess_observations_fn=running_statistics.normalize,
     )
-    optimizer = optax.adam(cfg.learning_rate)
     _, _, _, clip = _sizes(cfg, env.num_envs)
     loss_fn = functools.partial(
         weighted_ppo_loss
@@ -161,8 +160,52 @@ def make_learner(cfg: TrainConfig, env: AgentBatchEnv):
         clipping_epsilon=clip,
         normalize_advantage=True,
     )
-    grad_step = gradients.gradient_update_fn(loss_fn, optimizer, pmap_axis_name=None, has_aux=True)
+    if cfg.desired_kl is None:
+        optimizer = optax.adam(cfg.learning_rate)
+        grad_step = gradients.gradient_update_fn(
+            loss_fn, optimizer, pmap_axis_name=None, has_aux=True
+        )
+    else:
+        # The learning rate is a value of the optimizer's state, so it can change inside the
+        # compiled update and is checkpointed with the moments.
+        optimizer = optax.inject_hyperparams(optax.adam)(learning_rate=cfg.learning_rate)
+        grad_step = kl_adaptive_update_fn(loss_fn, optimizer, cfg.desired_kl)
     return spec, nets, optimizer, loss_fn, grad_step
+
+
+# rsl_rl's bounds of the adaptive learning rate, and its factor per minibatch step.
+LR_MIN, LR_MAX, LR_FACTOR = 1e-5, 1e-2, 1.5
+
+
+def adapt_learning_rate(lr: jax.Array, kl: jax.Array, desired_kl: float) -> jax.Array:
+    """rsl_rl's ``adaptive`` schedule: ``lr / 1.5`` (not below 1e-5) when ``kl`` exceeds
+    ``2 desired_kl``, ``lr x 1.5`` (not above 1e-2) when it is below ``desired_kl / 2`` and
+    positive, else ``lr``. A NaN KL leaves the rate as it is."""
+    lower = jnp.maximum(LR_MIN, lr / LR_FACTOR)
+    higher = jnp.minimum(LR_MAX, lr * LR_FACTOR)
+    lr_new = jnp.where(kl > 2.0 * desired_kl, lower, lr)
+    lr_new = jnp.where((kl < desired_kl / 2.0) & (kl > 0.0), higher, lr_new)
+    return lr_new.astype(jnp.asarray(lr).dtype)
+
+
+def kl_adaptive_update_fn(loss_fn: Any, optimizer: Any, desired_kl: float):
+    """Brax's ``gradient_update_fn`` with the KL-adaptive learning rate: the loss and its gradient
+    at the current weights, then the rate adapted to that minibatch's ``kl_mean`` (the KL of the
+    collecting policy and the current one, which the loss reports), then the Adam step at the
+    adapted rate, as rsl_rl orders it. ``optimizer`` is ``optax.inject_hyperparams(optax.adam)``;
+    the metrics gain ``learning_rate`` (the rate of this step)."""
+    loss_and_grad = gradients.loss_and_pgrad(loss_fn, pmap_axis_name=None, has_aux=True)
+
+    def step(*args, optimizer_state):
+        (loss, metrics), grads = loss_and_grad(*args)
+        hyper = optimizer_state.hyperparams
+        lr = adapt_learning_rate(hyper["learning_rate"], metrics["kl_mean"], desired_kl)
+        optimizer_state = optimizer_state._replace(hyperparams={**hyper, "learning_rate": lr})
+        updates, optimizer_state = optimizer.update(grads, optimizer_state)
+        params = optax.apply_updates(args[0], updates)
+        return (loss, {**metrics, "learning_rate": lr}), params, optimizer_state
+
+    return step
 
 
 # Fields of TrainConfig that do not enter the compiled programs: runs that differ only in these
@@ -598,6 +641,8 @@ def _fingerprint(state: TrainState) -> np.ndarray:
 __all__ = [
     "TrainState",
     "UpdatePieces",
+    "adapt_learning_rate",
+    "kl_adaptive_update_fn",
     "make_learner",
     "make_trainer",
     "reset_over_devices",
