@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -135,7 +136,11 @@ def test_help_and_usage_errors_import_neither_jax_nor_mujoco():
         "        pass\n"
         "print(sorted({'jax', 'mujoco', 'brax'} & set(sys.modules)), file=sys.stderr)\n"
     )
-    p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    # With the compile log on too (MJNAV_COMPILE_LOG, which hooks into JAX once a command runs).
+    env = dict(os.environ, MJNAV_COMPILE_LOG=os.devnull)
+    p = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, env=env
+    )
     assert p.stderr.strip().splitlines()[-1] == "[]", p.stderr[-2000:]
     assert (
         "known" in p.stdout and "wheeled+dr/mjx" in p.stdout

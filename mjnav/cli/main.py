@@ -164,11 +164,12 @@ def main(argv: list[str] | None = None) -> int:
     if bad_gl := gl_env_error():
         print(f"mjnav: error: {bad_gl}", file=sys.stderr)
         return 2
-    compile_log.install_from_env()
     parser = build_parser()  # imports neither JAX nor MuJoCo: --help and usage errors are quick
     args, extra = parser.parse_known_args(argv)
     if extra:
         _refuse_unknown(parser, args.command, extra)
+    # After parsing: the compile log hooks into JAX (imports it), and a usage error compiles nothing.
+    compile_log.install_from_env()
     _quiet_imports()
     if getattr(args, "distributed", False) and not supervise.is_supervised():
         # --distributed abbreviated (--distrib), which distributed_train does not read.
