@@ -268,3 +268,24 @@ def test_config_error_on_bad_compile_cache(tmp_path):
     blocker.write_text("x")
     with pytest.raises(ConfigError, match="compile_cache"):
         increment.enable_compile_cache(blocker / "cache")
+
+
+def test_the_adaptive_learning_rate_travels_exactly_in_the_compact_state():
+    """Adam's moments go in bfloat16, a scalar such as desired_kl's learning rate in its own
+    dtype: a rate rounded at every increment would drift."""
+    import optax
+    from flax import serialization
+
+    from mjnav.learn.ppo import TrainState
+
+    opt = optax.inject_hyperparams(optax.adam)(learning_rate=3e-4)
+    params = {"w": jnp.linspace(0.1, 1.0, 5)}
+    st = opt.init(params)
+    st = st._replace(hyperparams={"learning_rate": jnp.float32(2.3456789e-5)})
+    state = TrainState(params=params, optimizer_state=st, normalizer_params={},
+                       env_steps=jnp.int32(0), rng=jax.random.PRNGKey(0))  # fmt: skip
+    _, opt_bytes = increment.compact_bytes(state)
+    back = serialization.from_bytes(st, opt_bytes)
+    assert np.asarray(back.hyperparams["learning_rate"]).dtype == np.float32
+    assert float(back.hyperparams["learning_rate"]) == float(jnp.float32(2.3456789e-5))
+    assert np.asarray(jax.tree.leaves(back.inner_state)[1]).dtype == jnp.bfloat16  # a moment

@@ -206,7 +206,8 @@ def _versions() -> dict[str, str]:
 
 def compact_bytes(state: Any) -> tuple[bytes, bytes]:
     """``(state.msgpack, opt.msgpack)`` bytes of a :class:`~mjnav.learn.ppo.TrainState`: weights,
-    normaliser, step count and RNG in their own dtypes; Adam's moments in bfloat16."""
+    normaliser, step count and RNG in their own dtypes; Adam's moments in bfloat16 (an adaptive
+    learning rate, a scalar, in its own)."""
     from flax import serialization
 
     host = jax.device_get(state)
@@ -218,8 +219,10 @@ def compact_bytes(state: Any) -> tuple[bytes, bytes]:
     }
 
     def half(x: Any) -> Any:
+        # Scalars keep their dtype: the adaptive learning rate (desired_kl) is one, and bfloat16
+        # would round it by up to 0.4 % at every increment.
         x = np.asarray(x)
-        return x.astype(jnp.bfloat16) if np.issubdtype(x.dtype, np.floating) else x
+        return x.astype(jnp.bfloat16) if np.issubdtype(x.dtype, np.floating) and x.ndim else x
 
     opt = jax.tree.map(half, host.optimizer_state)
     return serialization.to_bytes(core), serialization.to_bytes(opt)
