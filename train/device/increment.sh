@@ -39,9 +39,18 @@ if [ "$MIX" = adaptive ] && [ "$PRESET" = known ] && ! printf '%s\n' "$@" | grep
   MIXOPT+=(--worlds $ADAPTIVE_WORLDS)
 fi
 echo "increment: world mix $MIX"
+# A new run (no carried state) adapts its learning rate to a KL of 0.01 per minibatch step: at the
+# paper's fixed 3e-4 the known fine-tune diverged after 36 updates, at 1e-4 it learned nothing, with
+# the adaptive rate it learned (docs/results.md). INCREMENT_DESIRED_KL=none keeps the fixed rate; a
+# carried state continues with its own setting (a resume cannot change it).
+KLOPT=()
+if [ ! -f .gpu/state/run.tar.gz ] && ! printf '%s\n' "$@" | grep -q '^desired_kl='; then
+  KLOPT=(--set "desired_kl=${INCREMENT_DESIRED_KL:-0.01}")
+  echo "increment: ${KLOPT[1]} (a new run; INCREMENT_DESIRED_KL=none keeps the fixed rate)"
+fi
 # The time limit counts from the end of the first update; `timeout` leaves room for start-up.
 timeout --signal=INT ${INCREMENT_TIMEOUT:-$(( ${MIN%.*} * 60 + 240 ))} python3 -m mjnav train --preset "$PRESET" --out "$RUN" \
-  --state "$OUT" --compile-cache "$XLA" --checkpoint-every 10 --max-minutes "$MIN" --no-eval "${MIXOPT[@]}" "$@"
+  --state "$OUT" --compile-cache "$XLA" --checkpoint-every 10 --max-minutes "$MIN" --no-eval "${MIXOPT[@]}" "${KLOPT[@]}" "$@"
 echo "increment: train rc $?"
 # A run stopped before its first update packed no cache: keep what it compiled (init, reset) anyway.
 if ! ls "$OUT"/xla-*.tar.xz >/dev/null 2>&1 && [ -d "$XLA" ]; then
