@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Here, before a device call: build everything an increment carries, in one step, from the repository
+# root of a fresh session (where .gpu/ is empty) or of a warm one:
+#   bash train/device/prepare.sh [INIT]     INIT: a run folder to start from (default below)
+# - .gpu/site.tar.xz: the packages the device lacks (train/device/make_site.sh), built once;
+# - .gpu/src: the committed snapshot of mjnav/ at HEAD, rebuilt every time, so the call runs what is
+#   committed (a half-edited working tree never travels);
+# - .gpu/init/NAME: INIT copied in (the newest kept state, train/init/known-1081-12M-kl41M, with its
+#   critic), for `increment.sh ... --init-from .gpu/init/NAME`.
+# .gpu/state and .gpu/cache are what collect.sh keeps from earlier calls of this session.
+# It prints the device call to make.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+INIT=${1:-train/init/known-1081-12M-kl41M}
+if [ ! -f "$INIT/params.msgpack" ] || [ ! -f "$INIT/network.json" ]; then
+  echo "prepare: $INIT: not a run folder with params.msgpack and network.json" >&2
+  exit 2
+fi
+[ -f .gpu/site.tar.xz ] || bash train/device/make_site.sh
+rm -rf .gpu/src && mkdir -p .gpu/src && git archive HEAD mjnav | tar -x -C .gpu/src
+NAME=$(basename "$INIT")
+# Only INIT in .gpu/init: a call carries 64 MiB at most, and each policy is 13 MB.
+rm -rf .gpu/init && mkdir -p .gpu/init .gpu/cache && cp -r "$INIT" ".gpu/init/$NAME"
+PATHS=(.gpu/site.tar.xz .gpu/src .gpu/init .gpu/cache)
+CARRY='".gpu/site.tar.xz", ".gpu/src", ".gpu/init", ".gpu/cache"'
+if [ -f .gpu/state/run.tar.gz ]; then
+  PATHS+=(.gpu/state)
+  CARRY="$CARRY, \".gpu/state\""
+  echo "prepare: .gpu/state is carried too: the call continues that run (--init-from is ignored)"
+fi
+MIB=$(( $(du -cb "${PATHS[@]}" | tail -1 | cut -f1) / 1048576 ))
+echo "prepare: .gpu/src at $(git rev-parse --short HEAD), .gpu/init/$NAME; $MIB MiB to carry"
+if [ "$MIB" -gt 64 ]; then
+  echo "prepare: over the 64 MiB a call carries: remove compile caches of other cards from .gpu/cache" >&2
+  exit 2
+fi
+echo "device call: run(command=\"INCREMENT_TIMEOUT=560 bash train/device/increment.sh 4 known --init-from .gpu/init/$NAME\","
+echo "                 carry=[$CARRY], timeout_s=600)"
+echo "after it:    bash train/device/collect.sh FILES_AT"
