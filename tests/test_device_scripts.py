@@ -42,6 +42,15 @@ def test_prepare_builds_the_carry_from_head_and_refuses_a_folder_that_is_not_a_r
     assert not (clone / ".gpu/src/tests").exists()  # mjnav/ only
     assert sorted(x.name for x in (clone / ".gpu/init").iterdir()) == ["policy-a"]
     assert "--init-from .gpu/init/policy-a" in p.stdout and '".gpu/state"' not in p.stdout
+    # Again from the copy in .gpu/init, named relative to where the caller stands.
+    again = subprocess.run(
+        ["bash", str(clone / "train/device/prepare.sh"), "policy-a"],
+        cwd=clone / ".gpu" / "init",
+        capture_output=True,
+        text=True,
+    )
+    assert again.returncode == 0, again.stderr
+    assert (clone / ".gpu/init/policy-a/params.msgpack").read_bytes() == b"weights"
 
     bad = subprocess.run([*script, str(tmp_path / "missing")], cwd=clone, capture_output=True,
                          text=True)  # fmt: skip

@@ -10,8 +10,10 @@
 # .gpu/state and .gpu/cache are what collect.sh keeps from earlier calls of this session.
 # It prints the device call to make.
 set -euo pipefail
-cd "$(dirname "$0")/../.."
-INIT=${1:-train/init/known-1081-12M-kl41M}
+ROOT=$(cd "$(dirname "$0")/../.." && pwd)
+# INIT is read where the caller stands (the default: in the repository).
+INIT=$(realpath -m "${1:-$ROOT/train/init/known-1081-12M-kl41M}")
+cd "$ROOT"
 if [ ! -f "$INIT/params.msgpack" ] || [ ! -f "$INIT/network.json" ]; then
   echo "prepare: $INIT: not a run folder with params.msgpack and network.json" >&2
   exit 2
@@ -19,8 +21,10 @@ fi
 [ -f .gpu/site.tar.xz ] || bash train/device/make_site.sh
 rm -rf .gpu/src && mkdir -p .gpu/src && git archive HEAD mjnav | tar -x -C .gpu/src
 NAME=$(basename "$INIT")
-# Only INIT in .gpu/init: a call carries 64 MiB at most, and each policy is 13 MB.
-rm -rf .gpu/init && mkdir -p .gpu/init .gpu/cache && cp -r "$INIT" ".gpu/init/$NAME"
+# Only INIT in .gpu/init: a call carries 64 MiB at most, and each policy is 13 MB. Copied aside
+# first, as INIT may itself be a folder of .gpu/init.
+TMP=$(mktemp -d) && cp -r "$INIT" "$TMP/$NAME"
+rm -rf .gpu/init && mkdir -p .gpu/init .gpu/cache && mv "$TMP/$NAME" ".gpu/init/$NAME" && rmdir "$TMP"
 PATHS=(.gpu/site.tar.xz .gpu/src .gpu/init .gpu/cache)
 CARRY='".gpu/site.tar.xz", ".gpu/src", ".gpu/init", ".gpu/cache"'
 if [ -f .gpu/state/run.tar.gz ]; then
