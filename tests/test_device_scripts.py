@@ -17,6 +17,7 @@ REPO = Path(__file__).resolve().parents[1]
 def clone(tmp_path: Path) -> Path:
     if shutil.which("git") is None or not (REPO / ".git").exists():
         pytest.skip("needs git and the repository's history")
+    # The clone holds HEAD, not the working tree: commit a change of the script to test it.
     dest = tmp_path / "repo"
     subprocess.run(["git", "clone", "-q", "--shared", str(REPO), str(dest)], check=True)
     (dest / ".gpu").mkdir()

@@ -281,11 +281,14 @@ def test_the_adaptive_learning_rate_travels_exactly_in_the_compact_state():
     opt = optax.inject_hyperparams(optax.adam)(learning_rate=3e-4)
     params = {"w": jnp.linspace(0.1, 1.0, 5)}
     st = opt.init(params)
-    st = st._replace(hyperparams={"learning_rate": jnp.float32(2.3456789e-5)})
+    st = st._replace(hyperparams={**st.hyperparams, "learning_rate": jnp.float32(2.3456789e-5)})
     state = TrainState(params=params, optimizer_state=st, normalizer_params={},
                        env_steps=jnp.int32(0), rng=jax.random.PRNGKey(0))  # fmt: skip
     _, opt_bytes = increment.compact_bytes(state)
     back = serialization.from_bytes(st, opt_bytes)
     assert np.asarray(back.hyperparams["learning_rate"]).dtype == np.float32
     assert float(back.hyperparams["learning_rate"]) == float(jnp.float32(2.3456789e-5))
+    # Adam's b2 is a hyperparameter there too: 0.999 in bfloat16 is 1.0, and Adam's bias
+    # correction would divide by zero after a resume.
+    assert float(back.hyperparams["b2"]) == float(jnp.float32(0.999))
     assert np.asarray(jax.tree.leaves(back.inner_state)[1]).dtype == jnp.bfloat16  # a moment
