@@ -5,14 +5,14 @@
 # - .gpu/site.tar.xz: the packages the device lacks (train/device/make_site.sh), built once;
 # - .gpu/src: the committed snapshot of mjnav/ at HEAD, rebuilt every time, so the call runs what is
 #   committed (a half-edited working tree never travels);
-# - .gpu/init/NAME: INIT copied in (the newest kept state, train/init/known-1081-12M-kl41M, with its
-#   critic), for `increment.sh ... --init-from .gpu/init/NAME`.
+# - .gpu/init/NAME: INIT copied in (by default the shipped policy's training run, with its critic,
+#   ../shared/policies/known-1081-12M), for `increment.sh ... --init-from .gpu/init/NAME`.
 # .gpu/state and .gpu/cache are what collect.sh keeps from earlier calls of this session.
 # It prints the device call to make.
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 # INIT is read where the caller stands (the default: in the repository).
-INIT=$(realpath -m "${1:-$ROOT/train/init/known-1081-12M-kl41M}")
+INIT=$(realpath -m "${1:-$ROOT/../shared/policies/known-1081-12M}")
 cd "$ROOT"
 if [ ! -f "$INIT/params.msgpack" ] || [ ! -f "$INIT/network.json" ]; then
   echo "prepare: $INIT: not a run folder with params.msgpack and network.json" >&2
