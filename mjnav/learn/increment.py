@@ -206,8 +206,8 @@ def _versions() -> dict[str, str]:
 
 def compact_bytes(state: Any) -> tuple[bytes, bytes]:
     """``(state.msgpack, opt.msgpack)`` bytes of a :class:`~mjnav.learn.ppo.TrainState`: weights,
-    normaliser, step count and RNG in their own dtypes; Adam's moments in bfloat16 (an adaptive
-    learning rate, a scalar, in its own)."""
+    normaliser, step count and RNG in their own dtypes; Adam's moments in bfloat16 (scalars such as
+    an adaptive learning rate in their own)."""
     from flax import serialization
 
     host = jax.device_get(state)
@@ -219,8 +219,8 @@ def compact_bytes(state: Any) -> tuple[bytes, bytes]:
     }
 
     def half(x: Any) -> Any:
-        # Scalars keep their dtype: the adaptive learning rate (desired_kl) is one, and bfloat16
-        # would round it by up to 0.4 % at every increment.
+        # Scalars keep their dtype: with desired_kl the optimizer state holds the learning rate
+        # and Adam's b1, b2, eps as scalars, and bfloat16 rounds b2 = 0.999 to 1.0.
         x = np.asarray(x)
         return x.astype(jnp.bfloat16) if np.issubdtype(x.dtype, np.floating) and x.ndim else x
 

@@ -616,8 +616,8 @@ def checkpoint_manager(directory: str | Path, max_to_keep: int = 3) -> Any:
     local = ocp.options.MultiprocessingOptions(
         primary_host=me, active_processes={me}, barrier_sync_key_prefix=f"mjnav-process{me}"
     )
-    # The folder is made here: a newer Orbax (the device's) refuses ``create=True`` together with
-    # ``active_processes`` (NotImplementedError on the device's Orbax), 0.12.13 accepts both.
+    # The folder is made here: the device's newer Orbax raises NotImplementedError for
+    # ``create=True`` together with ``active_processes`` (0.12.13, pinned here, accepts both).
     root = Path(directory).resolve()
     root.mkdir(parents=True, exist_ok=True)
     manager = ocp.CheckpointManager(

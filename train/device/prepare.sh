@@ -11,7 +11,7 @@
 # It prints the device call to make.
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
-# INIT is read where the caller stands (the default: in the repository).
+# INIT is read where the caller stands; the default lies beside the repository.
 INIT=$(realpath -m "${1:-$ROOT/../shared/policies/known-1081-12M}")
 cd "$ROOT"
 if [ ! -f "$INIT/params.msgpack" ] || [ ! -f "$INIT/network.json" ]; then
