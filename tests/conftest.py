@@ -18,7 +18,9 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     # folder (JAX writes each entry atomically).
     _OWN_CACHE = tempfile.mkdtemp(prefix="mjnav-xla-cache-")
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _OWN_CACHE
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+# Every program, however small: at a 0.5 s threshold 566 small programs compiled again in later
+# tests and CLI subprocesses, 65 s in all (compile log of 31ab1cb, docs/benchmarks.md).
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 import pytest  # noqa: E402
