@@ -52,6 +52,14 @@ def test_prepare_builds_the_carry_from_head_and_refuses_a_folder_that_is_not_a_r
     )
     assert again.returncode == 0, again.stderr
     assert (clone / ".gpu/init/policy-a/params.msgpack").read_bytes() == b"weights"
+    # With a state that collect.sh kept, the call continues it: the state is carried in place of
+    # the init (the two together overran the 64 MiB a call carries), and no --init-from is given.
+    (clone / ".gpu/state").mkdir()
+    (clone / ".gpu/state/run.tar.gz").write_bytes(b"state")
+    cont = subprocess.run([*script, str(init)], cwd=clone, capture_output=True, text=True)
+    assert cont.returncode == 0, cont.stderr
+    call = cont.stdout[cont.stdout.index("device call:") :]
+    assert '".gpu/state"' in call and '".gpu/init"' not in call and "--init-from" not in call
 
     bad = subprocess.run([*script, str(tmp_path / "missing")], cwd=clone, capture_output=True,
                          text=True)  # fmt: skip

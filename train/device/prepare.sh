@@ -25,19 +25,28 @@ NAME=$(basename "$INIT")
 # first, as INIT may itself be a folder of .gpu/init.
 TMP=$(mktemp -d) && cp -r "$INIT" "$TMP/$NAME"
 rm -rf .gpu/init && mkdir -p .gpu/init .gpu/cache && mv "$TMP/$NAME" ".gpu/init/$NAME" && rmdir "$TMP"
-PATHS=(.gpu/site.tar.xz .gpu/src .gpu/init .gpu/cache)
-CARRY='".gpu/site.tar.xz", ".gpu/src", ".gpu/init", ".gpu/cache"'
+PATHS=(.gpu/site.tar.xz .gpu/src .gpu/cache)
+CARRY='".gpu/site.tar.xz", ".gpu/src", ".gpu/cache"'
 if [ -f .gpu/state/run.tar.gz ]; then
+  # A carried state continues its run and the call ignores --init-from: the init is left behind,
+  # as the two together (13 MB of weights each, plus the tracked tree) overran the 64 MiB.
   PATHS+=(.gpu/state)
   CARRY="$CARRY, \".gpu/state\""
-  echo "prepare: .gpu/state is carried too: the call continues that run (--init-from is ignored)"
+  CALL="increment.sh 4 known"
+  echo "prepare: .gpu/state is carried: the call continues that run (.gpu/init stays here)"
+else
+  PATHS+=(.gpu/init)
+  CARRY="$CARRY, \".gpu/init\""
+  CALL="increment.sh 4 known --init-from .gpu/init/$NAME"
 fi
-MIB=$(( $(du -cb "${PATHS[@]}" | tail -1 | cut -f1) / 1048576 ))
-echo "prepare: .gpu/src at $(git rev-parse --short HEAD), .gpu/init/$NAME; $MIB MiB to carry"
+# The call carries the tracked files of the working tree as well as the named paths.
+TREE=$(git ls-files -z | du --files0-from=- -cb 2>/dev/null | tail -1 | cut -f1)
+MIB=$(( ($(du -cb "${PATHS[@]}" | tail -1 | cut -f1) + ${TREE:-0}) / 1048576 ))
+echo "prepare: .gpu/src at $(git rev-parse --short HEAD), .gpu/init/$NAME; $MIB MiB to carry with the tracked files"
 if [ "$MIB" -gt 64 ]; then
   echo "prepare: over the 64 MiB a call carries: remove compile caches of other cards from .gpu/cache" >&2
   exit 2
 fi
-echo "device call: run(command=\"INCREMENT_TIMEOUT=560 bash train/device/increment.sh 4 known --init-from .gpu/init/$NAME\","
+echo "device call: run(command=\"INCREMENT_TIMEOUT=560 bash train/device/$CALL\","
 echo "                 carry=[$CARRY], timeout_s=600)"
 echo "after it:    bash train/device/collect.sh FILES_AT"
