@@ -26,19 +26,17 @@ NAME=$(basename "$INIT")
 TMP=$(mktemp -d) && cp -r "$INIT" "$TMP/$NAME"
 rm -rf .gpu/init && mkdir -p .gpu/init .gpu/cache && mv "$TMP/$NAME" ".gpu/init/$NAME" && rmdir "$TMP"
 PATHS=(.gpu/site.tar.xz .gpu/src .gpu/cache)
-CARRY='".gpu/site.tar.xz", ".gpu/src", ".gpu/cache"'
 if [ -f .gpu/state/run.tar.gz ]; then
   # A carried state continues its run and the call ignores --init-from: the init is left behind,
   # as the two together (13 MB of weights each, plus the tracked tree) overran the 64 MiB.
   PATHS+=(.gpu/state)
-  CARRY="$CARRY, \".gpu/state\""
   CALL="increment.sh 4 known"
   echo "prepare: .gpu/state is carried: the call continues that run (.gpu/init stays here)"
 else
   PATHS+=(.gpu/init)
-  CARRY="$CARRY, \".gpu/init\""
   CALL="increment.sh 4 known --init-from .gpu/init/$NAME"
 fi
+CARRY=$(printf '"%s", ' "${PATHS[@]}") && CARRY=${CARRY%, }
 # The call carries the tracked files of the working tree as well as the named paths.
 TREE=$(git ls-files -z | du --files0-from=- -cb 2>/dev/null | tail -1 | cut -f1)
 MIB=$(( ($(du -cb "${PATHS[@]}" | tail -1 | cut -f1) + ${TREE:-0}) / 1048576 ))
