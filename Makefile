@@ -1,10 +1,11 @@
-# Two entry points (see README): `make demo` runs the main job, `make test` runs the tests.
+# Two entry points (see README): `make demo` runs the main job, `make test` runs the tests (all but
+# the long ones marked slow, which `make test-slow` runs; CI runs both, `make test-all` in one go).
 # Both create the virtualenv on first use with the exact versions of constraints.txt.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo check-demo test test-fast lint install sysdeps
+.PHONY: demo check-demo test test-slow test-all lint install sysdeps
 
 # Debian 12 packages of ROS 1 (ros_comm 1.15) for the system Python 3.11, and its numpy.
 ROS_PACKAGES := python3-rospy python3-roslaunch ros-core python3-sensor-msgs python3-nav-msgs \
@@ -55,11 +56,18 @@ check-demo: $(VENV)/.installed
 	$(BIN)/mjnav demo --out '' | tee out/demo_output.txt
 	$(BIN)/python train/check_readme_demo.py out/demo_output.txt
 
+# Every test but the long ones marked slow: on the 2-core machine in well under 15 minutes.
 test: $(VENV)/.installed sysdeps
-	$(BIN)/python -m pytest -q -n 2 --dist worksteal --durations=15 tests
+	$(BIN)/python -m pytest -q -n 2 --dist worksteal --durations=15 -m "not slow" tests
 
-test-fast: $(VENV)/.installed sysdeps
-	$(BIN)/python -m pytest -q -n 2 --dist worksteal -m "not slow" tests
+# The long tests (multi-process launches and kills, trainings that must learn, the demo): CI runs
+# them after `make test`, so nothing lands untested.
+test-slow: $(VENV)/.installed sysdeps
+	$(BIN)/python -m pytest -q -n 2 --dist worksteal --durations=15 -m slow tests
+
+# Both in one pytest session.
+test-all: $(VENV)/.installed sysdeps
+	$(BIN)/python -m pytest -q -n 2 --dist worksteal --durations=15 tests
 
 lint: $(VENV)/.installed
 	$(BIN)/ruff check mjnav tests train && $(BIN)/ruff format --check mjnav tests train

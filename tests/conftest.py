@@ -143,8 +143,9 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """The long (slow-marked) tests first: on both cores (``make test`` runs ``-n 2``) a long test
-    started last would leave one core idle while it ends. ``pytest -n 2 --dist worksteal`` hands
+    """The long (slow-marked) tests first, where a run holds them (``make test-slow``, ``make
+    test-all``; ``make test`` leaves them out): on both cores (``-n 2``) a long test started last
+    would leave one core idle while it ends. ``pytest -n 2 --dist worksteal`` hands
     the first half of this order to one worker (it steals from the other's end), so the long tests
     share one process and its compiled programs."""
     items.sort(key=lambda item: (item.get_closest_marker("slow") is None, _first(item)))

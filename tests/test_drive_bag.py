@@ -249,7 +249,6 @@ def test_bad_input_is_one_line_each(tmp_path: Path, capsys):
     assert ".json or .csv" in err
 
 
-@pytest.mark.slow
 def test_a_rollout_bag_replays_to_the_rollouts_actions(bag_rollout, tmp_path: Path, capsys):
     # The bag of a rollout (noise off) through the same policy, exported to numpy: the actions of
     # the rollout, step for step, until the robot's first episode ends (the env restarts it then).

@@ -74,7 +74,6 @@ def test_wheel_speed_limit_caps_the_turn_rate(env):
     assert float(jnp.abs(cmd).max()) == pytest.approx(env.config.wheeled.max_wheel_speed)
 
 
-@pytest.mark.slow
 def test_mjx_and_mujoco_c_agree_over_100_steps(env):
     """The same controls in MJX (float32) and MuJoCo C (float64 mj_step): 100 steps, 25 s."""
     rng = np.random.default_rng(0)

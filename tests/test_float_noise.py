@@ -46,7 +46,6 @@ def test_map_coordinates_are_multiples_of_half_a_cell(tmp_path):
             assert abs(v / 0.025 - round(v / 0.025)) < 1e-9 and round(v, 5) == v
 
 
-@pytest.mark.slow  # reading the policy back takes 10-40 s on 2 cores
 def test_ship_policy_card_has_no_float_noise(capsys, tmp_path):
     run = tmp_path / "run"
     shutil.copytree(DEFAULT_POLICY, run)

@@ -9,7 +9,6 @@ import re
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from mjnav.cli import main
 from mjnav.eval.schema import OUTCOMES, check, stamp
@@ -36,7 +35,6 @@ def test_check_names_what_a_file_lacks():
     assert check({**extra, "clearance_m": [0.3]}) == []  # fields may be added within a version
 
 
-@pytest.mark.slow  # one compiled rollout of tube (about 30 s on 2 busy cores)
 def test_eval_json_follows_the_schema(tmp_path: Path, capsys):
     out = tmp_path / "r.json"
     argv = ["eval", "--policy", "scripted", "--world", "tube", "--num-worlds", "1"]

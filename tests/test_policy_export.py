@@ -108,7 +108,6 @@ def test_parity_64_beams(run64: Path, npz64: Path) -> None:
     )
 
 
-@pytest.mark.slow
 def test_parity_1081_beams(tmp_path: Path) -> None:
     run = _make_run(tmp_path / "run", 1081, seed=3)
     policy = NumpyPolicy.load(export_numpy(run, tmp_path / "p.npz"))

@@ -237,7 +237,6 @@ def test_damaged_checkpoint_falls_back_to_the_newest_intact_one(tmp_path):
     assert curve == [1, 2, 3]
 
 
-@pytest.mark.slow
 def test_failed_start_leaves_nothing_that_blocks_the_retry(tmp_path):
     """A bad --init-from fails before anything is written; a start killed before its first
     checkpoint (config.json, network.json, empty checkpoints/) is taken over by the retry."""
@@ -261,7 +260,6 @@ def test_failed_start_leaves_nothing_that_blocks_the_retry(tmp_path):
         train(tiny(out, 1), progress_bar=False, log=lambda s: None)
 
 
-@pytest.mark.slow
 def test_best_checkpoint_ships_and_a_packed_run_resumes_elsewhere(tmp_path):
     """best.json marks the best windowed success of the curve and ``ship_policy(best=True)`` ships
     it; ``pack_run`` -> unpack in another folder -> resume continues the step count and the curve."""

@@ -106,7 +106,6 @@ def _expected(npz: Path, data: dict) -> list[tuple[float, float]]:
     return out
 
 
-@pytest.mark.slow
 def test_node_against_a_real_roscore(bag_rollout, tmp_path: Path):
     why = _ros_missing()
     if why:

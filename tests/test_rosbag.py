@@ -19,9 +19,6 @@ from mjnav.cli import main  # noqa: E402
 from mjnav.eval.policies import last_frame  # noqa: E402
 from mjnav.worlds.grid import occupancy_grid  # noqa: E402
 
-# The tests reading the shared rollout's bag are slow: it compiles a network policy (about a minute).
-slow = pytest.mark.slow
-
 
 def _read_rosbags(path):
     """``{topic: [(stamp_ns, message), ...]}`` and ``{topic: msgtype}`` through rosbags."""
@@ -41,7 +38,6 @@ def bag(bag_rollout):
     return bag_rollout, msgs, types
 
 
-@slow
 def test_topics_types_and_counts(bag):
     ro, msgs, types = bag
     A = ro["env"].num_agents
@@ -68,7 +64,6 @@ def test_topics_types_and_counts(bag):
     assert events == ro["result"].episodes
 
 
-@slow
 def test_scan_is_the_envs_lidar_and_odometry_the_simulated_pose(bag):
     ro, msgs, _ = bag
     env, result = ro["env"], ro["result"]
@@ -105,7 +100,6 @@ def test_scan_is_the_envs_lidar_and_odometry_the_simulated_pose(bag):
                 )
 
 
-@slow
 def test_map_cells_match_the_world_grid(bag):
     ro, msgs, _ = bag
     grid, origin, res = occupancy_grid(ro["env"].world, resolution=0.05)
@@ -117,7 +111,6 @@ def test_map_cells_match_the_world_grid(bag):
     assert set(np.unique(cells)) <= {0, 100}
 
 
-@slow
 def test_independent_mcap_reader(bag):
     mcap_reader = pytest.importorskip("mcap.reader")
     from mcap_ros2.decoder import DecoderFactory

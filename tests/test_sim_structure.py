@@ -268,7 +268,6 @@ def test_export_planar_keyframe_matches_reset(tmp_path, capsys):
     assert "<key" not in env.export_spec().to_xml()
 
 
-@pytest.mark.slow
 def test_wheeled_env_renders(open_wheeled_env):
     from mjnav.eval.policies import gap_follower
     from mjnav.eval.render import gl_available, render_rollout
