@@ -56,18 +56,22 @@ check-demo: $(VENV)/.installed
 	$(BIN)/mjnav demo --out '' | tee out/demo_output.txt
 	$(BIN)/python train/check_readme_demo.py out/demo_output.txt
 
-# Every test but the long ones marked slow: on the 2-core machine in well under 15 minutes.
+# The suite on both cores; the three targets below differ only in which tests they select.
+PYTEST := $(BIN)/python -m pytest -q -n 2 --dist worksteal --durations=15
+
+# Every test but the long ones marked slow: 6-7 minutes on the 2-core machine at its fast reading,
+# 18 at its slow one (docs/benchmarks.md, "The suite split in two, and the machine's speed").
 test: $(VENV)/.installed sysdeps
-	$(BIN)/python -m pytest -q -n 2 --dist worksteal --durations=15 -m "not slow" tests
+	$(PYTEST) -m "not slow" tests
 
 # The long tests (multi-process launches and kills, trainings that must learn, the demo): CI runs
 # them after `make test`, so nothing lands untested.
 test-slow: $(VENV)/.installed sysdeps
-	$(BIN)/python -m pytest -q -n 2 --dist worksteal --durations=15 -m slow tests
+	$(PYTEST) -m slow tests
 
 # Both in one pytest session.
 test-all: $(VENV)/.installed sysdeps
-	$(BIN)/python -m pytest -q -n 2 --dist worksteal --durations=15 tests
+	$(PYTEST) tests
 
 lint: $(VENV)/.installed
 	$(BIN)/ruff check mjnav tests train && $(BIN)/ruff format --check mjnav tests train
